@@ -1,0 +1,164 @@
+"""Assemble a closed loop from the library's blocks with ``DiagramBuilder``.
+
+::
+
+    reference ─────────────────────────────┐
+                                           ▼
+    plant ──state──► EncoderSensor ──► StateEstimator ──► controller ──u──► Saturation ─┬─► plant
+      ▲  (with the reality gap's            (α-β-γ filter)   (periodic)                 │  (or DcMotor ─► plant)
+      │   parameter errors)                                                              │
+      └──── friction (SymbolicVectorSystem) ◄── state                                    │
+
+Loggers (``VectorLogSink``, at the control period): true plant state, estimated state,
+``u`` after saturation, reference, controller diagnostics.
+
+The controller is any ``LeafSystem`` with input ports ``estimated_state`` and
+``reference`` (optionally ``estimated_acceleration``, ``variance``) and output ports ``u``
+(plant actuation-input order, the controller's units) and ``diagnostics``. Extra blocks
+(a GP estimator, say) are wired by an ``extra`` callback.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable, Optional
+
+import numpy as np
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import Saturation, VectorLogSink
+
+from .errors import ConfigurationError
+from .estimator import StateEstimator
+from .gap import RealityGap, apply_parameter_errors, friction_system, quantization_steps
+from .motor import DcMotor, DcMotorParameters
+from .robots import Partition, add_robot, partition_of
+from .sensors import EncoderSensor
+from .trajectory import SumOfSinusoids
+
+
+@dataclasses.dataclass
+class ClosedLoop:
+    """Handles of a built closed loop (see :func:`build_closed_loop`)."""
+
+    diagram: object
+    plant: MultibodyPlant
+    partition: Partition
+    controller: object
+    sensor: EncoderSensor
+    estimator: StateEstimator
+    reference: SumOfSinusoids
+    loggers: dict
+    period: float
+    gap: RealityGap
+    seed: int
+    input_limit: np.ndarray
+    parameter_factors: dict = dataclasses.field(default_factory=dict)
+    extra: dict = dataclasses.field(default_factory=dict)
+
+    def create_context(self, q0, v0):
+        """A diagram context with the reality gap's parameters and the initial state set."""
+        context = self.diagram.CreateDefaultContext()
+        plant_context = self.plant.GetMyMutableContextFromRoot(context)
+        self.parameter_factors = apply_parameter_errors(self.plant, plant_context, self.gap, self.seed)
+        self.plant.SetPositions(plant_context, q0)
+        self.plant.SetVelocities(plant_context, v0)
+        self.estimator.set_initial_state(self.estimator.GetMyMutableContextFromRoot(context), q0, v0)
+        self.sensor.set_initial_positions(self.sensor.GetMyMutableContextFromRoot(context), q0)
+        return context
+
+
+def build_closed_loop(robot: str, controller_factory: Callable, *, rate: float, gap: RealityGap, seed: int,
+                      reference_terms, input_limit, estimator_bandwidth: float,
+                      motor: Optional[DcMotorParameters] = None,
+                      extra: Optional[Callable] = None) -> ClosedLoop:
+    """Build the closed-loop diagram.
+
+    Parameters
+    ----------
+    robot : str
+        Shipped robot name or URDF path (the *simulated* robot).
+    controller_factory : callable
+        ``controller_factory(partition) -> LeafSystem`` (see module docstring for ports).
+    rate : float
+        Control rate (Hz): sensor, estimator, controller and loggers run at ``1/rate``.
+    gap : RealityGap
+        The reality gap (parameter errors are applied in :meth:`ClosedLoop.create_context`).
+    seed : int
+        Seed of the gap's draws and the sensor noise.
+    reference_terms : list
+        Sum-of-sinusoid terms per actuated coordinate (partition order).
+    input_limit : float or (n,) array_like
+        Saturation of ``u`` (controller units: V with a motor, else N m or N).
+    estimator_bandwidth : float
+        Bandwidth of the state estimator (rad/s).
+    motor : DcMotorParameters, optional
+        Put a DC motor between the saturation and the plant (``u`` in volts).
+    extra : callable, optional
+        ``extra(builder, handles) -> dict`` to add and wire more blocks; ``handles`` has
+        ``plant``, ``controller``, ``estimator``, ``sensor``, ``reference``.
+    """
+    if not (np.isfinite(rate) and rate > 0):
+        raise ConfigurationError(f"control rate must be positive, got {rate}")
+    gap.validate()
+    period = 1.0 / rate
+    builder = DiagramBuilder()
+    plant = builder.AddNamedSystem("plant", MultibodyPlant(0.0))
+    add_robot(plant, robot)
+    plant.Finalize()
+    partition = partition_of(plant, source=str(robot))
+    N, n = len(partition.joint_names), partition.n
+
+    controller = builder.AddNamedSystem("controller", controller_factory(partition))
+    limit = np.broadcast_to(np.asarray(input_limit, float), (n,)).copy()
+    if np.any(~(limit > 0)):
+        raise ConfigurationError(f"input limit must be positive, got {limit.tolist()}")
+    saturation = builder.AddNamedSystem("saturation", Saturation(-limit, limit))
+    builder.Connect(controller.GetOutputPort("u"), saturation.get_input_port())
+    if motor is not None:
+        vel_idx = [plant.GetJointByName(nm).velocity_start() for nm in partition.actuator_joint_order]
+        dc = builder.AddNamedSystem("motor", DcMotor(motor, N, vel_idx))
+        builder.Connect(saturation.get_output_port(), dc.GetInputPort("voltage"))
+        builder.Connect(plant.get_state_output_port(), dc.GetInputPort("plant_state"))
+        builder.Connect(dc.GetOutputPort("torque"), plant.get_actuation_input_port())
+    else:
+        builder.Connect(saturation.get_output_port(), plant.get_actuation_input_port())
+
+    friction = friction_system(partition, gap)
+    if friction is not None:
+        friction = builder.AddNamedSystem("friction", friction)
+        friction.connect(builder, plant.get_state_output_port(), plant.get_applied_generalized_force_input_port())
+
+    sensor = builder.AddNamedSystem("encoders", EncoderSensor(
+        N, period, quantization_steps(partition, plant, gap), gap.noise_std, int(gap.delay_steps), seed))
+    estimator = builder.AddNamedSystem("estimator", StateEstimator(N, period, estimator_bandwidth))
+    reference = builder.AddNamedSystem("reference", SumOfSinusoids(reference_terms))
+    builder.Connect(plant.get_state_output_port(), sensor.get_input_port(0))
+    builder.Connect(sensor.get_output_port(0), estimator.GetInputPort("measured_positions"))
+    builder.Connect(estimator.GetOutputPort("estimated_state"), controller.GetInputPort("estimated_state"))
+    if controller.HasInputPort("estimated_acceleration"):
+        builder.Connect(estimator.GetOutputPort("estimated_acceleration"),
+                        controller.GetInputPort("estimated_acceleration"))
+    builder.Connect(reference.get_output_port(0), controller.GetInputPort("reference"))
+
+    handles = dict(plant=plant, controller=controller, estimator=estimator, sensor=sensor, reference=reference)
+    extra_handles = extra(builder, handles) if extra is not None else {}
+
+    loggers = {}
+    for key, port in (("state", plant.get_state_output_port()),
+                      ("estimate", estimator.GetOutputPort("estimated_state")),
+                      ("u", saturation.get_output_port()),
+                      ("reference", reference.get_output_port(0)),
+                      ("diagnostics", controller.GetOutputPort("diagnostics"))):
+        sink = builder.AddNamedSystem(f"log_{key}", VectorLogSink(port.size(), period))
+        builder.Connect(port, sink.get_input_port())
+        loggers[key] = sink
+    for key, port in extra_handles.get("log_ports", {}).items():
+        sink = builder.AddNamedSystem(f"log_{key}", VectorLogSink(port.size(), period))
+        builder.Connect(port, sink.get_input_port())
+        loggers[key] = sink
+
+    diagram = builder.Build()
+    diagram.set_name("closed_loop")
+    return ClosedLoop(diagram, plant, partition, controller, sensor, estimator, reference, loggers,
+                      period, gap, seed, limit, extra=extra_handles)

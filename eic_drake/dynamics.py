@@ -1,0 +1,392 @@
+"""The dynamics model every controller uses (SPEC.md section 1).
+
+A :class:`DynamicsModel` gives, in *controller coordinates* ``q = [q_a; q_u]``
+(partition order, after an optional constant coordinate change),
+
+    D(q) q̈ + H(q, q̇) = B τ,   B = [I_n; 0],
+
+its blocks ``D_aa, D_au, D_ua, D_uu, H_a, H_u``, and the map between the generalized
+actuator force ``τ`` and the controller's input ``u`` (identity, or a DC motor's
+voltage-to-torque map). Three kinds share the interface:
+
+- :class:`MultibodyDynamics`: a ``MultibodyPlant`` built from the URDF, with its own
+  context (never the simulated plant's); ``H = C q̇ − τ_g + b q̇`` with ``b`` the URDF
+  joint damping (SPEC.md section 9).
+- :class:`NominalDynamics`: user functions ``D̄(q)``, ``H̄(q, q̇)`` (paper nominal models,
+  :mod:`eic_drake.nominal`), checked against conditions C1–C2 when built (SPEC.md 4).
+- :class:`CorrectedDynamics`: any model plus a learned residual ``μ(x)``,
+  ``H = H̄ + μ([q; q̇; q̈])`` (the seam for the GP model, SPEC.md 4).
+
+Coordinates. Models are defined on the plant's generalized coordinates ``q_p``. A constant
+coordinate change ``q_p = J q'`` (e.g. the leg's absolute link-3 angle, SPEC.md 11) and the
+partition ordering give ``q = T q_p`` with ``T = P J⁻¹``; then ``D = T⁻ᵀ D_p T⁻¹`` and
+``H = T⁻ᵀ H_p`` (for ``J`` alone: ``D' = Jᵀ D J``, ``H' = Jᵀ H``). The change must keep
+``B = [I; 0]``; this is checked.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable, Optional, Protocol, Sequence
+
+import numpy as np
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import MultibodyForces
+
+from .errors import ModelError, PartitionError
+from .robots import Partition, joint_damping, make_plant, partition_of
+
+
+@dataclasses.dataclass(frozen=True)
+class Blocks:
+    """Partition blocks of ``D`` and ``H`` (controller coordinates)."""
+
+    Daa: np.ndarray
+    Dau: np.ndarray
+    Dua: np.ndarray
+    Duu: np.ndarray
+    Ha: np.ndarray
+    Hu: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class ActuatorMap:
+    """Generalized actuator force from the controller input, ``τ_a = g ⊙ u − c ⊙ q̇_a``.
+
+    ``g`` is a gain per actuated coordinate and ``c`` a velocity term (a DC motor's
+    back-EMF, SPEC.md 10). The default (``g = 1``, ``c = 0``) means ``u`` is the force.
+    """
+
+    gain: np.ndarray
+    velocity_coefficient: np.ndarray
+    unit: str = "N m"
+
+    @staticmethod
+    def identity(n: int, unit: str = "N m") -> "ActuatorMap":
+        return ActuatorMap(np.ones(n), np.zeros(n), unit)
+
+    def force(self, u, qdot_a):
+        """``τ_a`` for input ``u`` at actuated velocities ``qdot_a``."""
+        return self.gain * np.asarray(u) - self.velocity_coefficient * np.asarray(qdot_a)
+
+    def input(self, tau_a, qdot_a):
+        """Inverse map: the input ``u`` that produces ``τ_a``."""
+        return (np.asarray(tau_a) + self.velocity_coefficient * np.asarray(qdot_a)) / self.gain
+
+
+class Coordinates:
+    """Constant map between plant coordinates and controller coordinates, ``q = T q_p``.
+
+    Parameters
+    ----------
+    partition : Partition
+        The plant's partition (joint order, actuated flags).
+    coordinate_change : (N, N) array_like, optional
+        ``J`` in ``q_p = J q'`` (plant joint order). Default identity.
+    names : sequence of str, optional
+        Names of the primed coordinates in plant joint order (default: joint names).
+    """
+
+    def __init__(self, partition: Partition, coordinate_change=None, names: Optional[Sequence[str]] = None):
+        size = len(partition.joint_names)
+        J = np.eye(size) if coordinate_change is None else np.asarray(coordinate_change, float)
+        if J.shape != (size, size):
+            raise ModelError(f"coordinate change must be {size}x{size}, got {J.shape}")
+        if not np.all(np.isfinite(J)) or abs(np.linalg.det(J)) < 1e-9:
+            raise ModelError("coordinate change J is singular or not finite")
+        names = tuple(partition.joint_names) if names is None else tuple(names)
+        if len(names) != size:
+            raise ModelError(f"coordinate change needs {size} coordinate names, got {len(names)}")
+        P = partition.permutation()
+        self.partition = partition
+        self.J = J
+        self.T = P @ np.linalg.inv(J)
+        self.T_inv = J @ P.T
+        self.n = partition.n
+        self.m = partition.m
+        order = [int(i) for i in partition.position_indices]
+        self.names = tuple(names[i] for i in order)
+        # The actuated generalized forces must stay B = [I; 0] in controller coordinates.
+        B = self.T_inv.T @ partition.actuation_matrix()
+        top, bottom = B[: self.n], B[self.n:]
+        if np.max(np.abs(bottom), initial=0.0) > 1e-12 or not np.allclose(np.abs(top) @ np.ones(self.n), 1.0) \
+                or not np.allclose(top @ top.T, np.eye(self.n)) or np.any(top < -1e-12):
+            raise ModelError(
+                "the coordinate change does not keep B = [I; 0]: the actuated coordinates "
+                "must stay the actuated joints (change only the unactuated ones)")
+        #: u_plant = input_order @ u (plant actuation-input order from partition order)
+        self.input_order = np.round(top.T).astype(float)
+        self._is_permutation = bool(np.allclose(self.T, P))
+        self._is_identity = bool(np.allclose(self.T, np.eye(size)))
+        self._perm = np.asarray(partition.position_indices)
+
+    @property
+    def actuated_names(self):
+        return self.names[: self.n]
+
+    @property
+    def unactuated_names(self):
+        return self.names[self.n:]
+
+    def to_model(self, q_p):
+        """Controller coordinates of plant positions (or velocities, accelerations)."""
+        if self._is_identity:
+            return np.asarray(q_p, float)
+        q_p = np.asarray(q_p)
+        return q_p[self._perm] if self._is_permutation else self.T @ q_p
+
+    def to_plant(self, q):
+        """Plant coordinates of controller coordinates."""
+        if self._is_identity:
+            return np.asarray(q, float)
+        q = np.asarray(q)
+        if self._is_permutation:
+            out = np.empty_like(q, dtype=float)
+            out[self._perm] = q
+            return out
+        return self.T_inv @ q
+
+    def force_to_model(self, tau_p):
+        """Generalized force in controller coordinates, ``T⁻ᵀ τ_p``."""
+        if self._is_identity:
+            return tau_p
+        if self._is_permutation:
+            return tau_p[self._perm]
+        return self.T_inv.T @ tau_p
+
+    def transform(self, D_p, H_p):
+        """``(T⁻ᵀ D_p T⁻¹, T⁻ᵀ H_p)``."""
+        if self._is_identity:
+            return D_p, H_p
+        if self._is_permutation:
+            p = self._perm
+            return D_p[p][:, p], H_p[p]
+        Ti = self.T_inv
+        return Ti.T @ D_p @ Ti, Ti.T @ H_p
+
+
+class ResidualModel(Protocol):
+    """A learned correction of the bias vector, evaluated in plant coordinates.
+
+    ``mean(x)`` takes ``x = [q_p; q̇_p; q̈_p]`` and returns the residual in plant
+    coordinates (one entry per generalized coordinate).
+    """
+
+    def mean(self, x: np.ndarray) -> np.ndarray:  # pragma: no cover - protocol
+        ...
+
+
+class DynamicsModel:
+    """Base class: ``D(q) q̈ + H(q, q̇) = [I; 0] τ`` in controller coordinates.
+
+    Subclasses implement :meth:`plant_dynamics` (plant coordinates); everything else
+    (coordinate change, blocks, input map) is shared.
+    """
+
+    def __init__(self, coordinates: Coordinates, actuator: Optional[ActuatorMap] = None, name: str = "model"):
+        self.coordinates = coordinates
+        self.partition = coordinates.partition
+        self.n = coordinates.n
+        self.m = coordinates.m
+        self.actuator = actuator if actuator is not None else ActuatorMap.identity(self.n)
+        if len(self.actuator.gain) != self.n or np.any(~np.isfinite(self.actuator.gain)) \
+                or np.any(self.actuator.gain == 0):
+            raise ModelError("actuator map needs one finite non-zero gain per actuated coordinate")
+        self.name = name
+
+    #: Whether ``H`` depends on ``q̈`` (learned residuals); physical and nominal models don't.
+    uses_acceleration = False
+
+    # -- to implement -----------------------------------------------------------------
+    def plant_dynamics(self, q_p, v_p, vdot_p=None):
+        """``(D_p, H_p)`` in plant coordinates."""
+        raise NotImplementedError
+
+    # -- shared -----------------------------------------------------------------------
+    @property
+    def coordinate_names(self):
+        return self.coordinates.names
+
+    def dynamics(self, q, v, vdot=None):
+        """``(D, H)`` at controller coordinates ``q, q̇`` (``q̈`` only for learned residuals)."""
+        c = self.coordinates
+        vdot_p = None if (vdot is None or not self.uses_acceleration) else c.to_plant(vdot)
+        D_p, H_p = self.plant_dynamics(c.to_plant(q), c.to_plant(v), vdot_p)
+        return c.transform(D_p, H_p)
+
+    def generalized_force(self, q, v, vdot):
+        """Inverse dynamics ``D(q) q̈ + H(q, q̇)`` (controller coordinates)."""
+        D, H = self.dynamics(q, v, vdot)
+        return D @ vdot + H
+
+    def mass_matrix(self, q):
+        """``D(q)``."""
+        q = np.asarray(q, float)
+        return self.dynamics(q, np.zeros_like(q))[0]
+
+    def bias(self, q, v, vdot=None):
+        """``H(q, q̇) = C q̇ + G`` (+ damping, + learned residual)."""
+        return self.dynamics(q, v, vdot)[1]
+
+    def blocks(self, q, v, vdot=None) -> Blocks:
+        """``D_aa, D_au, D_ua, D_uu, H_a, H_u`` at a state."""
+        D, H = self.dynamics(q, v, vdot)
+        n = self.n
+        return Blocks(D[:n, :n], D[:n, n:], D[n:, :n], D[n:, n:], H[:n], H[n:])
+
+    def input_from_force(self, tau_a, qdot_a):
+        """Controller input ``u`` producing actuated generalized force ``τ_a``."""
+        return self.actuator.input(tau_a, qdot_a)
+
+    def force_from_input(self, u, qdot_a):
+        """Actuated generalized force ``τ_a`` produced by input ``u``."""
+        return self.actuator.force(u, qdot_a)
+
+    def with_actuator(self, actuator: ActuatorMap):
+        """A copy of this model with another input map."""
+        clone = object.__new__(type(self))
+        clone.__dict__.update(self.__dict__)
+        clone.actuator = actuator
+        return clone
+
+
+class MultibodyDynamics(DynamicsModel):
+    """Physical model from a ``MultibodyPlant`` with its own context.
+
+    Parameters
+    ----------
+    robot : str, path or MultibodyPlant
+        Shipped robot name, URDF path, or a finalized continuous plant (not shared with
+        a simulator: this model owns a context of it).
+    coordinate_change : (N, N) array_like, optional
+        ``J`` in ``q_p = J q'``.
+    coordinate_names : sequence of str, optional
+        Names of the primed coordinates, plant joint order.
+    actuator : ActuatorMap, optional
+        Input map (default: ``u`` is the generalized force).
+    extra_damping : (N,) array_like, optional
+        Viscous coefficients added to the URDF damping (plant order), e.g. modelled friction.
+    """
+
+    def __init__(self, robot, coordinate_change=None, coordinate_names=None,
+                 actuator: Optional[ActuatorMap] = None, extra_damping=None, name: str = "physical"):
+        plant = robot if isinstance(robot, MultibodyPlant) else make_plant(robot)
+        if not plant.is_finalized():
+            raise ModelError("the plant must be finalized")
+        partition = partition_of(plant)
+        super().__init__(Coordinates(partition, coordinate_change, coordinate_names), actuator, name)
+        self.plant = plant
+        self.context = plant.CreateDefaultContext()
+        self.damping = joint_damping(plant)
+        self._no_forces = MultibodyForces(plant)
+        if extra_damping is not None:
+            self.damping = self.damping + np.asarray(extra_damping, float)
+
+    def generalized_force(self, q, v, vdot):
+        """``D q̈ + H`` by Drake's inverse dynamics (one O(N) pass instead of ``D`` and ``H``)."""
+        c = self.coordinates
+        plant, ctx = self.plant, self.context
+        q_p, v_p = c.to_plant(q), c.to_plant(v)
+        plant.SetPositions(ctx, q_p)
+        plant.SetVelocities(ctx, v_p)
+        tau_p = plant.CalcInverseDynamics(ctx, c.to_plant(vdot), self._no_forces) \
+            - plant.CalcGravityGeneralizedForces(ctx) + self.damping * v_p
+        return c.force_to_model(tau_p)
+
+    def plant_dynamics(self, q_p, v_p, vdot_p=None):
+        plant, ctx = self.plant, self.context
+        plant.SetPositions(ctx, q_p)
+        plant.SetVelocities(ctx, v_p)
+        D = plant.CalcMassMatrix(ctx)
+        H = plant.CalcBiasTerm(ctx) - plant.CalcGravityGeneralizedForces(ctx) + self.damping * v_p
+        return D, H
+
+
+class NominalDynamics(DynamicsModel):
+    """A user-given nominal model ``D̄(q) q̈ + H̄(q, q̇) = B u`` (SPEC.md 4).
+
+    ``D_fn(q_p)`` and ``H_fn(q_p, v_p)`` take and return plant-coordinate quantities (plant
+    joint order); ``u`` is in the model's own units (``actuator``, identity by default: a
+    nominal model in volts takes volts). Conditions C1 (``D̄`` symmetric positive definite,
+    bounded) and C2 (``D̄_aa``, ``D̄_uu`` full rank) are checked at ``check_samples`` random
+    states when the model is built.
+    """
+
+    def __init__(self, partition: Partition, D_fn: Callable, H_fn: Callable, coordinate_change=None,
+                 coordinate_names=None, actuator: Optional[ActuatorMap] = None, name: str = "nominal",
+                 check_samples: int = 50, seed: int = 0):
+        super().__init__(Coordinates(partition, coordinate_change, coordinate_names), actuator, name)
+        self.D_fn = D_fn
+        self.H_fn = H_fn
+        self.check_conditions(check_samples, seed)
+
+    def plant_dynamics(self, q_p, v_p, vdot_p=None):
+        return np.asarray(self.D_fn(q_p), float), np.asarray(self.H_fn(q_p, v_p), float)
+
+    def check_conditions(self, samples: int = 50, seed: int = 0, scale: float = np.pi):
+        """Check C1–C2 at random states; raise :class:`ModelError` naming the failure."""
+        rng = np.random.default_rng(seed)
+        size = self.n + self.m
+        for _ in range(samples):
+            q = rng.uniform(-scale, scale, size)
+            v = rng.uniform(-scale, scale, size)
+            D_p = np.asarray(self.D_fn(q))
+            H_p = np.asarray(self.H_fn(q, v))
+            if D_p.shape != (size, size):
+                raise ModelError(f"{self.name}: D̄(q) must be {size}x{size}, got {D_p.shape}")
+            if H_p.shape != (size,):
+                raise ModelError(f"{self.name}: H̄(q, q̇) must have {size} entries, got shape {H_p.shape}")
+            if not (np.all(np.isfinite(D_p)) and np.all(np.isfinite(H_p))):
+                raise ModelError(f"{self.name}: D̄ or H̄ is not finite at q = {np.round(q, 3).tolist()}")
+            if not np.allclose(D_p, D_p.T, atol=1e-12 * max(1.0, np.abs(D_p).max())):
+                raise ModelError(f"{self.name}: D̄ is not symmetric at q = {np.round(q, 3).tolist()} (C1)")
+            D, _ = self.coordinates.transform(D_p, H_p)
+            if np.linalg.eigvalsh(D)[0] <= 0:
+                raise ModelError(f"{self.name}: D̄ is not positive definite at q = {np.round(q, 3).tolist()} (C1)")
+            n = self.n
+            for block, label in ((D[:n, :n], "D̄_aa"), (D[n:, n:], "D̄_uu")):
+                if np.linalg.matrix_rank(block) < block.shape[0]:
+                    raise ModelError(f"{self.name}: {label} is rank deficient (C2)")
+
+
+class CorrectedDynamics(DynamicsModel):
+    """``H = H_base + μ(x)``: a base model plus a learned residual (GP), ``x = [q; q̇; q̈]``.
+
+    The residual is evaluated in plant coordinates. When ``q̈`` is not given, zeros are
+    used (the BEM evaluates the residual at ``q̈ = [v_ext; 0]`` and passes it).
+    """
+
+    uses_acceleration = True
+
+    def __init__(self, base: DynamicsModel, residual: ResidualModel, name: str = "gp"):
+        super().__init__(base.coordinates, base.actuator, name)
+        self.base = base
+        self.residual = residual
+
+    def plant_dynamics(self, q_p, v_p, vdot_p=None):
+        D_p, H_p = self.base.plant_dynamics(q_p, v_p, vdot_p)
+        a_p = np.zeros_like(q_p) if vdot_p is None else vdot_p
+        mu = np.asarray(self.residual.mean(np.concatenate([q_p, v_p, a_p])), float)
+        return D_p, H_p + mu
+
+
+def absolute_angle_change(partition: Partition, chains: dict) -> np.ndarray:
+    """Coordinate change ``J`` (``q_p = J q'``) making chained relative joints absolute.
+
+    Parameters
+    ----------
+    partition : Partition
+        Plant partition (joint order).
+    chains : dict
+        ``{joint: parent_joint}``: the primed coordinate of ``joint`` is the sum of its own
+        relative angle and its parent's primed coordinate, ``φ_j = φ_parent + θ_j``; so
+        ``θ_j = φ_j − φ_parent``.
+    """
+    names = list(partition.joint_names)
+    J = np.eye(len(names))
+    for joint, parent in chains.items():
+        for nm in (joint, parent):
+            if nm not in names:
+                raise PartitionError(f"unknown joint '{nm}' in coordinate change")
+        J[names.index(joint), names.index(parent)] = -1.0
+    return J

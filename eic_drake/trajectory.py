@@ -1,0 +1,47 @@
+"""Reference trajectories: sums of sinusoids per actuated joint (SPEC.md 5).
+
+``q_d(t) = Σ_i A_i sin(ω_i t + φ_i)`` with its first two derivatives. Output
+``reference`` = ``[q_d; q̇_d; q̈_d]`` (3n), one entry per coordinate in the order given.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from .errors import ConfigurationError
+
+
+def _terms(spec):
+    terms = np.asarray(spec, float).reshape(-1, np.shape(spec)[-1] if len(spec) else 2) if len(spec) else np.zeros((0, 3))
+    if terms.shape[1] == 2:
+        terms = np.hstack([terms, np.zeros((len(terms), 1))])
+    if terms.shape[1] != 3 or not np.all(np.isfinite(terms)):
+        raise ConfigurationError("each reference term must be [amplitude, frequency_rad_per_s] or [amplitude, frequency, phase]")
+    return terms
+
+
+class SumOfSinusoids(LeafSystem):
+    """Trajectory source. ``terms[j]`` lists ``[A, ω]`` (or ``[A, ω, φ]``) for coordinate ``j``."""
+
+    def __init__(self, terms):
+        super().__init__()
+        self._terms = [_terms(t) for t in terms]
+        self._n = len(self._terms)
+        self.DeclareVectorOutputPort("reference", 3 * self._n, self._calc,
+                                     prerequisites_of_calc={self.time_ticket()})
+
+    def evaluate(self, t):
+        """``(q_d, q̇_d, q̈_d)`` at time ``t``."""
+        out = np.zeros((3, self._n))
+        for j, T in enumerate(self._terms):
+            if len(T):
+                A, w, phi = T[:, 0], T[:, 1], T[:, 2]
+                s, c = np.sin(w * t + phi), np.cos(w * t + phi)
+                out[0, j] = A @ s
+                out[1, j] = (A * w) @ c
+                out[2, j] = -(A * w * w) @ s
+        return out
+
+    def _calc(self, context, output: BasicVector):
+        output.SetFromVector(self.evaluate(context.get_time()).ravel())
