@@ -1,0 +1,9 @@
+"""The papers' experiments, assembled from eic_drake's blocks (one module per platform).
+
+Importing this package registers every experiment with :mod:`eic_drake.experiment`;
+``eic-drake list`` shows them.
+"""
+
+from . import furuta, leg3  # noqa: F401
+
+__all__ = ["furuta", "leg3"]

@@ -44,16 +44,18 @@ _SUPPORTED_JOINTS = ("revolute", "prismatic")
 
 def urdf_directory() -> Path:
     """Folder holding the shipped URDF files (installed package data or source tree)."""
-    try:
-        installed = importlib.resources.files("eic_drake.urdf")
-        path = Path(str(installed))
-        if (path / "furuta.urdf").is_file():
-            return path
-    except ModuleNotFoundError:
-        pass
     source = Path(__file__).resolve().parent.parent / "urdf"
     if (source / "furuta.urdf").is_file():
-        return source
+        return source  # a source checkout (or an editable install)
+    try:
+        path = Path(str(importlib.resources.files("eic_drake.urdf")))
+        if (path / "furuta.urdf").is_file():
+            return path  # installed package data
+    except Exception:  # noqa: BLE001 - any resource-loader failure means "not installed"
+        pass
+    installed = Path(__file__).resolve().parent / "urdf"
+    if (installed / "furuta.urdf").is_file():
+        return installed
     raise RobotDescriptionError(
         "the shipped URDF files were not found (neither eic_drake/urdf nor ./urdf)")
 

@@ -380,6 +380,12 @@ class EicFamilyController(LeafSystem):
         discrete_state.get_mutable_vector(self._diag_index).SetFromVector(diag)
         discrete_state.get_mutable_vector(self._mem_index).SetFromVector(mem)
 
+    def analysis_excluded_states(self) -> dict:
+        """Discrete states that are stored outputs or solver memory, not dynamics."""
+        keys = ["init", "jac", "prev2", "Vn"] + ([] if self.bem_feedforward else ["prev", "d1", "d2"])
+        mem = [i for key in keys for i in range(self._mem[key].start, self._mem[key].stop)]
+        return {int(self._diag_index): list(range(self._num_diag)), int(self._mem_index): mem}
+
     def diagnostic(self, name: str) -> slice | int:
         """Index of a named diagnostic in the ``diagnostics`` output."""
         return self.diagnostics_names.index(name)

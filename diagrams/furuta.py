@@ -1,0 +1,34 @@
+"""Rotary (Furuta) pendulum experiments (paper 000 section 6.1; SPEC.md 5, 10, 11).
+
+``furuta-eic``: EIC on the URDF's physical model behind the SRV02 motor's voltage map,
+400 Hz, paper gains (10, 3, 1000, 100), ``θ1^d = 0.5 sin t + 0.3 sin 1.5t``, an impact at
+17 s (1 N for 50 ms at the pendulum tip).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from eic_drake.eic_setup import EicScenario, build_eic_setup
+from eic_drake.experiment import Experiment, register
+from eic_drake.scenario import Disturbance, Gains
+
+
+def furuta_eic_scenario() -> EicScenario:
+    """Default scenario of ``furuta-eic``."""
+    return EicScenario(
+        robot="furuta", duration=30.0, seed=0, gap="mild",
+        reference={"theta1": [[0.5, 1.0], [0.3, 1.5]]},
+        gains=Gains(kp1=10.0, kd1=3.0, kp2=1000.0, kd2=100.0),
+        initial_state={"theta1": 0.0, "theta2": 0.0},
+        disturbance=Disturbance(time=17.0, impulse=0.05, duration=0.05),
+        rate=400.0, estimator_bandwidth=150.0, input_limit=10.0, steady_window=5.0,
+        unactuated_bound=1.2, controller="eic", coordinates="joint", bem_velocity="measured",
+        motor=True)
+
+
+register(Experiment(
+    name="furuta-eic",
+    description="Furuta pendulum, EIC on the physical model (volts through the DC motor), 400 Hz",
+    default=furuta_eic_scenario,
+    build=build_eic_setup))

@@ -1,0 +1,201 @@
+"""Local stability of the sampled-data closed loop (issue: ``eic-drake analyze``).
+
+Drake's ``Linearize`` rejects hybrid diagrams (SPEC.md 9), so the whole closed loop
+(plant, friction, encoders, estimator, controller, holds) is linearised through its
+*one-control-period map*: with the full state ``x`` (continuous and discrete) just before
+the control update at ``t_k``,
+
+    x_{k+1} = Φ(x_k),   Φ = one ``Simulator.AdvanceTo(T)`` from ``x_k`` at ``t = 0``,
+
+and ``A = ∂Φ/∂x`` by central differences at the upright operating point (zero reference,
+zero state, reached by a few periods from rest). This works for any controller, Python
+or C++. Eigenvalues ``z`` of ``A`` give the spectral radius (stable if < 1) and the
+continuous-time equivalents ``s = log(z) / T``.
+
+Noise, quantisation and Coulomb friction are switched off for the analysis (they are not
+differentiable at the operating point; linearising the regularised Coulomb term would
+report it as a large viscous damping that the moving robot never sees); parameter
+errors, viscous friction and delay of the scenario's gap are kept.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Optional
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+
+from ..errors import ConfigurationError
+
+
+class StateLayout:
+    """The closed loop's state as one vector, labelled per subsystem.
+
+    A subsystem may list states that are not dynamics (stored outputs, counters, solver
+    warm starts) in ``analysis_excluded_states() -> {discrete group: [indices]}``; those
+    are held at the operating point and left out of the Jacobian.
+    """
+
+    def __init__(self, diagram, context):
+        self.entries = []  # (system, kind, group, size)
+        self.labels = []
+        self.included = []
+        offset = 0
+        for system in diagram.GetSystems():
+            sub = system.GetMyContextFromRoot(context)
+            excluded = system.analysis_excluded_states() if hasattr(system, "analysis_excluded_states") else {}
+            nc = sub.num_continuous_states()
+            if nc:
+                self.entries.append((system, "continuous", None, nc))
+                for i in range(nc):
+                    self.labels.append(f"{system.get_name()}.x[{i}]")
+                    self.included.append(offset + i)
+                offset += nc
+            for g in range(sub.num_discrete_state_groups()):
+                size = sub.get_discrete_state(g).size()
+                self.entries.append((system, "discrete", g, size))
+                skip = set(excluded.get(g, ()))
+                for i in range(size):
+                    self.labels.append(f"{system.get_name()}.xd{g}[{i}]")
+                    if i not in skip:
+                        self.included.append(offset + i)
+                offset += size
+        self.size = offset
+        self.included = np.array(self.included, dtype=int)
+
+    def get(self, context) -> np.ndarray:
+        parts = []
+        for system, kind, group, size in self.entries:
+            sub = system.GetMyContextFromRoot(context)
+            if kind == "continuous":
+                parts.append(sub.get_continuous_state_vector().CopyToVector())
+            else:
+                parts.append(sub.get_discrete_state(group).CopyToVector())
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def set(self, context, x: np.ndarray):
+        offset = 0
+        for system, kind, group, size in self.entries:
+            sub = system.GetMyMutableContextFromRoot(context)
+            if kind == "continuous":
+                sub.SetContinuousState(x[offset:offset + size])
+            else:
+                sub.SetDiscreteState(group, x[offset:offset + size])
+            offset += size
+
+
+class PeriodMap:
+    """``Φ``: the closed loop's state after one control period from a given state."""
+
+    def __init__(self, loop, q0, v0, bem_guess=None):
+        self.loop = loop
+        self.period = loop.period
+        self.context = loop.create_context(np.asarray(q0, float), np.asarray(v0, float))
+        ctrl = loop.controller
+        if bem_guess is not None and hasattr(ctrl, "initial_bem_guess"):
+            ctrl.initial_bem_guess(ctrl.GetMyMutableContextFromRoot(self.context), bem_guess)
+        if hasattr(ctrl, "bem_step_tolerance"):
+            ctrl.bem_step_tolerance = 1e-11  # exact BEM for clean finite differences
+        self.layout = StateLayout(loop.diagram, self.context)
+        self.simulator = Simulator(loop.diagram, self.context)
+        integ = self.simulator.get_mutable_integrator()
+        integ.set_maximum_step_size(self.period / 4)
+        integ.set_target_accuracy(1e-10)
+        self.simulator.Initialize()
+
+    def state(self) -> np.ndarray:
+        return self.layout.get(self.context)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        self.context.SetTime(0.0)
+        self.layout.set(self.context, x)
+        self.simulator.Initialize()
+        self.simulator.AdvanceTo(self.period)
+        return self.layout.get(self.context)
+
+    def settle(self, periods: int = 4) -> np.ndarray:
+        """Run a few periods from the current state; return the state before the next update."""
+        x = self.state()
+        for _ in range(periods):
+            x = self(x)
+        return x
+
+
+def linearize(period_map: PeriodMap, x_star: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+    """``∂Φ/∂x`` over the dynamic states at ``x_star`` (central differences, step ``eps (1 + |x|)``)."""
+    idx = period_map.layout.included
+    A = np.zeros((idx.size, idx.size))
+    for k, j in enumerate(idx):
+        h = eps * (1.0 + abs(x_star[j]))
+        xp = x_star.copy()
+        xm = x_star.copy()
+        xp[j] += h
+        xm[j] -= h
+        A[:, k] = (period_map(xp)[idx] - period_map(xm)[idx]) / (2 * h)
+    return A
+
+
+def eigen_report(A: np.ndarray, period: float) -> dict:
+    """Eigenvalues sorted by magnitude, spectral radius, continuous-time real parts."""
+    z = np.linalg.eigvals(A)
+    order = np.argsort(-np.abs(z))
+    z = z[order]
+    nz = np.abs(z) > 1e-12
+    s = np.full(z.shape, -np.inf + 0j, dtype=complex)
+    s[nz] = np.log(z[nz]) / period
+    rho = float(np.max(np.abs(z)))
+    return {
+        "period": period,
+        "state_dimension": int(A.shape[0]),
+        "spectral_radius": rho,
+        "stable": bool(rho < 1.0 - 1e-9),
+        "max_real_part": float(np.max(s[nz].real)) if nz.any() else float("-inf"),
+        "eigenvalue_magnitudes": [float(abs(v)) for v in z],
+        "eigenvalues": [[float(v.real), float(v.imag)] for v in z],
+        "continuous_eigenvalues": [[float(v.real), float(v.imag)] for v in s if np.isfinite(v.real)],
+        "_z": z,
+        "_s": s,
+    }
+
+
+def analyze_setup(setup, eps: float = 1e-6) -> dict:
+    """Linearise a built setup (reference, state, disturbance ignored: upright, zero reference)."""
+    N = len(setup.loop.partition.joint_names)
+    pm = PeriodMap(setup.loop, np.zeros(N), np.zeros(N))
+    x_star = pm.settle(6)
+    drift = np.linalg.norm(pm(x_star) - x_star)
+    A = linearize(pm, x_star, eps)
+    report = eigen_report(A, pm.period)
+    report["fixed_point_residual"] = float(drift)
+    report["A"] = A
+    return report
+
+
+def analysis_scenario(name: str, overrides: Optional[dict] = None, seed: Optional[int] = None):
+    """The experiment's scenario prepared for linearisation (zero reference, no noise)."""
+    from ..experiment import make_scenario
+
+    over = copy.deepcopy(overrides) if overrides else {}
+    scenario = make_scenario(name, over, seed=seed)
+    scenario.reference = {}
+    scenario.disturbance = None
+    scenario.initial_state = {}
+    scenario.initial_velocity = {}
+    scenario.gap_options = dict(scenario.gap_options, noise_std=0.0, encoder_counts=0,
+                                coulomb_actuated=0.0, coulomb_unactuated=0.0)
+    return scenario.validate()
+
+
+def analyze_experiment(name: str, overrides: Optional[dict] = None, seed: Optional[int] = None,
+                       eps: float = 1e-6) -> dict:
+    """Build an experiment at the upright with zero reference and linearise its period map."""
+    from ..experiment import get_experiment
+
+    if not (eps > 0):
+        raise ConfigurationError(f"--eps must be positive, got {eps}")
+    scenario = analysis_scenario(name, overrides, seed)
+    setup = get_experiment(name).build(scenario)
+    report = analyze_setup(setup, eps)
+    report["experiment"] = name
+    return report

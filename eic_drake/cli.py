@@ -1,0 +1,55 @@
+"""The ``eic-drake`` command line.
+
+Verbs are contributed by the modules listed in :data:`COMMAND_MODULES`; each defines
+``register(subparsers)`` adding its sub-commands with ``set_defaults(func=...)``. A
+user error (unknown experiment, unknown key, bad value, unreadable file) prints one line
+naming it and exits 2; a run that diverges is a result (exit 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from .errors import EicError
+
+#: Modules that add verbs to the command line.
+COMMAND_MODULES = [
+    "eic_drake.commands.core",
+    "eic_drake.commands.analysis",
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="eic-drake",
+        description="EIC-family balance controllers and GP models in Drake: run the papers' experiments.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+class _Parser(argparse.ArgumentParser):
+    pass
+
+
+def main(argv=None) -> int:
+    """Entry point of the console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        code = args.func(args)
+    except EicError as exc:
+        print(f"eic-drake: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("eic-drake: interrupted", file=sys.stderr)
+        return 130
+    return int(code or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Sub-commands of the ``eic-drake`` command line (one module per topic)."""

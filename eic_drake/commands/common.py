@@ -1,0 +1,48 @@
+"""Helpers shared by the command modules: ``--set`` parsing, tables, JSON output."""
+
+from __future__ import annotations
+
+import json
+
+from ..scenario import parse_overrides
+
+
+def add_scenario_arguments(parser, duration=True):
+    """``NAME``, ``--duration``, ``--seed``, ``--set KEY=VALUE`` (repeatable)."""
+    parser.add_argument("name", metavar="NAME", help="experiment name (see 'eic-drake list')")
+    if duration:
+        parser.add_argument("--duration", type=float, default=None, help="simulated seconds")
+    parser.add_argument("--seed", type=int, default=None, help="seed of the gap, noise and draws")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a scenario key with a YAML value (nested keys with dots)")
+
+
+def overrides_of(args) -> dict:
+    return parse_overrides(getattr(args, "overrides", []))
+
+
+def format_table(rows, headers) -> str:
+    """A plain-text table (left-aligned first column, right-aligned others)."""
+    cells = [[str(h) for h in headers]] + [[_fmt(c) for c in row] for row in rows]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(headers))]
+    lines = []
+    for k, row in enumerate(cells):
+        parts = [row[0].ljust(widths[0])] + [row[i].rjust(widths[i]) for i in range(1, len(row))]
+        lines.append("  ".join(parts))
+        if k == 0:
+            lines.append("  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def _fmt(value) -> str:
+    if isinstance(value, float):
+        if value != value:
+            return "nan"
+        return f"{value:.4g}" if abs(value) >= 1e-3 or value == 0 else f"{value:.2e}"
+    return "-" if value is None else str(value)
+
+
+def dump_json(data) -> str:
+    from ..experiment import _json_default
+
+    return json.dumps(data, indent=2, default=_json_default)

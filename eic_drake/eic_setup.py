@@ -1,0 +1,146 @@
+"""Scenario types and the closed-loop builder shared by the EIC-family experiments.
+
+:func:`build_eic_setup` turns an :class:`EicScenario` into a :class:`~eic_drake.experiment.Setup`:
+the simulated robot with the reality gap, encoders, estimator, the reference source, an
+EIC/NEIC/PEIC controller on a model (the URDF's physical model by default, optionally
+behind a DC motor's input map), saturation and loggers.
+"""
+
+
+import dataclasses
+from typing import Callable, Optional
+
+import numpy as np
+
+from .closed_loop import build_closed_loop
+from .controllers.eic import EicGains, make_eic_family_controller
+from .dynamics import DynamicsModel, MultibodyDynamics, absolute_angle_change
+from .errors import ConfigurationError
+from .experiment import Setup, impact_of, initial_conditions, reference_terms
+from .motor import DcMotorParameters
+from .robots import make_plant, partition_of
+from .scenario import Scenario
+from .trajectory import SumOfSinusoids
+
+#: Chains of relative joints made absolute by ``coordinates: absolute`` (joint: parent).
+ABSOLUTE_CHAINS = {
+    "leg3": {"theta3": "theta2"},
+    "leg3_b2": {"theta3": "theta2"},
+    "triple_cart": {"theta2": "theta1", "theta3": "theta2"},
+}
+
+
+@dataclasses.dataclass
+class EicScenario(Scenario):
+    """An EIC-family experiment."""
+
+    #: ``eic``, ``neic`` or ``peic``.
+    controller: str = "eic"
+    #: ``joint`` (the URDF's relative angles) or ``absolute`` (absolute link angles for
+    #: the unactuated links, a constant coordinate change, SPEC.md 11).
+    coordinates: str = "joint"
+    #: Velocities in the BEM's centrifugal terms: ``measured`` or ``reference`` (SPEC.md 11).
+    bem_velocity: str = "measured"
+    #: Feed filtered BEM derivatives forward (SPEC.md 11: destabilising; default off).
+    bem_feedforward: bool = False
+    #: DC motor between the amplifier and the arm (the Furuta's input is volts).
+    motor: bool = False
+
+    def validate(self):
+        super().validate()
+        if self.controller not in ("eic", "neic", "peic"):
+            raise ConfigurationError(f"controller must be eic, neic or peic, got '{self.controller}'")
+        if self.coordinates not in ("joint", "absolute"):
+            raise ConfigurationError(f"coordinates must be 'joint' or 'absolute', got '{self.coordinates}'")
+        if self.bem_velocity not in ("measured", "reference"):
+            raise ConfigurationError(f"bem_velocity must be 'measured' or 'reference', got '{self.bem_velocity}'")
+        return self
+
+
+@dataclasses.dataclass
+class NeicScenario(EicScenario):
+    """NEIC: ``alpha`` weights the null-space tracking term."""
+
+    controller: str = "neic"
+    alpha: float = 1.0
+
+    def validate(self):
+        super().validate()
+        if not (np.isfinite(self.alpha) and self.alpha > 0):
+            raise ConfigurationError(f"alpha must be > 0, got {self.alpha}")
+        return self
+
+
+@dataclasses.dataclass
+class PeicScenario(EicScenario):
+    """PEIC: ``q_au`` lists the actuated joints that balance (m of them)."""
+
+    controller: str = "peic"
+    q_au: list[str] = dataclasses.field(default_factory=lambda: ["theta2"])
+
+    def validate(self):
+        super().validate()
+        if not isinstance(self.q_au, list) or not all(isinstance(x, str) for x in self.q_au):
+            raise ConfigurationError(f"q_au must be a list of joint names, got {self.q_au!r}")
+        return self
+
+
+def coordinate_change(scenario: EicScenario, partition):
+    """``(J, names)`` for the scenario's ``coordinates`` (``(None, None)`` for joint angles)."""
+    from .scenario import robot_name
+
+    if scenario.coordinates == "joint":
+        return None, None
+    chains = ABSOLUTE_CHAINS.get(robot_name(scenario.robot))
+    if chains is None:
+        raise ConfigurationError(
+            f"coordinates: absolute is defined for {', '.join(ABSOLUTE_CHAINS)}; use 'joint' for this robot")
+    J = absolute_angle_change(partition, chains)
+    names = [f"{nm}_abs" if nm in chains else nm for nm in partition.joint_names]
+    return J, names
+
+
+def physical_model(scenario: EicScenario, motor: Optional[DcMotorParameters] = None) -> DynamicsModel:
+    """The controller's physical model: the URDF (no gap), the scenario's coordinates, the motor's map."""
+    plant = make_plant(scenario.robot)
+    J, names = coordinate_change(scenario, partition_of(plant))
+    actuator = motor.actuator_map() if motor is not None else None
+    return MultibodyDynamics(plant, J, names, actuator=actuator)
+
+
+def build_eic_setup(scenario: EicScenario, model: Optional[DynamicsModel] = None,
+                    variance_gains=None, extra: Optional[Callable] = None) -> Setup:
+    """Closed loop of an EIC-family controller for a scenario.
+
+    Parameters
+    ----------
+    scenario : EicScenario (or NeicScenario, PeicScenario)
+    model : DynamicsModel, optional
+        Controller model (default: :func:`physical_model`).
+    variance_gains : VarianceGains, optional
+        Variance-adaptive gains (the ``variance`` input is then wired by ``extra``).
+    extra : callable, optional
+        Passed to :func:`~eic_drake.closed_loop.build_closed_loop`.
+    """
+    motor = DcMotorParameters(voltage_limit=scenario.input_limit) if scenario.motor else None
+    if model is None:
+        model = physical_model(scenario, motor)
+    g = scenario.gains
+    gains = EicGains(g.kp1, g.kd1, g.kp2, g.kd2)
+    kwargs = dict(bem_velocity=scenario.bem_velocity, bem_feedforward=scenario.bem_feedforward,
+                  variance_gains=variance_gains)
+
+    def factory(partition):
+        return make_eic_family_controller(
+            scenario.controller, model, gains, scenario.rate,
+            alpha=getattr(scenario, "alpha", 1.0), q_au=getattr(scenario, "q_au", None), **kwargs)
+
+    partition = model.partition
+    terms = reference_terms(scenario, partition)
+    loop = build_closed_loop(scenario.robot, factory, rate=scenario.rate, gap=scenario.reality_gap(),
+                             seed=scenario.seed, reference_terms=terms, input_limit=scenario.input_limit,
+                             estimator_bandwidth=scenario.estimator_bandwidth, motor=motor, extra=extra)
+    q0, v0 = initial_conditions(scenario, loop.partition, SumOfSinusoids(terms))
+    return Setup(loop=loop, q0=q0, v0=v0, impact=impact_of(scenario, scenario.robot),
+                 input_unit="V" if motor is not None else model.actuator.unit,
+                 unactuated_bound=scenario.unactuated_bound, actuated_bound=scenario.actuated_bound)

@@ -1,0 +1,357 @@
+"""Experiments: a named scenario plus a builder, run into logs, metrics and plots.
+
+An :class:`Experiment` pairs a default scenario (dataclass) with ``build(scenario) ->
+Setup``. The registry is filled by the ``diagrams`` package (one module per platform).
+:func:`run_experiment` simulates a setup and returns a :class:`RunResult`;
+:func:`save_result` writes ``log.npz``, ``metrics.json`` and the PNG plots.
+
+``log.npz`` keys (public contract): ``t`` (T), ``q``, ``v`` (true plant positions and
+velocities, T×N, columns in ``joint_names`` order), ``u`` (T×n, applied after saturation),
+``q_ref`` (T×n), ``q_bem`` (T×m, controller coordinates), ``joint_names``, ``actuated``;
+and, added: ``v_ref``, ``q_ctrl`` (true state in controller coordinates),
+``coordinate_names``, ``q_est``, ``v_est``, ``null_space`` (``V_nᵀ e_a``),
+``diagnostics``, ``diagnostics_names``, and any extra logs of the experiment.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import os
+import time
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+
+from .closed_loop import ClosedLoop
+from .errors import ConfigurationError, PartitionError
+from .metrics import effort, error_stats, steady_mask
+from .scenario import Scenario, apply_overrides, to_dict
+from .simulation import Impact, RunLog, simulate
+
+
+@dataclasses.dataclass
+class Setup:
+    """A built experiment, ready to simulate."""
+
+    loop: ClosedLoop
+    q0: np.ndarray
+    v0: np.ndarray
+    impact: Optional[Impact] = None
+    bem_guess: Optional[np.ndarray] = None
+    input_unit: str = "N m"
+    unactuated_bound: float = 1.2
+    actuated_bound: Optional[float] = None
+
+
+@dataclasses.dataclass
+class Experiment:
+    """A named experiment: default scenario and builder."""
+
+    name: str
+    description: str
+    default: Callable[[], Scenario]
+    build: Callable[[Scenario], Setup]
+    #: Extra metrics from a result: ``extra_metrics(result) -> dict`` (optional).
+    extra_metrics: Optional[Callable] = None
+
+
+_REGISTRY: dict = {}
+
+
+def register(experiment: Experiment) -> Experiment:
+    """Add an experiment to the registry (by name)."""
+    _REGISTRY[experiment.name] = experiment
+    return experiment
+
+
+def experiments() -> dict:
+    """All registered experiments (imports the ``diagrams`` package)."""
+    import diagrams  # noqa: F401  (registers the papers' experiments)
+
+    return dict(_REGISTRY)
+
+
+def get_experiment(name: str) -> Experiment:
+    """An experiment by name; :class:`ConfigurationError` naming the known ones otherwise."""
+    table = experiments()
+    if name not in table:
+        raise ConfigurationError(f"unknown experiment '{name}': use one of {', '.join(sorted(table))}")
+    return table[name]
+
+
+def make_scenario(name: str, overrides: Optional[dict] = None, duration: Optional[float] = None,
+                  seed: Optional[int] = None) -> Scenario:
+    """The default scenario of an experiment with overrides applied and validated."""
+    scenario = get_experiment(name).default()
+    over = copy.deepcopy(overrides) if overrides else {}
+    if duration is not None:
+        over["duration"] = duration
+    if seed is not None:
+        over["seed"] = seed
+    return apply_overrides(scenario, over)
+
+
+@dataclasses.dataclass
+class RunResult:
+    """Arrays (``log.npz``), metrics (``metrics.json``) and the scenario of a run."""
+
+    name: str
+    scenario: Scenario
+    arrays: dict
+    metrics: dict
+    setup: Setup
+    log: RunLog
+
+    @property
+    def input_unit(self) -> str:
+        return self.setup.input_unit
+
+
+# ----------------------------------------------------------------------------- helpers
+
+def initial_conditions(scenario: Scenario, partition, reference) -> tuple:
+    """``(q0, v0)`` in plant order from ``initial_state`` / ``initial_velocity``."""
+    names = list(partition.joint_names)
+    q0 = np.zeros(len(names))
+    v0 = np.zeros(len(names))
+    for key, table in (("initial_state", scenario.initial_state), ("initial_velocity", scenario.initial_velocity)):
+        for joint, value in table.items():
+            if joint not in names:
+                raise PartitionError(f"{key}: unknown joint '{joint}' (joints: {', '.join(names)})")
+    for joint, value in scenario.initial_state.items():
+        q0[names.index(joint)] = float(value)
+    if scenario.start_at_reference_velocity:
+        _, qd_dot, _ = reference.evaluate(0.0)
+        for k, joint in enumerate(partition.actuated_names):
+            v0[names.index(joint)] = qd_dot[k]
+    for joint, value in scenario.initial_velocity.items():
+        v0[names.index(joint)] = float(value)
+    return q0, v0
+
+
+def reference_terms(scenario: Scenario, partition) -> list:
+    """Sum-of-sinusoid terms per actuated coordinate (partition order) from ``reference``."""
+    for joint in scenario.reference:
+        if joint not in partition.actuated_names:
+            raise PartitionError(
+                f"reference for '{joint}': references are for actuated joints "
+                f"({', '.join(partition.actuated_names)})")
+    return [scenario.reference.get(joint, []) for joint in partition.actuated_names]
+
+
+def impact_of(scenario: Scenario, robot_key: str) -> Optional[Impact]:
+    """The scenario's disturbance as an :class:`Impact` at the robot's tip."""
+    from .robots import TIP_POINTS
+    from .scenario import robot_name
+
+    if scenario.disturbance is None:
+        return None
+    name = robot_name(robot_key)
+    if name not in TIP_POINTS:
+        raise ConfigurationError(f"no tip point known for robot '{name}': set disturbance to null")
+    body, point = TIP_POINTS[name]
+    d = scenario.disturbance
+    return Impact(d.time, d.impulse, body, point, d.duration)
+
+
+def check_output_dir(out_dir) -> Path:
+    """Create ``out_dir`` and check it is writable (before any simulation)."""
+    path = Path(out_dir)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / ".eic_drake_write_test"
+        probe.write_text("ok")
+        probe.unlink()
+    except OSError as exc:
+        raise ConfigurationError(f"output folder '{path}' cannot be written: {exc.strerror or exc}") from None
+    return path
+
+
+# ----------------------------------------------------------------------------- running
+
+def run_setup(name: str, scenario: Scenario, setup: Setup, progress: bool = False,
+              extra_metrics: Optional[Callable] = None) -> RunResult:
+    """Simulate a built setup and compute arrays and metrics."""
+    log = simulate(setup.loop, scenario.duration, setup.q0, setup.v0, impact=setup.impact,
+                   unactuated_bound=setup.unactuated_bound, actuated_bound=setup.actuated_bound,
+                   progress=progress, bem_guess=setup.bem_guess, label=name)
+    arrays = log_arrays(setup.loop, log)
+    metrics = compute_metrics(name, scenario, setup, log, arrays)
+    result = RunResult(name, scenario, arrays, metrics, setup, log)
+    if extra_metrics is not None:
+        metrics.update(extra_metrics(result))
+    return result
+
+
+def log_arrays(loop: ClosedLoop, log: RunLog) -> dict:
+    """The ``log.npz`` arrays of a run."""
+    part = loop.partition
+    N, n = len(part.joint_names), part.n
+    m = N - n
+    ctrl = loop.controller
+    coords = getattr(getattr(ctrl, "model", None), "coordinates", None)
+    T = coords.T if coords is not None else part.permutation()
+    names = list(coords.names) if coords is not None else list(part.names)
+    diag_names = list(getattr(ctrl, "diagnostics_names", [f"d{i}" for i in range(log.diagnostics.shape[1])]))
+    q = log.state[:, :N]
+    v = log.state[:, N:]
+
+    def cols(prefix):
+        return [i for i, nm in enumerate(diag_names) if nm.startswith(prefix)]
+
+    q_bem_cols = cols("q_bem[")
+    null_cols = cols("null[")
+    arrays = {
+        "t": log.t,
+        "q": q,
+        "v": v,
+        "u": log.u,
+        "q_ref": log.reference[:, :n],
+        "v_ref": log.reference[:, n:2 * n],
+        "q_bem": log.diagnostics[:, q_bem_cols] if q_bem_cols else np.full((len(log.t), m), np.nan),
+        "joint_names": np.array(part.joint_names),
+        "actuated": np.array(part.actuated),
+        "q_ctrl": q @ T.T,
+        "coordinate_names": np.array(names),
+        "q_est": log.estimate[:, :N],
+        "v_est": log.estimate[:, N:],
+        "null_space": log.diagnostics[:, null_cols] if null_cols else np.zeros((len(log.t), 0)),
+        "diagnostics": log.diagnostics,
+        "diagnostics_names": np.array(diag_names),
+    }
+    for key, value in log.extra.items():
+        arrays[key] = value
+    return arrays
+
+
+def compute_metrics(name: str, scenario: Scenario, setup: Setup, log: RunLog, arrays: dict) -> dict:
+    """The ``metrics.json`` content of a run."""
+    t = arrays["t"]
+    n = int(np.sum(arrays["actuated"]))
+    names = list(arrays["coordinate_names"])
+    mask = steady_mask(t, scenario.steady_window)
+    errors = {}
+    for i in range(n):
+        errors[names[i]] = error_stats((arrays["q_ctrl"][:, i] - arrays["q_ref"][:, i])[mask])
+    for j in range(arrays["q_bem"].shape[1]):
+        errors[names[n + j]] = error_stats((arrays["q_ctrl"][:, n + j] - arrays["q_bem"][:, j])[mask])
+    e_q = np.hstack([arrays["q_ctrl"][:, :n] - arrays["q_ref"], arrays["q_ctrl"][:, n:] - arrays["q_bem"]])
+    diag_names = list(arrays["diagnostics_names"])
+    diag = arrays["diagnostics"]
+
+    def diag_col(key):
+        return diag[:, diag_names.index(key)] if key in diag_names else None
+
+    metrics = {
+        "experiment": name,
+        "status": log.status,
+        "diverged_at": log.diverged_at,
+        "reason": log.reason,
+        "errors": errors,
+        "error_norm": error_stats(np.linalg.norm(e_q[mask], axis=1)),
+        "steady_window": float(scenario.steady_window),
+        "effort": effort(t, arrays["u"]),
+        "wall_s": float(log.wall_s),
+        "realtime_factor": float((t[-1] if len(t) else 0.0) / max(log.wall_s, 1e-9)),
+        "final_time": float(t[-1]) if len(t) else 0.0,
+        "samples": int(len(t)),
+        "input_unit": setup.input_unit,
+    }
+    conv = diag_col("bem_converged")
+    if conv is not None:
+        metrics["bem_failures"] = int(np.sum(conv[1:] < 0.5))
+    damped = diag_col("Dua_damped")
+    if damped is not None:
+        metrics["dua_damped_samples"] = int(np.sum(damped > 0.5))
+    step = diag_col("step_time_us")
+    if step is not None and len(step) > 1:
+        metrics["controller_step_us"] = {"median": float(np.median(step[1:])),
+                                         "p95": float(np.percentile(step[1:], 95))}
+    if arrays["null_space"].shape[1]:
+        ns = np.abs(arrays["null_space"])
+        metrics["null_space"] = {"mean_steady": float(ns[mask].mean()), "max": float(ns.max()),
+                                 "final": float(ns[-1].max())}
+    metrics["max_abs_u"] = float(np.max(np.abs(arrays["u"]))) if len(t) else 0.0
+    metrics["saturated_fraction"] = float(np.mean(np.any(
+        np.abs(arrays["u"]) >= setup.loop.input_limit * (1 - 1e-9), axis=1))) if len(t) else 0.0
+    metrics["scenario"] = to_dict(scenario)
+    return metrics
+
+
+def run_experiment(name: str, overrides: Optional[dict] = None, *, duration: Optional[float] = None,
+                   seed: Optional[int] = None, scenario: Optional[Scenario] = None, out_dir=None,
+                   progress: bool = False, plots: bool = True) -> RunResult:
+    """Build and run an experiment; write its files to ``out_dir`` when given.
+
+    Parameters
+    ----------
+    name : str
+        Experiment name (``eic-drake list``).
+    overrides : dict, optional
+        Nested scenario overrides (as from ``--set``).
+    duration, seed : optional
+        Shortcuts for the ``duration`` and ``seed`` keys.
+    scenario : Scenario, optional
+        A complete scenario (then ``overrides`` apply on top of it).
+    out_dir : path, optional
+        Folder for ``log.npz``, ``metrics.json`` and plots (checked before simulating).
+    progress : bool
+        Progress lines on stderr.
+    plots : bool
+        Write PNG plots with the files.
+    """
+    experiment = get_experiment(name)
+    if scenario is None:
+        scenario = make_scenario(name, overrides, duration, seed)
+    else:
+        over = copy.deepcopy(overrides) if overrides else {}
+        if duration is not None:
+            over["duration"] = duration
+        if seed is not None:
+            over["seed"] = seed
+        scenario = apply_overrides(scenario, over)
+    path = check_output_dir(out_dir) if out_dir is not None else None
+    setup = experiment.build(scenario)
+    result = run_setup(name, scenario, setup, progress, experiment.extra_metrics)
+    if path is not None:
+        save_result(result, path, plots=plots)
+    return result
+
+
+def save_result(result: RunResult, out_dir, plots: bool = True) -> list:
+    """Write ``log.npz``, ``metrics.json`` and (optionally) the PNG plots; return the paths."""
+    from .plotting import plot_run
+
+    path = check_output_dir(out_dir)
+    np.savez_compressed(path / "log.npz", **result.arrays)
+    with open(path / "metrics.json", "w") as f:
+        json.dump(result.metrics, f, indent=2, default=_json_default)
+    written = [path / "log.npz", path / "metrics.json"]
+    if plots:
+        written += plot_run(result, path)
+        for hook in _PLOT_HOOKS:
+            written += list(hook(result, path) or [])
+    return written
+
+
+#: Functions ``hook(result, out_dir) -> [paths]`` adding plots to every saved run.
+_PLOT_HOOKS: list = []
+
+
+def add_plot_hook(hook: Callable):
+    """Register a function that writes more plots for every saved run."""
+    if hook not in _PLOT_HOOKS:
+        _PLOT_HOOKS.append(hook)
+
+
+def _json_default(obj):
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON serialisable: {type(obj)}")

@@ -1,0 +1,203 @@
+"""Scenarios: an experiment's settings as a dataclass, read and written as YAML.
+
+Every experiment has a default scenario (a dataclass instance); ``--set KEY=VALUE``
+overrides any key with a YAML value, nested keys with dots (``gains.kp1=20``). The merged
+document is checked by Drake's ``yaml_load_typed`` against the dataclass (unknown keys and
+wrong types are errors), then by :meth:`Scenario.validate`.
+
+Keys every experiment has (the public contract): ``robot``, ``duration``, ``seed``,
+``gap``, ``reference``, ``gains`` (``kp1``, ``kd1``, ``kp2``, ``kd2``), ``initial_state``,
+``disturbance`` (``time``, ``impulse``; null for none). NEIC adds ``alpha``, PEIC ``q_au``.
+"""
+
+
+import copy
+import dataclasses
+from typing import Optional
+
+import numpy as np
+import yaml
+from pydrake.common.yaml import yaml_load_typed
+
+from .errors import ConfigurationError
+from .gap import RealityGap, gap_preset
+
+
+@dataclasses.dataclass
+class Gains:
+    """Constant parts of the gains (SPEC.md 2): tracking ``kp1, kd1``, balance ``kp2, kd2``."""
+
+    kp1: float = 10.0
+    kd1: float = 3.0
+    kp2: float = 1000.0
+    kd2: float = 100.0
+
+
+@dataclasses.dataclass
+class Disturbance:
+    """A horizontal push at the tip of the last link: ``impulse`` N s over ``duration`` s."""
+
+    time: float = 17.0
+    impulse: float = 0.05
+    duration: float = 0.05
+
+
+@dataclasses.dataclass
+class Scenario:
+    """Settings shared by every experiment (see the module docstring for the contract)."""
+
+    robot: str = "furuta"
+    duration: float = 30.0
+    seed: int = 0
+    gap: str = "mild"
+    #: Overrides of single reality-gap options on top of the preset (``RealityGap`` fields).
+    gap_options: dict[str, float] = dataclasses.field(default_factory=dict)
+    #: Actuated joint -> list of ``[amplitude, frequency_rad_per_s]`` terms.
+    reference: dict[str, list[list[float]]] = dataclasses.field(default_factory=dict)
+    gains: Gains = dataclasses.field(default_factory=Gains)
+    #: Joint -> initial angle (rad) or position (m), plant joint coordinates.
+    initial_state: dict[str, float] = dataclasses.field(default_factory=dict)
+    #: Joint -> initial velocity; actuated joints not listed start at the reference velocity
+    #: when ``start_at_reference_velocity``.
+    initial_velocity: dict[str, float] = dataclasses.field(default_factory=dict)
+    start_at_reference_velocity: bool = True
+    disturbance: Optional[Disturbance] = None
+    #: Control rate (Hz) of sensor, estimator, controller and logs.
+    rate: float = 400.0
+    #: State-estimator bandwidth (rad/s).
+    estimator_bandwidth: float = 150.0
+    #: Saturation of the controller output (V for the Furuta motor, else N m or N).
+    input_limit: float = 10.0
+    #: Start (s) of the window over which steady errors are averaged.
+    steady_window: float = 5.0
+    #: Balance is lost when an unactuated coordinate exceeds this (rad).
+    unactuated_bound: float = 1.2
+    #: Stop when an actuated coordinate exceeds this (null: no bound).
+    actuated_bound: Optional[float] = None
+
+    def reality_gap(self) -> RealityGap:
+        """The preset named by ``gap`` with ``gap_options`` applied."""
+        gap = gap_preset(self.gap, robot_name(self.robot))
+        fields = {f.name for f in dataclasses.fields(RealityGap)}
+        for key, value in self.gap_options.items():
+            if key not in fields:
+                raise ConfigurationError(f"unknown reality-gap option '{key}': use one of {', '.join(sorted(fields))}")
+            setattr(gap, key, type(getattr(gap, key))(value))
+        return gap.validate()
+
+    def validate(self):
+        """Check values that the type check cannot; raise :class:`ConfigurationError`."""
+        for key in ("duration", "rate", "estimator_bandwidth", "input_limit", "unactuated_bound"):
+            value = getattr(self, key)
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigurationError(f"'{key}' must be positive, got {value}")
+        if self.steady_window < 0:
+            raise ConfigurationError(f"'steady_window' must be >= 0, got {self.steady_window}")
+        for key in ("kp1", "kd1", "kp2", "kd2"):
+            value = getattr(self.gains, key)
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigurationError(f"gain '{key}' must be positive and finite, got {value}")
+        if self.disturbance is not None:
+            d = self.disturbance
+            if not (d.duration > 0 and d.time >= 0 and np.isfinite(d.impulse)):
+                raise ConfigurationError("disturbance needs time >= 0, finite impulse and duration > 0")
+        for joint, terms in self.reference.items():
+            for term in terms:
+                if len(term) not in (2, 3):
+                    raise ConfigurationError(
+                        f"reference term {term} of '{joint}' must be [amplitude, frequency_rad_per_s]")
+        self.reality_gap()
+        return self
+
+
+def robot_name(robot: str) -> str:
+    """Shipped name of a robot key (the stem of a URDF path)."""
+    from pathlib import Path
+
+    return Path(str(robot)).stem if ("/" in str(robot) or str(robot).endswith(".urdf")) else str(robot)
+
+
+def to_dict(scenario) -> dict:
+    """The scenario as plain data (for YAML, JSON and ``metrics.json``)."""
+    return dataclasses.asdict(scenario)
+
+
+def to_yaml(scenario) -> str:
+    """The whole scenario as YAML (keys in declaration order)."""
+    return yaml.safe_dump(to_dict(scenario), sort_keys=False, default_flow_style=None)
+
+
+def parse_overrides(pairs) -> dict:
+    """``["a.b=1", "c=[1, 2]"]`` → nested dict with YAML-parsed values."""
+    tree: dict = {}
+    for pair in pairs or ():
+        if "=" not in pair:
+            raise ConfigurationError(f"--set needs KEY=VALUE, got '{pair}'")
+        key, text = pair.split("=", 1)
+        key = key.strip()
+        if not key or any(not part for part in key.split(".")):
+            raise ConfigurationError(f"--set has an empty key in '{pair}'")
+        try:
+            value = yaml.safe_load(text) if text.strip() else None
+        except yaml.YAMLError as exc:
+            raise ConfigurationError(f"--set {key}: value '{text}' is not valid YAML ({exc.problem})") from None
+        node = tree
+        parts = key.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ConfigurationError(f"--set {key}: '{part}' is set both as a value and a mapping")
+        node[parts[-1]] = value
+    return tree
+
+
+def _check_keys(tree: dict, schema, path: str = ""):
+    """Unknown keys get a message listing the known ones (before Drake's own check)."""
+    fields = {f.name: f for f in dataclasses.fields(schema)}
+    for key, value in tree.items():
+        if key not in fields:
+            raise ConfigurationError(
+                f"unknown scenario key '{path}{key}' (known: {', '.join(fields)})")
+        sub = fields[key].type
+        sub_type = _dataclass_type(schema, key)
+        if isinstance(value, dict) and sub_type is not None:
+            _check_keys(value, sub_type, f"{path}{key}.")
+
+
+def _dataclass_type(schema, key):
+    import typing
+
+    hints = typing.get_type_hints(schema)
+    hint = hints.get(key)
+    for candidate in (hint, *typing.get_args(hint)):
+        if dataclasses.is_dataclass(candidate):
+            return candidate
+    return None
+
+
+def apply_overrides(scenario, overrides: dict):
+    """A new scenario with ``overrides`` (nested dict) replacing values at their keys."""
+    if not overrides:
+        return copy.deepcopy(scenario).validate()
+    schema = type(scenario)
+    _check_keys(overrides, schema)
+    # Replace semantics at the given key: mappings given by the user replace the default.
+    data = yaml.safe_dump(overrides, default_flow_style=None)
+    defaults = copy.deepcopy(scenario)
+    _clear_replaced_maps(defaults, overrides)
+    try:
+        merged = yaml_load_typed(schema=schema, data=data, defaults=defaults, retain_map_defaults=False)
+    except (RuntimeError, ValueError, TypeError) as exc:
+        raise ConfigurationError(f"bad scenario value: {str(exc).splitlines()[0]}") from None
+    return merged.validate()
+
+
+def _clear_replaced_maps(obj, overrides: dict):
+    for key, value in overrides.items():
+        current = getattr(obj, key)
+        if dataclasses.is_dataclass(current) and isinstance(value, dict):
+            _clear_replaced_maps(current, value)
+        elif current is None and isinstance(value, dict):
+            sub = _dataclass_type(type(obj), key)
+            if sub is not None:
+                setattr(obj, key, sub())
