@@ -231,7 +231,7 @@ def compute_metrics(name: str, scenario: Scenario, setup: Setup, log: RunLog, ar
     """The ``metrics.json`` content of a run."""
     t = arrays["t"]
     n = int(np.sum(arrays["actuated"]))
-    names = list(arrays["coordinate_names"])
+    names = [str(x) for x in arrays["coordinate_names"]]
     mask = steady_mask(t, scenario.steady_window)
     errors = {}
     for i in range(n):
@@ -239,7 +239,7 @@ def compute_metrics(name: str, scenario: Scenario, setup: Setup, log: RunLog, ar
     for j in range(arrays["q_bem"].shape[1]):
         errors[names[n + j]] = error_stats((arrays["q_ctrl"][:, n + j] - arrays["q_bem"][:, j])[mask])
     e_q = np.hstack([arrays["q_ctrl"][:, :n] - arrays["q_ref"], arrays["q_ctrl"][:, n:] - arrays["q_bem"]])
-    diag_names = list(arrays["diagnostics_names"])
+    diag_names = [str(x) for x in arrays["diagnostics_names"]]
     diag = arrays["diagnostics"]
 
     def diag_col(key):

@@ -224,7 +224,7 @@ class EicFamilyController(LeafSystem):
         self.kp1, self.kd1, self.kp2, self.kd2 = gains.arrays(n, m)
         self.variance_gains = None if variance_gains is None else variance_gains.validate()
         self._constant_gains = (self.kp1, self.kd1, self.kp2, self.kd2)
-        self._constant_gain_means = tuple(float(g.mean()) for g in self._constant_gains)
+        self._constant_gain_vector = np.concatenate(self._constant_gains)
         self.bem_use_reference = bem_velocity == "reference"
         self.bem_feedforward = bool(bem_feedforward)
         self.bem_filter_time = float(bem_filter_time)
@@ -239,11 +239,13 @@ class EicFamilyController(LeafSystem):
             + [f"e_a[{nm}]" for nm in model.coordinate_names[:n]]
             + [f"e_u[{nm}]" for nm in model.coordinate_names[n:]]
             + [f"null[{i}]" for i in range(k)]
-            + ["bem_residual", "bem_converged", "bem_iterations", "sigma_min_Dua", "Dua_damped",
-               "kp1_hat", "kd1_hat", "kp2_hat", "kd2_hat", "step_time_us"])
+            + ["bem_residual", "bem_converged", "bem_iterations", "sigma_min_Dua", "Dua_damped"]
+            + [f"{g}_hat[{nm}]" for g in ("kp1", "kd1") for nm in model.coordinate_names[:n]]
+            + [f"{g}_hat[{nm}]" for g in ("kp2", "kd2") for nm in model.coordinate_names[n:]]
+            + ["step_time_us"])
         self._sl = {}
         offset = 0
-        for key, size in (("q_bem", m), ("e_a", n), ("e_u", m), ("null", k), ("scalars", 10)):
+        for key, size in (("q_bem", m), ("e_a", n), ("e_u", m), ("null", k), ("scalars", 6 + 2 * (n + m))):
             self._sl[key] = slice(offset, offset + size)
             offset += size
         self._num_diag = offset
@@ -371,11 +373,11 @@ class EicFamilyController(LeafSystem):
             converged = False
         mem[0] = 2.0 if samples >= 1 else 1.0
 
-        means = self._constant_gain_means if self._var_port is None else \
-            (float(kp1.mean()), float(kd1.mean()), float(kp2.mean()), float(kd2.mean()))
+        gains_now = self._constant_gain_vector if self._var_port is None else \
+            np.concatenate([kp1, kd1, kp2, kd2])
         diag = np.concatenate([q_e, e_a, e_u, Vn.T @ e_a,
-                               (bem.residual, converged, bem.iterations, sigma, damped, *means,
-                                (time.perf_counter() - start) * 1e6)])
+                               (bem.residual, converged, bem.iterations, sigma, damped), gains_now,
+                               ((time.perf_counter() - start) * 1e6,)])
         discrete_state.get_mutable_vector(self._u_index).SetFromVector(self._input_order @ u)
         discrete_state.get_mutable_vector(self._diag_index).SetFromVector(diag)
         discrete_state.get_mutable_vector(self._mem_index).SetFromVector(mem)
