@@ -5,12 +5,12 @@
 17 s (1 N for 50 ms at the pendulum tip).
 """
 
-from __future__ import annotations
 
 import dataclasses
 
 from eic_drake.eic_setup import EicScenario, build_eic_setup
 from eic_drake.experiment import Experiment, register
+from eic_drake.lqr_setup import LqrScenario, LqrWeights, build_lqr_setup
 from eic_drake.scenario import Disturbance, Gains
 
 
@@ -32,3 +32,18 @@ register(Experiment(
     description="Furuta pendulum, EIC on the physical model (volts through the DC motor), 400 Hz",
     default=furuta_eic_scenario,
     build=build_eic_setup))
+
+
+def furuta_lqr_scenario() -> LqrScenario:
+    """Default scenario of ``furuta-lqr``: same robot, gap, reference and impact as ``furuta-eic``."""
+    base = furuta_eic_scenario()
+    fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(LqrScenario)
+              if hasattr(base, f.name) and f.name != "lqr"}
+    return LqrScenario(**fields, lqr=LqrWeights(q=[100.0, 50.0, 2.0, 1.0], r=[1.0]))
+
+
+register(Experiment(
+    name="furuta-lqr",
+    description="Furuta pendulum, discrete LQR tracking baseline (volts), 400 Hz",
+    default=furuta_lqr_scenario,
+    build=build_lqr_setup))

@@ -12,7 +12,6 @@ reference velocity. 200 Hz. ``--set robot=leg3_b2`` runs the literal Appendix-B2
 - ``leg3-neic``: NEIC with ``alpha`` (default 1).
 """
 
-from __future__ import annotations
 
 from eic_drake.eic_setup import EicScenario, NeicScenario, PeicScenario, build_eic_setup
 from eic_drake.experiment import Experiment, register
