@@ -37,33 +37,55 @@ def observer_gain(period: float, bandwidth: float) -> np.ndarray:
     return (phi @ np.linalg.solve(O, np.array([0.0, 0.0, 1.0]))).ravel()
 
 
-def observer_matrices(num_positions: int, period: float, bandwidth: float):
+def observer_matrices(num_positions: int, period: float, bandwidth: float,
+                      acceleration_bandwidth: float | None = None):
     """``(A, B, C, D)`` of the estimator for ``num_positions`` joints.
 
-    State: per joint ``[q, q̇, q̈]`` (joint-major); output ``[q (N); q̇ (N); q̈ (N)]``.
+    State: per joint ``[q, q̇, q̈]`` (joint-major), plus, with ``acceleration_bandwidth``
+    ``ω_a``, a first-order low-pass of the acceleration estimate,
+    ``ā_k = ā_{k−1} + β (q̂̈_k − ā_{k−1})``, ``β = 1 − exp(−ω_a T)`` (the acceleration of
+    quantised positions is noisy). Output ``[q (N); q̇ (N); q̈ (N)]``.
     """
     T = period
     F = np.array([[1.0, T, T * T / 2], [0.0, 1.0, T], [0.0, 0.0, 1.0]])
     K = observer_gain(period, bandwidth).reshape(3, 1)
     H = np.array([[1.0, 0.0, 0.0]])
     Aj = (np.eye(3) - K @ H) @ F
+    Bj = K
+    Cj, Dj = Aj.copy(), Bj.copy()
+    if acceleration_bandwidth is not None:
+        if not (acceleration_bandwidth > 0 and np.isfinite(acceleration_bandwidth)):
+            raise ConfigurationError(f"acceleration bandwidth must be positive, got {acceleration_bandwidth}")
+        beta = 1.0 - np.exp(-acceleration_bandwidth * T)
+        # ā_k = (1 − β) ā_{k−1} + β a_k, with a_k the third row of x⁺_k = Aj s_k + K y_k.
+        Aj4 = np.zeros((4, 4))
+        Aj4[:3, :3] = Aj
+        Aj4[3, :3] = beta * Aj[2]
+        Aj4[3, 3] = 1.0 - beta
+        Bj4 = np.vstack([K, beta * K[2:3]])
+        Aj, Bj = Aj4, Bj4
+        Cj = np.vstack([Aj4[0], Aj4[1], Aj4[3]])
+        Dj = np.vstack([Bj4[0], Bj4[1], Bj4[3]])
+    size = Aj.shape[0]
     N = num_positions
     A = np.kron(np.eye(N), Aj)
-    B = np.kron(np.eye(N), K)
-    # Output reorders joint-major state to [q; v; a].
+    B = np.kron(np.eye(N), Bj)
+    # Output reorders the joint-major outputs to [q; v; a].
     S = np.zeros((3 * N, 3 * N))
     for j in range(N):
         for k in range(3):
             S[k * N + j, 3 * j + k] = 1.0
-    return A, B, S @ A, S @ B
+    return A, B, S @ np.kron(np.eye(N), Cj), S @ np.kron(np.eye(N), Dj)
 
 
 class StateEstimator(Diagram):
     """Filtered differentiation of measured positions at the control rate (C++ inside)."""
 
-    def __init__(self, num_positions: int, period: float, bandwidth: float):
+    def __init__(self, num_positions: int, period: float, bandwidth: float,
+                 acceleration_bandwidth: float | None = None):
         super().__init__()
-        A, B, C, D = observer_matrices(num_positions, period, bandwidth)
+        A, B, C, D = observer_matrices(num_positions, period, bandwidth, acceleration_bandwidth)
+        self._per_joint = A.shape[0] // num_positions
         builder = DiagramBuilder()
         filt = builder.AddNamedSystem("filter", LinearSystem(A, B, C, D, period))
         demux = builder.AddNamedSystem("split", Demultiplexer([2 * num_positions, num_positions]))
@@ -81,7 +103,10 @@ class StateEstimator(Diagram):
         """Start the filter converged at ``(q0, v0, a0)`` (plant order)."""
         N = self.num_positions
         a0 = np.zeros(N) if a0 is None else a0
-        x = np.zeros(3 * N)
-        x[0::3], x[1::3], x[2::3] = q0, v0, a0
+        k = self._per_joint
+        x = np.zeros(k * N)
+        x[0::k], x[1::k], x[2::k] = q0, v0, a0
+        if k == 4:
+            x[3::k] = a0
         sub = self.GetMutableSubsystemContext(self._filter, context)
         sub.SetDiscreteState(x)

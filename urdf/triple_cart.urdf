@@ -37,7 +37,7 @@
     <inertial>
       <origin xyz="0 0 0.2010"/>
       <mass value="1.323"/>
-      <inertia ixx="1.781684e-02" ixy="0" ixz="0" iyy="1.781684e-02" iyz="0" izz="1.0e-6"/>
+      <inertia ixx="0.017816841" ixy="0" ixz="0" iyy="0.017816841" iyz="0" izz="1.0e-6"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0.2010"/>
@@ -55,7 +55,7 @@
     <inertial>
       <origin xyz="0 0 0.1660"/>
       <mass value="1.389"/>
-      <inertia ixx="1.275843e-02" ixy="0" ixz="0" iyy="1.275843e-02" iyz="0" izz="1.0e-6"/>
+      <inertia ixx="0.012758428" ixy="0" ixz="0" iyy="0.012758428" iyz="0" izz="1.0e-6"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0.1660"/>
@@ -73,7 +73,7 @@
     <inertial>
       <origin xyz="0 0 0.3600"/>
       <mass value="0.8655"/>
-      <inertia ixx="3.738960e-02" ixy="0" ixz="0" iyy="3.738960e-02" iyz="0" izz="1.0e-6"/>
+      <inertia ixx="0.0373896" ixy="0" ixz="0" iyy="0.0373896" iyz="0" izz="1.0e-6"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0.3600"/>

@@ -131,7 +131,9 @@ def metrics_rows(metrics: dict):
     return rows
 
 
-def print_metrics(name: str, metrics: dict, out=sys.stdout):
+def print_metrics(name: str, metrics: dict, out=None):
+    """Print a run's metrics table (to stdout by default)."""
+    out = sys.stdout if out is None else out
     print(f"{name}: status {metrics['status']}"
           + (f" at {metrics['diverged_at']:.3f} s ({metrics['reason']})" if metrics["diverged_at"] is not None else ""),
           file=out)

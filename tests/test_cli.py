@@ -1,0 +1,90 @@
+"""The command line: contract keys, files written, one-line errors with exit code 2."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from eic_drake.cli import main
+
+
+def run_cli(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_describe_json_has_the_contract_keys(capsys):
+    code, out, _ = run_cli(capsys, "describe", "furuta", "--json")
+    assert code == 0
+    data = json.loads(out)
+    for key in ("joints", "actuated", "n", "m", "family", "q", "mass_matrix", "d_ua_singular_values", "gravity"):
+        assert key in data
+    assert data["joints"] == ["theta1", "theta2"] and data["actuated"] == [True, False]
+    assert data["family"] == "EIC" and np.array(data["mass_matrix"]).shape == (2, 2)
+    code, out, _ = run_cli(capsys, "describe", "furuta", "--json", "--q", "0,1.2")
+    assert abs(json.loads(out)["gravity"][1] - 0.127 * 9.81 * 0.156 * np.sin(1.2)) < 1e-9
+
+
+def test_run_writes_log_metrics_and_plots(tmp_path, capsys):
+    out_dir = tmp_path / "run"
+    code, out, _ = run_cli(capsys, "run", "furuta-eic", "--duration", "2", "--quiet", "--out", str(out_dir),
+                           "--set", "gains.kp1=12", "--set", "disturbance=null")
+    assert code == 0 and "status ok" in out
+    log = np.load(out_dir / "log.npz")
+    for key in ("t", "q", "v", "u", "q_ref", "q_bem", "joint_names", "actuated"):
+        assert key in log.files
+    T = len(log["t"])
+    assert log["q"].shape == (T, 2) and log["u"].shape == (T, 1) and log["q_bem"].shape == (T, 1)
+    assert np.allclose(np.diff(log["t"]), 1 / 400)
+    metrics = json.loads((out_dir / "metrics.json").read_text())
+    for key in ("status", "diverged_at", "errors", "steady_window", "effort", "wall_s", "realtime_factor"):
+        assert key in metrics
+    assert metrics["scenario"]["gains"]["kp1"] == 12.0
+    for png in ("tracking.png", "bem.png", "input.png"):
+        assert (out_dir / png).stat().st_size > 1000
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["run", "no-such-experiment"], "unknown experiment 'no-such-experiment'"),
+    (["show", "leg3-neic", "--set", "gains.kpx=1"], "unknown scenario key 'gains.kpx'"),
+    (["show", "leg3-neic", "--set", "alpha=-1"], "alpha must be > 0"),
+    (["show", "furuta-eic", "--set", "duration=abc"], "bad scenario value"),
+    (["describe", "nowhere/robot.urdf"], "robot file not found"),
+    (["show", "furuta-eic", "--set", "gap=lab"], "unknown reality-gap preset 'lab'"),
+])
+def test_user_errors_print_one_line_and_exit_2(capsys, argv, message):
+    code, out, err = run_cli(capsys, *argv)
+    assert code == 2
+    assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_show_prints_the_whole_scenario_as_yaml(capsys):
+    import yaml
+
+    code, out, _ = run_cli(capsys, "show", "leg3-peic", "--set", "q_au=[theta1]")
+    data = yaml.safe_load(out)
+    for key in ("robot", "duration", "seed", "gap", "reference", "gains", "initial_state", "disturbance", "q_au"):
+        assert key in data
+    assert data["q_au"] == ["theta1"]
+
+
+def test_analyze_shows_why_eic_drifts_and_b2_fails(capsys):
+    """leg3 EIC: an eigenvalue on the unit circle (null-space drift); PEIC stable; B2 unstable."""
+    reports = {}
+    for name, extra in (("leg3-eic", []), ("leg3-peic", []), ("leg3-peic", ["--set", "robot=leg3_b2"])):
+        code, out, _ = run_cli(capsys, "analyze", name, "--json", *extra)
+        assert code == 0
+        reports[(name, bool(extra))] = json.loads(out)
+    assert abs(reports[("leg3-eic", False)]["spectral_radius"] - 1.0) < 1e-3
+    assert reports[("leg3-peic", False)]["stable"]
+    b2 = reports[("leg3-peic", True)]
+    assert not b2["stable"] and b2["max_real_part"] > 2.0
+
+
+def test_console_script_exit_code():
+    exe = [sys.executable, "-m", "eic_drake.cli"]
+    proc = subprocess.run(exe + ["run", "nope"], capture_output=True, text=True)
+    assert proc.returncode == 2 and "unknown experiment" in proc.stderr
