@@ -38,24 +38,35 @@ class BemResult:
 
 
 class _Gamma:
-    """``Γ0`` at fixed ``(q_a, q̇_a, v_ext)`` as a function of ``q_u`` (preallocated buffers)."""
+    """``Γ0`` at fixed ``(q_a, q̇_a, v_ext)`` as a function of ``q_u``.
+
+    Plant-coordinate velocity, acceleration and the actuated part of the configuration are
+    computed once; each evaluation only maps ``q_u`` and runs the model's inverse dynamics.
+    """
 
     def __init__(self, model: DynamicsModel, q_a, qdot_a, v_ext):
         n, m = model.n, model.m
+        c = model.coordinates
         self.model, self.n = model, n
-        self.q = np.empty(n + m)
-        self.q[:n] = q_a
-        self.v = np.zeros(n + m)
-        self.v[:n] = qdot_a
-        self.vdot = np.zeros(n + m)
-        self.vdot[:n] = v_ext
+        q = np.zeros(n + m)
+        q[:n] = q_a
+        v = np.zeros(n + m)
+        v[:n] = qdot_a
+        vdot = np.zeros(n + m)
+        vdot[:n] = v_ext
+        self.q_p0 = c.to_plant(q)           # q_p = q_p0 + T⁻¹[:, n:] q_u
+        self.v_p = c.to_plant(v)
+        self.vdot_p = c.to_plant(vdot)
+        Ti = c.T_inv
+        self.Tu = Ti[:, n:]
+        self.rows = Ti[:, n:].T             # unactuated rows of T⁻ᵀ τ_p
         self.v_ext = np.asarray(v_ext, float)
         self.evaluations = 0
 
     def __call__(self, q_u):
-        self.q[self.n:] = q_u
         self.evaluations += 1
-        return self.model.generalized_force(self.q, self.v, self.vdot)[self.n:]
+        tau_p = self.model.plant_generalized_force(self.q_p0 + self.Tu @ q_u, self.v_p, self.vdot_p)
+        return self.rows @ tau_p
 
     def jacobian(self, q_u, g, fd_step):
         x = np.array(q_u, float)

@@ -214,10 +214,15 @@ class DynamicsModel:
         D_p, H_p = self.plant_dynamics(c.to_plant(q), c.to_plant(v), vdot_p)
         return c.transform(D_p, H_p)
 
+    def plant_generalized_force(self, q_p, v_p, vdot_p):
+        """Inverse dynamics ``D_p q̈_p + H_p`` in plant coordinates."""
+        D_p, H_p = self.plant_dynamics(q_p, v_p, vdot_p)
+        return D_p @ vdot_p + H_p
+
     def generalized_force(self, q, v, vdot):
         """Inverse dynamics ``D(q) q̈ + H(q, q̇)`` (controller coordinates)."""
-        D, H = self.dynamics(q, v, vdot)
-        return D @ vdot + H
+        c = self.coordinates
+        return c.force_to_model(self.plant_generalized_force(c.to_plant(q), c.to_plant(v), c.to_plant(vdot)))
 
     def mass_matrix(self, q):
         """``D(q)``."""
@@ -282,16 +287,13 @@ class MultibodyDynamics(DynamicsModel):
         if extra_damping is not None:
             self.damping = self.damping + np.asarray(extra_damping, float)
 
-    def generalized_force(self, q, v, vdot):
+    def plant_generalized_force(self, q_p, v_p, vdot_p):
         """``D q̈ + H`` by Drake's inverse dynamics (one O(N) pass instead of ``D`` and ``H``)."""
-        c = self.coordinates
         plant, ctx = self.plant, self.context
-        q_p, v_p = c.to_plant(q), c.to_plant(v)
         plant.SetPositions(ctx, q_p)
         plant.SetVelocities(ctx, v_p)
-        tau_p = plant.CalcInverseDynamics(ctx, c.to_plant(vdot), self._no_forces) \
+        return plant.CalcInverseDynamics(ctx, vdot_p, self._no_forces) \
             - plant.CalcGravityGeneralizedForces(ctx) + self.damping * v_p
-        return c.force_to_model(tau_p)
 
     def plant_dynamics(self, q_p, v_p, vdot_p=None):
         plant, ctx = self.plant, self.context

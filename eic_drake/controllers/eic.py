@@ -173,10 +173,14 @@ class PeicChoice:
 
     def choose(self, Dua, Duu, Hu, v_u, v_ext, Vn, tol):
         Du = Dua[:, self.au]
-        Da = Dua[:, self.aa]
-        qdd = np.empty(Dua.shape[1])
-        qdd[self.aa] = v_ext[self.aa]
-        rhs = Hu + Da @ v_ext[self.aa] + Duu @ v_u
+        qdd = v_ext.copy()
+        rhs = Hu + Dua[:, self.aa] @ v_ext[self.aa] + Duu @ v_u
+        if Du.shape == (1, 1):
+            d = float(Du[0, 0])
+            sigma = abs(d)
+            lam2 = max(tol * tol - d * d, 0.0)
+            qdd[self.au] = -d * rhs / (d * d + lam2)
+            return qdd, sigma, lam2 > 0
         Dinv, sigma, damped = damped_right_inverse(Du, tol)
         qdd[self.au] = -Dinv @ rhs
         return qdd, sigma, damped
@@ -404,6 +408,12 @@ def make_eic_family_controller(variant: str, model: DynamicsModel, gains: EicGai
     elif variant == "peic":
         if q_au is None:
             raise ConfigurationError("PEIC needs q_au (the actuated joints that balance)")
+        q_au = [q_au] if isinstance(q_au, str) else list(q_au)
+        known = list(model.coordinate_names) + [j for j in model.partition.joint_names
+                                                if j not in model.coordinate_names]
+        for nm in q_au:
+            if nm not in known:
+                raise PartitionError(f"q_au: unknown joint '{nm}' (joints: {', '.join(known)})")
         choice = PeicChoice(n, m, model.coordinate_names[:n], q_au)
     else:
         raise ConfigurationError(f"unknown EIC-family variant '{variant}': use eic, neic or peic")
