@@ -18,6 +18,9 @@ from .errors import EicError
 COMMAND_MODULES = [
     "eic_drake.commands.core",
     "eic_drake.commands.analysis",
+    "eic_drake.commands.verify",
+    "eic_drake.commands.montecarlo",
+    "eic_drake.commands.faults",
 ]
 
 

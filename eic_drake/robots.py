@@ -87,6 +87,19 @@ def _check_xml(path: Path) -> None:
         raise RobotDescriptionError(f"{path.name} is not valid XML: {exc}") from None
 
 
+def _check_packages(path: Path, package_map) -> None:
+    # Without a SceneGraph the parser skips geometry, so an unknown package would pass
+    # silently; name it here instead.
+    for element in ET.parse(path).iter():
+        for value in element.attrib.values():
+            if value.startswith("package://"):
+                package = value[len("package://"):].split("/", 1)[0]
+                if not package_map.Contains(package):
+                    raise RobotDescriptionError(
+                        f"{path.name}: URI '{value}' refers to unknown package '{package}' "
+                        f"(known: {', '.join(sorted(package_map.GetPackageNames()))})")
+
+
 def add_robot(plant: MultibodyPlant, name_or_path: str | os.PathLike):
     """Parse a robot into ``plant`` (not finalized) and return its model instance.
 
@@ -110,6 +123,7 @@ def add_robot(plant: MultibodyPlant, name_or_path: str | os.PathLike):
     _, path = resolve_robot(name_or_path)
     _check_xml(path)
     parser = Parser(plant)
+    _check_packages(path, parser.package_map())
     try:
         instances = parser.AddModels(str(path))
     except RuntimeError as exc:

@@ -158,10 +158,22 @@ def _check_keys(tree: dict, schema, path: str = ""):
         if key not in fields:
             raise ConfigurationError(
                 f"unknown scenario key '{path}{key}' (known: {', '.join(fields)})")
-        sub = fields[key].type
         sub_type = _dataclass_type(schema, key)
+        if not isinstance(value, dict) and _wants_mapping(schema, key) and not (
+                value is None and sub_type is not None):
+            raise ConfigurationError(
+                f"scenario key '{path}{key}' needs a mapping (set its entries as "
+                f"{path}{key}.NAME=VALUE or give {{...}}), got {value!r}")
         if isinstance(value, dict) and sub_type is not None:
             _check_keys(value, sub_type, f"{path}{key}.")
+
+
+def _wants_mapping(schema, key) -> bool:
+    import typing
+
+    hint = typing.get_type_hints(schema).get(key)
+    return any(dataclasses.is_dataclass(c) or typing.get_origin(c) is dict or c is dict
+               for c in (hint, *typing.get_args(hint)))
 
 
 def _dataclass_type(schema, key):

@@ -158,7 +158,16 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
     force_port.FixValue(plant_context, [])
     terminated = False
     for mark in marks:
-        result = simulator.AdvanceTo(mark)
+        try:
+            result = simulator.AdvanceTo(mark)
+        except RuntimeError as exc:
+            # MultibodyPlant refuses a NaN actuation (or applied force) before the monitor
+            # sees it: the run diverged here; keep the log up to this time.
+            if "NaN" not in str(exc):
+                raise
+            status["reason"] = f"non-finite input: {str(exc).strip().splitlines()[0]}"
+            terminated = True
+            break
         if result.reason() == result.ReturnReason.kReachedTerminationCondition:
             terminated = True
             break
