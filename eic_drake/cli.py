@@ -21,6 +21,7 @@ COMMAND_MODULES = [
     "eic_drake.commands.verify",
     "eic_drake.commands.montecarlo",
     "eic_drake.commands.faults",
+    "eic_drake.commands.diagram",
 ]
 
 
