@@ -164,6 +164,9 @@ def _check_keys(tree: dict, schema, path: str = ""):
             raise ConfigurationError(
                 f"scenario key '{path}{key}' needs a mapping (set its entries as "
                 f"{path}{key}.NAME=VALUE or give {{...}}), got {value!r}")
+        if _wants_list(schema, key) and not isinstance(value, list):
+            raise ConfigurationError(
+                f"scenario key '{path}{key}' needs a list such as [a, b], got {value!r}")
         if isinstance(value, dict) and sub_type is not None:
             _check_keys(value, sub_type, f"{path}{key}.")
 
@@ -174,6 +177,13 @@ def _wants_mapping(schema, key) -> bool:
     hint = typing.get_type_hints(schema).get(key)
     return any(dataclasses.is_dataclass(c) or typing.get_origin(c) is dict or c is dict
                for c in (hint, *typing.get_args(hint)))
+
+
+def _wants_list(schema, key) -> bool:
+    import typing
+
+    hint = typing.get_type_hints(schema).get(key)
+    return typing.get_origin(hint) is list or hint is list
 
 
 def _dataclass_type(schema, key):

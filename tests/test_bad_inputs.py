@@ -1,0 +1,424 @@
+"""Bad inputs: each one raises an error (or a CLI line + exit 2) that names it.
+
+The catalogue of issue 8: robot descriptions, partition and options, nominal models,
+run-time faults (non-finite input, ``D_ua`` rank loss, BEM failure), files and folders.
+Run-time cases run short closed loops on Drake's Simulator.
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydrake.systems.framework import LeafSystem
+
+from eic_drake import cli
+from eic_drake.closed_loop import build_closed_loop
+from eic_drake.controllers.eic import (EicChoice, EicFamilyController, EicGains, NeicChoice, PeicChoice,
+                                       damped_right_inverse, make_eic_family_controller)
+from eic_drake.dynamics import ActuatorMap, MultibodyDynamics, NominalDynamics
+from eic_drake.eic_setup import build_eic_setup
+from eic_drake.errors import ConfigurationError, ModelError, PartitionError, RobotDescriptionError
+from eic_drake.experiment import make_scenario, run_experiment, run_setup, save_result
+from eic_drake.faults import log_is_complete
+from eic_drake.gap import gap_preset
+from eic_drake.nominal import furuta_sn1_H, nominal_model
+from eic_drake.robots import make_plant, partition_of
+from eic_drake.simulation import simulate
+
+
+def run_cli(capsys, *argv):
+    code = cli.main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def assert_one_line_error(capsys, argv, *fragments):
+    code, _, err = run_cli(capsys, *argv)
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1, err
+    assert err.startswith("eic-drake: error: ")
+    for fragment in fragments:
+        assert fragment in err, err
+
+
+# ----------------------------------------------------------------------------- URDF
+
+_LINK = ('<link name="{name}"><inertial><mass value="0.5"/>'
+         '<inertia ixx="1e-3" ixy="0" ixz="0" iyy="1e-3" iyz="0" izz="1e-3"/></inertial>{extra}</link>')
+_JOINT = ('<joint name="{name}" type="{type}"><parent link="{parent}"/><child link="{child}"/>'
+          '<origin xyz="{xyz}"/><axis xyz="{axis}"/></joint>')
+_TRANSMISSION = ('<transmission type="SimpleTransmission" name="{j}_tr"><actuator name="{j}_motor"/>'
+                 '<joint name="{j}"/><mechanicalReduction>1</mechanicalReduction></transmission>')
+
+
+def two_link_urdf(path: Path, first="revolute", second="revolute", actuated=("j1",), fixed_base=True,
+                  extra="") -> Path:
+    """A two-link arm (j1 world→a about z, j2 a→b about x), written to ``path``."""
+    text = '<?xml version="1.0"?><robot name="two_link">'
+    text += '<link name="world"/>' if fixed_base else ""
+    text += _LINK.format(name="a", extra=extra) + _LINK.format(name="b", extra="")
+    if fixed_base:
+        text += _JOINT.format(name="j1", type=first, parent="world", child="a", xyz="0 0 0", axis="0 0 1")
+    text += _JOINT.format(name="j2", type=second, parent="a", child="b", xyz="0.1 0 0", axis="1 0 0")
+    text += "".join(_TRANSMISSION.format(j=j) for j in actuated)
+    text += "</robot>"
+    path.write_text(text)
+    return path
+
+
+def test_well_formed_two_link_urdf_loads(tmp_path):
+    """The helper's URDF is valid, so each broken variant below fails for its own reason."""
+    part = partition_of(make_plant(two_link_urdf(tmp_path / "ok.urdf")))
+    assert part.actuated_names == ("j1",) and part.unactuated_names == ("j2",)
+
+
+def test_urdf_missing_file(tmp_path):
+    with pytest.raises(RobotDescriptionError, match="robot file not found: .*missing.urdf"):
+        make_plant(tmp_path / "missing.urdf")
+
+
+def test_urdf_not_xml(tmp_path):
+    path = tmp_path / "broken.urdf"
+    path.write_text("<robot name='x'><link name='a'>")
+    with pytest.raises(RobotDescriptionError, match="broken.urdf is not valid XML"):
+        make_plant(path)
+
+
+def test_urdf_unknown_package_uri(tmp_path):
+    mesh = '<visual><geometry><mesh filename="package://no_such_package/arm.obj"/></geometry></visual>'
+    path = two_link_urdf(tmp_path / "pkg.urdf", extra=mesh)
+    with pytest.raises(RobotDescriptionError, match="unknown package 'no_such_package'"):
+        make_plant(path)
+
+
+def test_urdf_no_actuated_joint(tmp_path):
+    with pytest.raises(PartitionError, match="no actuated joint"):
+        make_plant(two_link_urdf(tmp_path / "none.urdf", actuated=()))
+
+
+def test_urdf_every_joint_actuated(tmp_path):
+    with pytest.raises(PartitionError, match="every joint is actuated, so there is no balance problem"):
+        make_plant(two_link_urdf(tmp_path / "all.urdf", actuated=("j1", "j2")))
+
+
+def test_urdf_floating_base(tmp_path):
+    path = two_link_urdf(tmp_path / "float.urdf", actuated=("j2",), fixed_base=False)
+    with pytest.raises(RobotDescriptionError, match="floating base"):
+        make_plant(path)
+
+
+@pytest.mark.parametrize("joint_type,message", [
+    ("planar", "joint 'j1' of type 'planar' is not supported"),
+    ("ball", "custom joint type"),
+])
+def test_urdf_unsupported_joint_type(tmp_path, joint_type, message):
+    path = two_link_urdf(tmp_path / f"{joint_type}.urdf", first=joint_type, actuated=("j2",))
+    with pytest.raises(RobotDescriptionError, match=message):
+        make_plant(path)
+
+
+def test_urdf_errors_on_the_command_line(tmp_path, capsys):
+    path = two_link_urdf(tmp_path / "all.urdf", actuated=("j1", "j2"))
+    assert_one_line_error(capsys, ["describe", str(path)], "every joint is actuated")
+    bad = tmp_path / "bad.urdf"
+    bad.write_text("not xml at all <")
+    assert_one_line_error(capsys, ["describe", str(bad)], "bad.urdf is not valid XML")
+
+
+# ----------------------------------------------------------------------------- partition and options
+
+@pytest.fixture(scope="module")
+def leg3_model():
+    return MultibodyDynamics("leg3")
+
+
+@pytest.mark.parametrize("q_au,message", [
+    (["theta9"], "q_au: unknown joint 'theta9'"),
+    (["theta3"], "q_au joint 'theta3' is not an actuated joint"),
+    (["theta1", "theta2"], "exactly m = 1 distinct actuated joints"),
+    ([], "exactly m = 1 distinct actuated joints"),
+])
+def test_peic_q_au(leg3_model, q_au, message):
+    with pytest.raises(PartitionError, match=message):
+        make_eic_family_controller("peic", leg3_model, EicGains(), 200.0, q_au=q_au)
+
+
+def test_peic_q_au_on_the_command_line(capsys, tmp_path):
+    run = ["run", "leg3-peic", "--duration", "0.01", "--no-plots", "--quiet", "--out", str(tmp_path)]
+    assert_one_line_error(capsys, run + ["--set", "q_au=[theta9]"], "q_au: unknown joint 'theta9'")
+    assert_one_line_error(capsys, run + ["--set", "q_au=[theta3]"], "'theta3' is not an actuated joint")
+    assert not (tmp_path / "log.npz").exists()
+    assert_one_line_error(capsys, ["show", "leg3-peic", "--set", "q_au=theta2"], "q_au' needs a list")
+
+
+@pytest.mark.parametrize("variant", ["eic", "neic", "peic"])
+def test_eic_family_for_n_less_than_m_points_to_ceic(variant):
+    model = MultibodyDynamics("triple_cart")
+    assert (model.n, model.m) == (1, 3)
+    with pytest.raises(PartitionError, match=r"n >= m \(here n = 1, m = 3\): use CEIC"):
+        make_eic_family_controller(variant, model, EicGains(), 200.0, q_au=["x"])
+
+
+def test_ceic_for_n_at_least_m_points_to_the_eic_family():
+    from eic_drake.controllers.ceic import CascadeLaw
+
+    for robot in ("furuta", "leg3"):
+        with pytest.raises(PartitionError, match="n < m .*use the EIC family"):
+            CascadeLaw(MultibodyDynamics(robot))
+
+
+@pytest.mark.parametrize("alpha", [0.0, -1.0, float("nan")])
+def test_neic_alpha_must_be_positive(alpha):
+    with pytest.raises(ConfigurationError, match="alpha > 0"):
+        NeicChoice(2, 1, alpha)
+
+
+def test_neic_alpha_on_the_command_line(capsys):
+    assert_one_line_error(capsys, ["show", "leg3-neic", "--set", "alpha=0"], "alpha must be > 0")
+
+
+@pytest.mark.parametrize("gains,message", [
+    (EicGains(kp1=-1.0), "gain kp1 must be positive and finite"),
+    (EicGains(kd1=0.0), "gain kd1 must be positive and finite"),
+    (EicGains(kp2=float("inf")), "gain kp2 must be positive and finite"),
+    (EicGains(kd2=float("nan")), "gain kd2 must be positive and finite"),
+    (EicGains(kp1=[1.0, 2.0, 3.0]), "gain kp1 needs 1 or 2 values, got 3"),
+])
+def test_gains_must_be_positive_finite(leg3_model, gains, message):
+    with pytest.raises(ConfigurationError, match=message):
+        make_eic_family_controller("peic", leg3_model, gains, 200.0, q_au=["theta2"])
+
+
+@pytest.mark.parametrize("setting,message", [
+    ("gains.kp1=-1", "gain 'kp1' must be positive and finite, got -1.0"),
+    ("gains.kd2=.nan", "gain 'kd2' must be positive and finite, got nan"),
+    ("gains.kp2=.inf", "gain 'kp2' must be positive and finite, got inf"),
+])
+def test_gains_on_the_command_line(capsys, setting, message):
+    assert_one_line_error(capsys, ["show", "furuta-eic", "--set", setting], message)
+
+
+@pytest.mark.parametrize("rate", [0.0, -400.0, float("nan"), float("inf")])
+def test_control_rate_must_be_positive(rate):
+    model = MultibodyDynamics("furuta")
+    with pytest.raises(ConfigurationError, match="control rate must be positive"):
+        EicFamilyController(model, EicChoice(1, 1), EicGains(), rate)
+    if np.isfinite(rate):
+        with pytest.raises(ConfigurationError, match="control rate must be positive"):
+            build_closed_loop("furuta", lambda p: None, rate=rate, gap=gap_preset("none"), seed=0,
+                              reference_terms=[[]], input_limit=10.0, estimator_bandwidth=150.0)
+
+
+def test_control_rate_on_the_command_line(capsys):
+    assert_one_line_error(capsys, ["show", "furuta-eic", "--set", "rate=0"], "'rate' must be positive")
+
+
+# ----------------------------------------------------------------------------- nominal model (C1-C2)
+
+@pytest.fixture(scope="module")
+def furuta_partition():
+    return partition_of(make_plant("furuta"))
+
+
+def test_nominal_model_is_checked_when_built(furuta_partition):
+    """The paper's S^n1 passes; each broken variant names its failure (SPEC.md 4, C1–C2)."""
+    assert nominal_model("n1", furuta_partition).n == 1
+    cases = [
+        (lambda q: np.eye(3), "must be 2x2, got \\(3, 3\\)"),
+        (lambda q: np.ones(2), "must be 2x2, got \\(2,\\)"),
+        (lambda q: np.array([[1.0, 0.5], [0.2, 1.0]]), "not symmetric"),
+        # indefinite where |cos q2| > 0.5: fails at a sampled state, not at q = 0 only
+        (lambda q: np.array([[1.0, 2 * np.cos(q[1])], [2 * np.cos(q[1]), 1.0]]), "not positive definite at q ="),
+        (lambda q: np.array([[1.0, 0.0], [0.0, np.nan]]), "not finite"),
+    ]
+    for D_fn, message in cases:
+        with pytest.raises(ModelError, match=message):
+            NominalDynamics(furuta_partition, D_fn, furuta_sn1_H)
+    with pytest.raises(ModelError, match="H̄\\(q, q̇\\) must have 2 entries"):
+        NominalDynamics(furuta_partition, lambda q: np.eye(2), lambda q, v: np.zeros(3))
+
+
+def test_nominal_model_unknown_name(furuta_partition):
+    with pytest.raises(ConfigurationError, match="unknown nominal model 'n3': use one of n1, n2, leg3"):
+        nominal_model("n3", furuta_partition)
+
+
+# ----------------------------------------------------------------------------- run time
+
+class NanAfter(LeafSystem):
+    """A controller that holds zero and then emits NaN from ``t_nan`` on (a broken user block)."""
+
+    def __init__(self, partition, t_nan: float, rate: float = 400.0):
+        super().__init__()
+        N, n = len(partition.joint_names), partition.n
+        self.DeclareVectorInputPort("estimated_state", 2 * N)
+        self.DeclareVectorInputPort("reference", 3 * n)
+        self._u = self.DeclareDiscreteState(n)
+        diag = self.DeclareDiscreteState(1)
+        self.DeclareStateOutputPort("u", self._u)
+        self.DeclareStateOutputPort("diagnostics", diag)
+        self.t_nan = t_nan
+        self.DeclarePeriodicDiscreteUpdateEvent(1.0 / rate, 0.0, self._update)
+
+    def _update(self, context, state):
+        value = np.nan if context.get_time() >= self.t_nan - 1e-9 else 0.0
+        state.get_mutable_vector(self._u).SetFromVector(np.full(1, value))
+
+
+def test_non_finite_input_ends_the_run_as_diverged_with_its_log():
+    loop = build_closed_loop("furuta", lambda p: NanAfter(p, 0.3), rate=400.0, gap=gap_preset("none"), seed=0,
+                             reference_terms=[[]], input_limit=10.0, estimator_bandwidth=150.0)
+    log = simulate(loop, 2.0, [0.0, 0.01], [0.0, 0.0], unactuated_bound=1e6)
+    assert log.status == "diverged"
+    assert "non-finite input" in log.reason
+    assert log.diverged_at == pytest.approx(0.3, abs=1e-9)
+    assert log.t[-1] == pytest.approx(log.diverged_at)
+    before = log.t < 0.3 - 1e-9
+    assert before.sum() == 120 and np.all(np.isfinite(log.state[before]))
+    assert np.isnan(log.u[-1]).all()
+
+
+def test_non_finite_initial_state_is_refused(capsys):
+    loop = build_closed_loop("furuta", lambda p: NanAfter(p, 1.0), rate=400.0, gap=gap_preset("none"), seed=0,
+                             reference_terms=[[]], input_limit=10.0, estimator_bandwidth=150.0)
+    with pytest.raises(ConfigurationError, match="initial state is not finite"):
+        simulate(loop, 1.0, [0.0, np.nan], [0.0, 0.0])
+    assert_one_line_error(capsys, ["run", "furuta-eic", "--duration", "0.1", "--no-plots", "--quiet",
+                                   "--set", "initial_state.theta2=.nan"], "initial state is not finite")
+
+
+class NanBeyond(MultibodyDynamics):
+    """The Furuta's physical model, but NaN once the arm passes ``limit`` rad (a broken model)."""
+
+    def __init__(self, limit, actuator):
+        super().__init__("furuta", actuator=actuator)
+        self.limit = limit
+
+    def _nan(self, q_p):
+        return abs(float(q_p[0])) > self.limit
+
+    def plant_dynamics(self, q_p, v_p, vdot_p=None):
+        D, H = super().plant_dynamics(q_p, v_p, vdot_p)
+        return (D, H * np.nan) if self._nan(q_p) else (D, H)
+
+    def generalized_force(self, q, v, vdot):
+        tau = super().generalized_force(q, v, vdot)
+        return tau * np.nan if self._nan(self.coordinates.to_plant(q)) else tau
+
+
+def test_eic_never_emits_nan_when_its_model_does():
+    """The controller holds its last input, flags the sample, and the run ends with its log."""
+    from eic_drake.motor import DcMotorParameters
+
+    scenario = make_scenario("furuta-eic", {"gap": "none", "disturbance": None}, duration=3.0)
+    actuator = DcMotorParameters(voltage_limit=scenario.input_limit).actuator_map()
+    setup = build_eic_setup(scenario, model=NanBeyond(0.2, actuator))
+    result = run_setup("nan-model", scenario, setup)
+    a = result.arrays
+    names = [str(x) for x in a["diagnostics_names"]]
+    flag = a["diagnostics"][:, names.index("bem_converged")]
+    broken = np.abs(a["q"][:, 0]) > 0.25
+    assert broken.any(), "the arm never reached the broken region"
+    assert np.all(np.isfinite(a["u"]))
+    assert np.all(flag[1:][broken[1:]] < 0.5)
+    assert result.metrics["bem_failures"] >= int(broken.sum()) - 2
+    assert log_is_complete(a, result.metrics, scenario.duration, 1 / scenario.rate)
+
+
+def test_damped_inverse_at_rank_loss():
+    A = np.zeros((1, 2))
+    inv, sigma, damped = damped_right_inverse(A, 0.1)
+    assert damped and sigma == 0.0 and np.all(np.isfinite(inv))
+    A = np.array([[1e-4, 0.0], [0.0, 1e-4]])
+    inv, sigma, damped = damped_right_inverse(A, 1e-2)
+    assert damped and np.all(np.isfinite(inv)) and np.abs(inv).max() < 1.0 / 1e-2
+    choice = PeicChoice(2, 1, ["theta1", "theta2"], ["theta2"])
+    qdd, sigma, damped = choice.choose(np.array([[1.0, 0.0]]), np.eye(1), np.ones(1), np.zeros(1),
+                                       np.zeros(2), np.zeros((2, 1)), 0.01)
+    assert damped and sigma == 0.0 and np.all(np.isfinite(qdd))
+
+
+def test_dua_rank_loss_with_the_pendulum_horizontal():
+    """Furuta with the pendulum at 89.7°: D_ua = −m_p L_r l_p cos θ2 ≈ 0 (SPEC.md 2.5)."""
+    result = run_experiment("furuta-eic", {"gap": "none", "disturbance": None, "unactuated_bound": 3.2,
+                                           "initial_state": {"theta2": 1.565}}, duration=0.05)
+    a = result.arrays
+    names = [str(x) for x in a["diagnostics_names"]]
+    damped = a["diagnostics"][:, names.index("Dua_damped")]
+    sigma = a["diagnostics"][:, names.index("sigma_min_Dua")]
+    assert damped[1] == 1.0 and 0.0 < sigma[1] < 1e-4
+    assert result.metrics["dua_damped_samples"] >= 1
+    assert np.all(np.isfinite(a["u"])) and np.all(np.isfinite(a["diagnostics"]))
+
+
+def test_bem_not_converging_keeps_last_good_value_and_counts(tmp_path, furuta_partition):
+    """S^n2 has a constant D̄ and H̄ = 0: Γ0 = D̄_ua v_ext has no root in q_u (C3 fails)."""
+    scenario = make_scenario("furuta-eic", {"gap": "none", "disturbance": None, "unactuated_bound": 3.2},
+                             duration=0.1)
+    setup = build_eic_setup(scenario, model=nominal_model("n2", furuta_partition))
+    q0 = setup.q0.copy()
+    q0[1] = 0.02
+    setup.q0 = q0
+    result = run_setup("bem-fails", scenario, setup)
+    a = result.arrays
+    names = [str(x) for x in a["diagnostics_names"]]
+    flag = a["diagnostics"][:, names.index("bem_converged")]
+    assert np.all(flag[1:] == 0.0)
+    # the warm start (the initial q_u) is kept: the last good value
+    assert np.allclose(a["q_bem"][1:, 0], 0.02, atol=1e-12)
+    save_result(result, tmp_path, plots=False)
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["bem_failures"] == len(a["t"]) - 1 > 30
+
+
+# ----------------------------------------------------------------------------- files and folders
+
+@pytest.mark.parametrize("setting,message", [
+    ("no_such_key=1", "unknown scenario key 'no_such_key'"),
+    ("gains.kp9=1", "unknown scenario key 'gains.kp9' (known: kp1, kd1, kp2, kd2)"),
+    ("disturbance.force=1", "unknown scenario key 'disturbance.force'"),
+    ("gap_options.backlash=1", "unknown reality-gap option 'backlash'"),
+    ("duration=abc", "bad scenario value"),
+    ("seed=1.5", "bad scenario value: Expected a <class 'int'> value for 'seed'"),
+    ("input_limit=[1, 2]", "bad scenario value"),
+    ("gains=5", "scenario key 'gains' needs a mapping"),
+    ("reference=5", "scenario key 'reference' needs a mapping"),
+    ("disturbance=0.1", "scenario key 'disturbance' needs a mapping"),
+    ("gap_options.noise_std=loud", "bad scenario value"),
+    ("novalue", "--set needs KEY=VALUE"),
+])
+def test_set_key_unknown_or_wrong_type(capsys, setting, message):
+    assert_one_line_error(capsys, ["show", "furuta-eic", "--set", setting], message)
+
+
+def test_unwritable_output_folder_fails_before_simulating(tmp_path, capsys, monkeypatch):
+    import eic_drake.experiment as experiment
+
+    calls = []
+    monkeypatch.setattr(experiment, "run_setup", lambda *a, **k: calls.append(a))
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    out = blocker / "results"
+    assert_one_line_error(capsys, ["run", "furuta-eic", "--out", str(out), "--no-plots"],
+                          f"output folder '{out}' cannot be written")
+    with pytest.raises(ConfigurationError, match="cannot be written"):
+        run_experiment("furuta-eic", duration=0.1, out_dir=out)
+    assert_one_line_error(capsys, ["faults", "furuta-eic", "--out", str(out), "--quiet"], "cannot be written")
+    assert calls == []
+
+
+def test_console_script_prints_one_line_and_exits_2(tmp_path):
+    """Through the installed ``eic-drake`` script (a real process)."""
+    script = Path(sys.executable).with_name("eic-drake")
+    assert script.is_file(), f"console script not installed next to {sys.executable}"
+    proc = subprocess.run([str(script), "show", "furuta-eic", "--set", "gains.kp1=0"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == "eic-drake: error: gain 'kp1' must be positive and finite, got 0.0"
+    path = two_link_urdf(tmp_path / "none.urdf", actuated=())
+    proc = subprocess.run([str(script), "describe", str(path)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "no actuated joint" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
