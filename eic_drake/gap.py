@@ -69,10 +69,14 @@ class RealityGap:
 
 # Per-robot friction of the presets: (coulomb actuated, coulomb unactuated, viscous actuated,
 # viscous unactuated) in N m (N for the cart), N m s/rad. "mild" uses a quarter of "hardware".
+# Calibration: "hardware" is meant to be a lab robot on which the papers' model-based
+# controllers still balance but visibly suffer (the papers' physical-model rows balanced on
+# hardware). For the leg, twice these friction values made model-based PEIC and NEIC fall
+# within 1.3 s (together with the ±20 % parameter errors), so the leg's values were halved.
 _FRICTION = {
     "furuta": (0.02, 0.0008, 0.002, 0.0005),
-    "leg3": (0.05, 0.003, 0.01, 0.001),
-    "leg3_b2": (0.05, 0.003, 0.01, 0.001),
+    "leg3": (0.025, 0.0015, 0.005, 0.0005),
+    "leg3_b2": (0.025, 0.0015, 0.005, 0.0005),
     "triple_cart": (1.0, 0.005, 0.5, 0.001),
 }
 _DEFAULT_FRICTION = (0.02, 0.001, 0.005, 0.0005)
