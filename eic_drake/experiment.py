@@ -183,6 +183,10 @@ def run_setup(name: str, scenario: Scenario, setup: Setup, progress: bool = Fals
     result = RunResult(name, scenario, arrays, metrics, setup, log)
     if extra_metrics is not None:
         metrics.update(extra_metrics(result))
+    from .analysis import lyapunov  # noqa: F401  (registers the Theorem 1 metrics and plot hooks)
+
+    for hook in _METRICS_HOOKS:
+        metrics.update(hook(result) or {})
     return result
 
 
@@ -345,6 +349,18 @@ def add_plot_hook(hook: Callable):
     """Register a function that writes more plots for every saved run."""
     if hook not in _PLOT_HOOKS:
         _PLOT_HOOKS.append(hook)
+
+
+#: Functions ``hook(result) -> dict`` whose items are added to every run's metrics
+#: (after the experiment's ``extra_metrics``); a hook must not raise for a run it cannot
+#: analyse but say why in its section.
+_METRICS_HOOKS: list = []
+
+
+def add_metrics_hook(hook: Callable):
+    """Register a function whose dictionary is merged into every run's ``metrics.json``."""
+    if hook not in _METRICS_HOOKS:
+        _METRICS_HOOKS.append(hook)
 
 
 def _json_default(obj):

@@ -1,0 +1,434 @@
+"""Monte Carlo over seeded variations of an experiment, on any ``concurrent.futures.Executor``.
+
+Run ``i`` of a study with base seed ``s0`` uses the scenario seed ``s = s0 + i`` — which
+draws the reality gap's parameter errors and the encoders' noise sequence — and a
+variation drawn from ``numpy.random.default_rng([s, 4242])``. The default variation
+(:func:`default_variation`):
+
+- ``seed = s``;
+- every joint's initial position uniform in a box around the scenario's
+  ``initial_state``: ``± box["actuated"]`` (default 0.05 rad or m) for actuated joints,
+  ``± box["unactuated"]`` (default 0.05 rad) for unactuated ones, or per-joint half-widths
+  given by joint name; initial velocities are the scenario's (actuated joints at the
+  reference velocity);
+- where the experiment learns (its scenario has ``nominal`` and ``points``, the GP
+  experiments): the training subset. A scenario field named in
+  :data:`TRAINING_SEED_FIELDS` gets its own draw; without one the subset follows the
+  scenario ``seed`` (which changes every run anyway).
+
+Experiments with other needs register their own variation with :func:`register_variation`.
+The variations are drawn in the calling process, so each task sent to a worker is plain
+data (experiment name and overrides): the worker builds the diagram itself (diagrams,
+simulators and contexts cannot be pickled, SPEC.md 9) and returns a plain record. Same
+seeds give identical records whatever the executor and the number of workers (only the
+wall times differ).
+
+Summary: the balanced fraction, the distribution of mean ``|e|`` per coordinate over the
+balanced runs, and the empirical η — the fraction of completed runs in which ``‖e‖ ≤ r``
+held at every sample after convergence, with each run's own Theorem 1 radius ``r``
+(:mod:`eic_drake.analysis.lyapunov`; a run that diverged, or whose bound does not exist,
+counts as not held) — with 95 % Wilson intervals. A run that raises is recorded as
+``failed`` with its seed and error and left out of those fractions (it is a software
+failure, not an outcome); it is never lost.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import multiprocessing
+import os
+import sys
+import time
+import traceback
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+
+from ..errors import ConfigurationError
+
+#: Default half-widths of the initial-state box (rad or m).
+DEFAULT_BOX = {"actuated": 0.05, "unactuated": 0.05}
+
+#: Scenario fields that seed a GP training-subset draw (varied per run when present).
+TRAINING_SEED_FIELDS = ("training_seed", "subset_seed", "data_seed", "gp_seed")
+
+#: Experiment name -> variation function (see :func:`register_variation`).
+_VARIATIONS: dict = {}
+
+
+def register_variation(name: str, fn: Callable):
+    """Use ``fn(scenario, index, seed, rng, box, joints) -> overrides`` for experiment ``name``.
+
+    ``fn`` must be a module-level function (the study draws variations in the calling
+    process; only its overrides go to the workers).
+    """
+    _VARIATIONS[name] = fn
+
+
+def box_half_widths(box, joints: list, actuated: list) -> dict:
+    """Joint -> half-width of the initial-state box from ``box`` (see module docstring)."""
+    box = dict(DEFAULT_BOX if box is None else box)
+    unknown = [k for k in box if k not in ("actuated", "unactuated") and k not in joints]
+    if unknown:
+        raise ConfigurationError(f"initial-state box: unknown joint(s) {', '.join(unknown)} "
+                                 f"(joints: {', '.join(joints)}; or 'actuated', 'unactuated')")
+    out = {}
+    for joint, act in zip(joints, actuated):
+        w = box.get(joint, box.get("actuated" if act else "unactuated",
+                                   DEFAULT_BOX["actuated" if act else "unactuated"]))
+        w = float(w)
+        if not (math.isfinite(w) and w >= 0):
+            raise ConfigurationError(f"initial-state box half-width of '{joint}' must be >= 0, got {w}")
+        out[joint] = w
+    return out
+
+
+def default_variation(scenario, index: int, seed: int, rng, box: dict, joints: list) -> dict:
+    """Overrides of run ``index``: seed, initial state in the box, GP subset seed.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The study's base scenario (overrides applied).
+    index, seed : int
+        Run index and its scenario seed.
+    rng : numpy.random.Generator
+        Seeded from ``[seed, 4242]``.
+    box : dict
+        Joint -> half-width (:func:`box_half_widths`).
+    joints : list of str
+        Plant joint names.
+
+    Returns
+    -------
+    dict of scenario overrides (replace semantics at each key).
+    """
+    over = {"seed": int(seed)}
+    nominal = dict(getattr(scenario, "initial_state", {}) or {})
+    state = {}
+    for joint in joints:
+        w = box.get(joint, 0.0)
+        state[joint] = float(nominal.get(joint, 0.0)) + (float(rng.uniform(-w, w)) if w > 0 else 0.0)
+    over["initial_state"] = state
+    for field in TRAINING_SEED_FIELDS:
+        if hasattr(scenario, field):
+            over[field] = int(rng.integers(0, 2 ** 31 - 1))
+    return over
+
+
+def _merge(base: dict, extra: dict) -> dict:
+    out = copy.deepcopy(base)
+    for key, value in extra.items():
+        out[key] = copy.deepcopy(value)
+    return out
+
+
+def plan_runs(name: str, runs: int, *, overrides: Optional[dict] = None, duration: Optional[float] = None,
+              base_seed: int = 0, box=None, variation: Optional[Callable] = None) -> list:
+    """The study's tasks (plain data): ``[{name, index, seed, overrides, variation}, …]``."""
+    from ..experiment import make_scenario
+    from ..robots import make_plant, partition_of
+
+    if not (isinstance(runs, (int, np.integer)) and runs >= 1):
+        raise ConfigurationError(f"runs must be a positive integer, got {runs!r}")
+    base = copy.deepcopy(overrides) if overrides else {}
+    if duration is not None:
+        base["duration"] = float(duration)
+    scenario = make_scenario(name, base)
+    part = partition_of(make_plant(scenario.robot))
+    joints = list(part.joint_names)
+    widths = box_half_widths(box, joints, list(part.actuated))
+    vary = variation or _VARIATIONS.get(name, default_variation)
+    tasks = []
+    for i in range(int(runs)):
+        seed = int(base_seed) + i
+        rng = np.random.default_rng([seed, 4242])
+        var = vary(scenario, i, seed, rng, widths, joints)
+        tasks.append({"name": name, "index": i, "seed": seed, "overrides": _merge(base, var),
+                      "variation": var})
+    return tasks
+
+
+def _plain(obj):
+    """JSON-able copy (numpy scalars and arrays to Python)."""
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer, np.bool_)):
+        return obj.item()
+    return obj
+
+
+_LYAPUNOV_KEYS = ("available", "reason", "gamma", "r", "d1", "d2", "denominator_positive", "inside_fraction",
+                  "convergence_window",
+                  "held_after_convergence", "max_error_after_convergence", "envelope_holds", "converged_after")
+
+
+def run_one(task: dict) -> dict:
+    """Run one task of a study and return its record (plain data; never raises).
+
+    The function an executor runs: it takes and returns only plain data, builds the
+    diagram in the worker, and catches every exception into a ``failed`` record.
+    """
+    start = time.perf_counter()
+    record = {"index": int(task["index"]), "seed": int(task["seed"]), "variation": _plain(task["variation"])}
+    try:
+        from ..experiment import run_experiment
+
+        result = run_experiment(task["name"], task["overrides"], plots=False)
+        m = result.metrics
+        lyap = m.get("lyapunov", {"available": False, "reason": "no lyapunov section"})
+        record.update({
+            "status": m["status"],
+            "balanced": m["status"] == "ok",
+            "diverged_at": m["diverged_at"],
+            "reason": m.get("reason", ""),
+            "final_time": m.get("final_time"),
+            "errors": {k: v["mean"] for k, v in m["errors"].items()},
+            "error_norm": m["error_norm"]["mean"],
+            "lyapunov": {k: lyap.get(k) for k in _LYAPUNOV_KEYS if k in lyap},
+            "error": None,
+        })
+    except Exception as exc:  # recorded, never lost
+        record.update({"status": "failed", "balanced": False, "diverged_at": None,
+                       "reason": "raised", "errors": {}, "error_norm": None, "lyapunov": {},
+                       "error": f"{type(exc).__name__}: {exc}",
+                       "traceback": traceback.format_exc(limit=6)[-2000:]})
+    record["wall_s"] = time.perf_counter() - start
+    record["worker_pid"] = os.getpid()
+    return _plain(record)
+
+
+def _failed_record(task: dict, exc: BaseException) -> dict:
+    """Record of a task whose future itself failed (worker died, pickling, cancelled)."""
+    return {"index": int(task["index"]), "seed": int(task["seed"]), "variation": _plain(task["variation"]),
+            "status": "failed", "balanced": False, "diverged_at": None, "reason": "raised", "errors": {},
+            "error_norm": None, "lyapunov": {}, "error": f"{type(exc).__name__}: {exc}",
+            "wall_s": None, "worker_pid": None}
+
+
+def held(record: dict) -> bool:
+    """Whether ``‖e‖ ≤ r`` held at every sample after convergence in a completed run."""
+    lyap = record.get("lyapunov") or {}
+    return bool(record.get("balanced")) and lyap.get("held_after_convergence") is True
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -> tuple:
+    """95 % (default ``z``) Wilson score interval of a binomial proportion; ``(nan, nan)`` for 0 trials."""
+    if trials <= 0:
+        return (float("nan"), float("nan"))
+    p = successes / trials
+    denom = 1.0 + z * z / trials
+    center = (p + z * z / (2 * trials)) / denom
+    half = z / denom * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials))
+    return (max(0.0, center - half), min(1.0, center + half))
+
+
+def _stats(values) -> dict:
+    a = np.asarray([v for v in values if v is not None and np.isfinite(v)], float)
+    if a.size == 0:
+        return {"count": 0}
+    return {"count": int(a.size), "mean": float(a.mean()), "std": float(a.std()), "median": float(np.median(a)),
+            "p05": float(np.percentile(a, 5)), "p95": float(np.percentile(a, 95)),
+            "min": float(a.min()), "max": float(a.max())}
+
+
+def summarize(records: list) -> dict:
+    """Balanced fraction, mean-|e| distributions and η (with Wilson intervals) of records."""
+    done = [r for r in records if r["status"] != "failed"]
+    failed = [r for r in records if r["status"] == "failed"]
+    balanced = [r for r in done if r["balanced"]]
+    k_held = sum(held(r) for r in done)
+    coords = []
+    for r in balanced:
+        for c in r["errors"]:
+            if c not in coords:
+                coords.append(c)
+    radii = [r["lyapunov"].get("r") for r in balanced if r.get("lyapunov")]
+    no_bound = sum(1 for r in balanced if (r.get("lyapunov") or {}).get("denominator_positive") is False)
+    unavailable = sum(1 for r in balanced if (r.get("lyapunov") or {}).get("available") is False)
+    out = {
+        "runs": len(records),
+        "completed": len(done),
+        "failed": len(failed),
+        "balanced": len(balanced),
+        "balanced_fraction": len(balanced) / len(done) if done else None,
+        "balanced_interval": list(wilson_interval(len(balanced), len(done))),
+        "eta": k_held / len(done) if done else None,
+        "eta_interval": list(wilson_interval(k_held, len(done))),
+        "eta_successes": int(k_held),
+        "runs_without_bound": int(no_bound),
+        "runs_bound_unavailable": int(unavailable),
+        "mean_abs_error": {c: _stats([r["errors"].get(c) for r in balanced]) for c in coords},
+        "error_norm": _stats([r["error_norm"] for r in balanced]),
+        "radius": _stats(radii),
+        "gamma": _stats([r["lyapunov"].get("gamma") for r in balanced if r.get("lyapunov")]),
+        "diverged_at": _stats([r["diverged_at"] for r in done if r["diverged_at"] is not None]),
+        "failures": [{"index": r["index"], "seed": r["seed"], "error": r["error"]} for r in failed],
+    }
+    return out
+
+
+@dataclasses.dataclass
+class MonteCarloResult:
+    """Records (one per run, by index) and their summary."""
+
+    name: str
+    records: list
+    summary: dict
+    options: dict
+
+    def comparable(self) -> list:
+        """Records without timing and process fields (identical for identical seeds)."""
+        drop = ("wall_s", "worker_pid", "traceback")
+        return [{k: v for k, v in r.items() if k not in drop} for r in self.records]
+
+    def to_dict(self) -> dict:
+        return {"experiment": self.name, "options": self.options, "summary": self.summary,
+                "records": self.records}
+
+
+def _progress_line(name, done, total, failed, balanced, start, out):
+    elapsed = time.perf_counter() - start
+    eta = elapsed / done * (total - done) if done else float("nan")
+    line = (f"montecarlo {name}: {done}/{total} runs done, {balanced} balanced, {failed} failed, "
+            f"{elapsed:.0f} s elapsed" + (f", ~{eta:.0f} s left" if done < total else ""))
+    end = "\r" if getattr(out, "isatty", lambda: False)() and done < total else "\n"
+    print(line, file=out, end=end, flush=True)
+
+
+def run_monte_carlo(name: str, runs: int, executor: Optional[Executor] = None, workers: Optional[int] = None,
+                    overrides: Optional[dict] = None, *, duration: Optional[float] = None, base_seed: int = 0,
+                    box=None, variation: Optional[Callable] = None, progress: bool = True,
+                    progress_stream=None, start_method: str = "spawn") -> MonteCarloResult:
+    """Run ``runs`` seeded variations of experiment ``name`` and summarise them.
+
+    Parameters
+    ----------
+    name : str
+        Experiment name.
+    runs : int
+        Number of runs N.
+    executor : concurrent.futures.Executor, optional
+        Where the runs go (e.g. a Dask ``Client.get_executor()``). Default: a
+        ``ProcessPoolExecutor(workers)`` created and shut down here.
+    workers : int, optional
+        Worker processes of the default executor (default: CPU count).
+    overrides : dict, optional
+        Scenario overrides common to all runs (``--set``).
+    duration : float, optional
+        Simulated seconds per run (default: the scenario's).
+    base_seed : int
+        Run ``i`` uses scenario seed ``base_seed + i``.
+    box : dict, optional
+        Initial-state box half-widths (module docstring).
+    variation : callable, optional
+        Replaces the experiment's variation (:func:`register_variation`).
+    progress : bool
+        Print a progress line to ``progress_stream`` (stderr) as runs finish.
+    start_method : str
+        ``multiprocessing`` start method of the default executor (``spawn``: workers
+        import Drake afresh).
+
+    Returns
+    -------
+    MonteCarloResult
+    """
+    tasks = plan_runs(name, runs, overrides=overrides, duration=duration, base_seed=base_seed, box=box,
+                      variation=variation)
+    out = progress_stream if progress_stream is not None else sys.stderr
+    own = executor is None
+    if own:
+        workers = int(workers or os.cpu_count() or 1)
+        if workers < 1:
+            raise ConfigurationError(f"workers must be >= 1, got {workers}")
+        executor = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context(start_method))
+    kind = type(executor).__name__
+    start = time.perf_counter()
+    records = []
+    try:
+        futures = {executor.submit(run_one, task): task for task in tasks}
+        n_failed = n_bal = 0
+        last = 0.0
+        for fut in as_completed(futures):
+            task = futures[fut]
+            try:
+                rec = fut.result()
+            except BaseException as exc:  # the worker died or the task could not be sent
+                if isinstance(exc, KeyboardInterrupt):
+                    raise
+                rec = _failed_record(task, exc)
+            records.append(rec)
+            n_failed += rec["status"] == "failed"
+            n_bal += bool(rec["balanced"])
+            now = time.perf_counter()
+            if progress and (now - last > 0.5 or len(records) == len(tasks)):
+                _progress_line(name, len(records), len(tasks), n_failed, n_bal, start, out)
+                last = now
+    finally:
+        if own:
+            executor.shutdown(wait=True, cancel_futures=True)
+    records.sort(key=lambda r: r["index"])
+    wall = time.perf_counter() - start
+    options = {"runs": int(runs), "base_seed": int(base_seed), "duration": duration,
+               "overrides": _plain(overrides or {}), "box": _plain(box if box is not None else DEFAULT_BOX),
+               "executor": kind, "workers": workers if own else None, "wall_s": wall,
+               "variation": getattr(variation or _VARIATIONS.get(name, default_variation), "__name__", "custom")}
+    summary = summarize(records)
+    return MonteCarloResult(name, records, summary, options)
+
+
+def write_outputs(result: MonteCarloResult, out_dir) -> list:
+    """Write ``montecarlo.json`` (options, summary, records) and ``montecarlo.png``."""
+    import json
+
+    from ..experiment import _json_default, check_output_dir
+
+    path = check_output_dir(out_dir)
+    with open(path / "montecarlo.json", "w") as f:
+        json.dump(result.to_dict(), f, indent=2, default=_json_default)
+    return [path / "montecarlo.json", plot_monte_carlo(result, path)]
+
+
+def plot_monte_carlo(result: MonteCarloResult, out_dir) -> Path:
+    """Histograms of mean ``|e|`` per coordinate and per-run ``max ‖e‖`` vs ``r``."""
+    from ..plotting import _finish, plt
+
+    s = result.summary
+    balanced = [r for r in result.records if r["balanced"]]
+    coords = list(s["mean_abs_error"])
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    ax = axes[0]
+    for c in coords:
+        vals = [r["errors"].get(c) for r in balanced if r["errors"].get(c) is not None]
+        if vals:
+            ax.hist(vals, bins=max(5, min(30, len(vals) // 3 or 5)), alpha=0.6, label=c)
+    ax.set_xlabel("mean |e| per run (rad or m)")
+    ax.set_ylabel("runs")
+    ax.legend(fontsize=8)
+    bf = s["balanced_fraction"]
+    ax.set_title(f"{result.name}: {s['balanced']}/{s['completed']} balanced"
+                 + (f" ({100 * bf:.1f} %)" if bf is not None else ""), fontsize=10)
+    ax = axes[1]
+    pts = [((r["lyapunov"] or {}).get("r"), (r["lyapunov"] or {}).get("max_error_after_convergence"))
+           for r in balanced]
+    pts = [(a, b) for a, b in pts if a is not None and b is not None]
+    if pts:
+        rr, ee = np.array(pts).T
+        ax.loglog(rr, ee, "o", ms=3)
+        lo, hi = min(rr.min(), ee.min()) / 2, max(rr.max(), ee.max()) * 2
+        ax.loglog([lo, hi], [lo, hi], "k--", lw=0.8, label="max ‖e‖ = r")
+        ax.legend(fontsize=8)
+    ax.set_xlabel("Theorem 1 radius r")
+    ax.set_ylabel("max ‖e‖ after convergence")
+    eta = s["eta"]
+    lo, hi = s["eta_interval"]
+    ax.set_title("η = " + ("-" if eta is None else f"{eta:.3f} [{lo:.3f}, {hi:.3f}] (95 % Wilson)"), fontsize=10)
+    return _finish(fig, Path(out_dir) / "montecarlo.png")
