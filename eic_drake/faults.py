@@ -436,14 +436,16 @@ def table_rows(outcomes: Sequence[FaultOutcome]) -> tuple:
         for k in o.errors:
             if k not in coords:
                 coords.append(k)
-    headers = (["scenario", "setting", "status", "failed at (s)"] + [f"mean |e| {c}" for c in coords]
-               + ["peak |q_u| (rad)", "settle (s)", "max |u|", "log complete"])
+    headers = (["scenario", "setting", "status", "failed at (s)", "why"] + [f"mean |e| {c}" for c in coords]
+               + ["peak |q_u| (rad)", "settle (s)", "max |u| (saturated)", "log complete"])
     rows = []
     for o in outcomes:
-        rows.append([o.fault, o.setting, o.status, _num(o.diverged_at, "{:.3f}")]
+        why = o.reason.split(":")[0].split(" (")[0] if o.status != "ok" else "-"
+        rows.append([o.fault, o.setting, o.status, _num(o.diverged_at, "{:.3f}"), why]
                     + [_num(o.errors.get(c)) for c in coords]
                     + [_num(o.peak_unactuated, "{:.3f}"), _num(o.settle_s, "{:.2f}"),
-                       f"{o.max_abs_u:.3g} {o.input_unit}", "yes" if o.log_complete else "NO"])
+                       f"{o.max_abs_u:.3g} {o.input_unit} ({100 * o.saturated_fraction:.1f} %)",
+                       "yes" if o.log_complete else "NO"])
     return headers, rows
 
 
