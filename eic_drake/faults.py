@@ -367,7 +367,7 @@ def impact_threshold(name: str, *, overrides: Optional[dict] = None, duration: O
     """Bisect the tip impulse (N s) at which an experiment stops recovering.
 
     The impulse is doubled from ``start`` until a run diverges (or ``upper`` is passed),
-    then bisected to ``resolution``. Runs use the catalogue's impact time (see
+    or halved until one recovers (down to ``resolution``), then bisected to ``resolution``. Runs use the catalogue's impact time (see
     :func:`impact_time`) and no other disturbance.
 
     Parameters
@@ -408,8 +408,14 @@ def impact_threshold(name: str, *, overrides: Optional[dict] = None, duration: O
             break
     if hi is None:
         return ImpactThreshold(name, lo, None, runs)
-    if lo is None:
-        return ImpactThreshold(name, None, hi, runs)
+    while lo is None:  # even the first push drops it: halve until one is recovered
+        x = 0.5 * hi
+        if x < resolution:
+            return ImpactThreshold(name, None, hi, runs)
+        if ok(x):
+            lo = x
+        else:
+            hi = x
     while hi - lo > resolution:
         mid = 0.5 * (lo + hi)
         if ok(mid):

@@ -193,6 +193,17 @@ def test_papers_30s_catalogue(tmp_path, name):
     outcomes = run_faults(name, out_dir=tmp_path)
     rows = {o.fault: o for o in outcomes}
     _assert_saved_logs_complete(tmp_path, outcomes, 1 / base_scenario(name).rate)
-    for fault in ("baseline", "impact-0.05", "noise-x3", "encoder-div4", "delay+1", "coulomb-x2"):
+    for fault in ("baseline", "noise-x3", "encoder-div4", "params-20pct", "delay+1", "coulomb-x2"):
         assert rows[fault].status == "ok", (fault, rows[fault].reason)
-    assert rows["impact-0.20"].status == "diverged" and rows["impact-0.20"].diverged_at > 17.0
+    assert rows["impact-0.20"].status == "diverged" and 17.0 < rows["impact-0.20"].diverged_at < 19.0
+    if name == "furuta-eic":  # the paper's push at 17 s is recovered, also at ±5 V
+        assert rows["impact-0.05"].status == rows["saturation-half"].status == "ok"
+
+
+@pytest.mark.slow
+def test_leg3_peic_threshold_below_the_papers_push():
+    """At 17 s (reference phase) the leg under PEIC already falls at 0.05 N s: the search goes down."""
+    result = impact_threshold("leg3-peic", duration=22.0, resolution=0.01)
+    assert result.failed is not None and result.failed <= 0.05
+    assert result.recovered is not None and result.recovered < result.failed
+    assert result.runs[0][:2] == (0.05, "diverged")
