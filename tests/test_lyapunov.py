@@ -130,3 +130,25 @@ def test_verify_command_prints_table_and_writes_plots(tmp_path, capsys):
 def test_saved_run_has_lyapunov_plots(furuta, tmp_path):
     paths = [p.name for p in save_result(furuta, tmp_path)]
     assert "lyapunov.png" in paths and "error_phase.png" in paths
+
+
+def test_envelope_fits_bound_random_clouds_and_radius_fit_is_smallest():
+    """The hull-reduced LPs bound every point; the radius fit beats any other valid envelope's r."""
+    rng = np.random.default_rng(3)
+    lam_p, c = 0.3, 1.0
+    for _ in range(40):
+        x = rng.random(400) ** 2
+        y = rng.random(400) * (1 + 3 * x) + rng.random() * 5 * x
+        rad = fit_perturbation_bound(x, y, fit="radius", c=c, lam_p=lam_p)
+        mean = fit_perturbation_bound(x, y, fit="mean", c=c, lam_p=lam_p)
+        for f in (rad, mean):
+            assert np.all(y <= f["d1"] + f["d2"] * x) and f["coverage"] == 1.0
+
+        def radius(f):
+            den = c - 2 * lam_p * f["d2"]
+            return 2 * lam_p * f["d1"] / den if den > 0 else np.inf
+
+        for d2 in np.linspace(0, c / (2 * lam_p), 7)[:-1]:   # other valid envelopes
+            other = {"d1": float(np.max(y - d2 * x)), "d2": d2}
+            assert radius(rad) <= radius(other) * (1 + 1e-9)
+        assert radius(rad) <= radius(mean) * (1 + 1e-9)

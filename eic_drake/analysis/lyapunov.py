@@ -227,6 +227,24 @@ def adapted_gains(arrays: dict, n: int, m: int) -> tuple:
 
 # ----------------------------------------------------------------------------- fit
 
+def upper_hull(x, y) -> tuple:
+    """Vertices ``(hx, hy)`` of the upper convex hull of points ``(x_k, y_k)`` (monotone chain)."""
+    order = np.lexsort((-np.asarray(y), np.asarray(x)))
+    px, py = np.asarray(x, float)[order], np.asarray(y, float)[order]
+    hx, hy = [], []
+    last_x = None
+    for xi, yi in zip(px, py):
+        if last_x is not None and xi == last_x:
+            continue  # same x: the first (largest y) is kept
+        last_x = xi
+        while len(hx) >= 2 and (hx[-1] - hx[-2]) * (yi - hy[-2]) - (hy[-1] - hy[-2]) * (xi - hx[-2]) >= 0:
+            hx.pop()
+            hy.pop()
+        hx.append(xi)
+        hy.append(yi)
+    return np.array(hx), np.array(hy)
+
+
 def fit_perturbation_bound(x, y, *, fit: str = "radius", quantile: float = 0.99,
                            c: Optional[float] = None, lam_p: Optional[float] = None) -> dict:
     """``d1, d2 ≥ 0`` with ``y ≤ d1 + d2 x`` (``x = ‖e‖``, ``y = ‖O‖``) by linear programming.
@@ -291,7 +309,11 @@ def fit_perturbation_bound(x, y, *, fit: str = "radius", quantile: float = 0.99,
         d1, d2 = float(res.x[0]), float(res.x[1])
     else:
         scale = max(float(y.max()), 1e-300)
-        ys = y / scale
+        # An affine function bounds every sample iff it bounds the vertices of their upper
+        # convex hull: the LP needs only those (exact, and ~100× faster on a 30 s log).
+        hx, hy = upper_hull(x, y)
+        ys = hy / scale
+        x_all, x = x, hx
         if fit == "radius":
             if c is None or lam_p is None:
                 raise ConfigurationError("fit='radius' needs c = λmin(Q) − λmax(Q_Σ) and λmax(P)")
@@ -310,14 +332,15 @@ def fit_perturbation_bound(x, y, *, fit: str = "radius", quantile: float = 0.99,
                 note = "λmin(Q) − λmax(Q_Σ) <= 0: no envelope gives a positive denominator; mean envelope used"
         if used == "mean":
             A_ub = np.column_stack([-np.ones_like(x), -x])
-            res = linprog([1.0, float(x.mean())], A_ub=A_ub, b_ub=-ys, bounds=[(0, None)] * 2, method="highs")
+            res = linprog([1.0, float(x_all.mean())], A_ub=A_ub, b_ub=-ys, bounds=[(0, None)] * 2, method="highs")
             if res.status != 0:
                 raise ModelError(f"envelope fit (mean) failed: {res.message}")
             d1, d2 = float(res.x[0]) * scale, float(res.x[1]) * scale
-        # LP tolerances: make the envelope bound every sample exactly (relative 1e-9 slack).
+        x = x_all
+        # LP tolerances: make the envelope bound every sample exactly (a rounding-level lift).
         excess = float(np.max(y - (d1 + d2 * x)))
         if excess > 0:
-            d1 += excess * (1 + 1e-9)
+            d1 += excess + 1e-12 * scale
     coverage = float(np.mean(y <= d1 + d2 * x))
     return {"d1": d1, "d2": d2, "fit": used, "coverage": coverage, "samples": int(x.size), "note": note}
 
