@@ -349,16 +349,27 @@ class ImpactThreshold:
 
     ``recovered`` is the largest impulse tried that stayed balanced, ``failed`` the smallest
     that diverged (``None`` if none did up to ``upper``); ``runs`` lists ``(impulse,
-    status, diverged_at)`` in the order tried.
+    status, diverged_at, impact time)`` in the order tried. Both are ``None``, with a
+    ``note``, when the robot falls without any push.
     """
 
     experiment: str
     recovered: Optional[float]
     failed: Optional[float]
     runs: list
+    #: Why there is no threshold (the robot falls without any push), else empty.
+    note: str = ""
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+    def summary(self) -> str:
+        """One line: the bracket, or why there is none."""
+        if self.note:
+            return f"none ({self.note})"
+        at = f"at {self.runs[0][3]:g} s, " if self.runs and len(self.runs[0]) > 3 else ""
+        return (f"{at}recovers up to {_num(self.recovered)} N s, falls from {_num(self.failed)} N s "
+                f"({len(self.runs)} runs)")
 
 
 def impact_threshold(name: str, *, overrides: Optional[dict] = None, duration: Optional[float] = None,
@@ -366,7 +377,8 @@ def impact_threshold(name: str, *, overrides: Optional[dict] = None, duration: O
                      resolution: float = 0.005) -> ImpactThreshold:
     """Bisect the tip impulse (N s) at which an experiment stops recovering.
 
-    The impulse is doubled from ``start`` until a run diverges (or ``upper`` is passed),
+    A run without a push comes first (no threshold if it falls). The impulse is then
+    doubled from ``start`` until a run diverges (or ``upper`` is passed),
     or halved until one recovers (down to ``resolution``), then bisected to ``resolution``. Runs use the catalogue's impact time (see
     :func:`impact_time`) and no other disturbance.
 
@@ -391,10 +403,15 @@ def impact_threshold(name: str, *, overrides: Optional[dict] = None, duration: O
         raise ConfigurationError("impact_threshold needs 0 < start <= upper and resolution > 0")
     base = base_scenario(name, overrides, duration, seed)
     runs = []
+    quiet, _ = run_fault(name, catalogue(())[0], base)
+    if quiet.status != "ok":
+        return ImpactThreshold(name, None, None, runs,
+                               note=f"falls without a push at {quiet.diverged_at:.3f} s ({quiet.reason})")
 
     def ok(impulse: float) -> bool:
-        outcome, _ = run_fault(name, _impact(impulse), base)
-        runs.append((float(impulse), outcome.status, outcome.diverged_at))
+        fault = _impact(impulse)
+        outcome, _ = run_fault(name, fault, base)
+        runs.append((float(impulse), outcome.status, outcome.diverged_at, impact_time(base)))
         return outcome.status == "ok"
 
     lo, hi = None, None
@@ -465,8 +482,7 @@ def format_markdown(name: str, base: Scenario, outcomes: Sequence[FaultOutcome],
              "| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
     if threshold is not None:
-        lines += ["", f"Impact threshold: recovers up to {_num(threshold.recovered)} N s, "
-                      f"falls from {_num(threshold.failed)} N s (bisection runs: {len(threshold.runs)})."]
+        lines += ["", f"Impact threshold: {threshold.summary()}."]
     lines += ["", "Status `ok`: balanced to the end; `diverged`: stopped at the time given "
                   "(balance lost or non-finite state). Errors: mean |e| after the steady window "
                   f"({base.steady_window:g} s), actuated against the reference, unactuated against the BEM. "

@@ -160,6 +160,13 @@ def test_impact_threshold_brackets_the_failure():
     assert [r[1] for r in result.runs[:3]] == ["ok", "ok", "diverged"]  # 0.05, 0.1, 0.2
 
 
+def test_no_impact_threshold_when_the_robot_falls_without_a_push():
+    """leg3 under plain EIC drifts in ker D_ua and falls by itself (Lemma 1): no threshold to report."""
+    result = impact_threshold("leg3-eic", duration=4.0)
+    assert result.recovered is None and result.failed is None and result.runs == []
+    assert "falls without a push" in result.note and "none (" in result.summary()
+
+
 def test_faults_command(tmp_path, capsys):
     out = tmp_path / "report"
     code = cli.main(["faults", "furuta-eic", "--duration", "3", "--only", "baseline,impact-0.20",

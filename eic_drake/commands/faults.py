@@ -61,6 +61,6 @@ def cmd_faults(args):
     print(f"{args.name}: fault catalogue, {base.duration:g} s runs, seed {base.seed}")
     print(format_table(rows, headers))
     if threshold is not None:
-        print(f"impact threshold: recovers up to {threshold.recovered} N s, falls from {threshold.failed} N s")
+        print(f"impact threshold: {threshold.summary()}")
     print(f"wrote {out}/faults.md, {out}/faults.json and one log folder per fault")
     return 0
