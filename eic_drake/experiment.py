@@ -34,7 +34,25 @@ from .simulation import Impact, RunLog, simulate
 
 @dataclasses.dataclass
 class Setup:
-    """A built experiment, ready to simulate."""
+    """A built experiment, ready to simulate.
+
+    Attributes
+    ----------
+    loop : ClosedLoop
+        The closed-loop diagram and its handles (:func:`~eic_drake.closed_loop.build_closed_loop`).
+    q0, v0 : (N,) ndarray
+        Initial plant positions and velocities (plant joint order).
+    impact : Impact, optional
+        The tip push, if the scenario has a disturbance.
+    bem_guess : (m,) ndarray, optional
+        Warm start of the controller's first BEM solve (controller coordinates).
+    input_unit : str
+        Unit of ``u`` (``"V"`` behind a DC motor, else ``"N m"`` or ``"N"``).
+    unactuated_bound : float
+        Balance is lost when an unactuated coordinate exceeds this (rad).
+    actuated_bound : float, optional
+        Also stop when an actuated coordinate exceeds this.
+    """
 
     loop: ClosedLoop
     q0: np.ndarray
@@ -48,7 +66,19 @@ class Setup:
 
 @dataclasses.dataclass
 class Experiment:
-    """A named experiment: default scenario and builder."""
+    """A named experiment: default scenario and builder.
+
+    Attributes
+    ----------
+    name : str
+        Registry key (``eic-drake list``).
+    description : str
+        One line for ``eic-drake list``.
+    default : callable
+        ``default() -> Scenario``: a fresh default scenario.
+    build : callable
+        ``build(scenario) -> Setup``: the closed loop of a scenario.
+    """
 
     name: str
     description: str
@@ -62,7 +92,18 @@ _REGISTRY: dict = {}
 
 
 def register(experiment: Experiment) -> Experiment:
-    """Add an experiment to the registry (by name)."""
+    """Add an experiment to the registry (by name).
+
+    Parameters
+    ----------
+    experiment : Experiment
+        Registered under ``experiment.name`` (replacing one of the same name).
+
+    Returns
+    -------
+    Experiment
+        The argument, so that a module can write ``X = register(Experiment(...))``.
+    """
     _REGISTRY[experiment.name] = experiment
     return experiment
 
@@ -75,7 +116,13 @@ def experiments() -> dict:
 
 
 def get_experiment(name: str) -> Experiment:
-    """An experiment by name; :class:`ConfigurationError` naming the known ones otherwise."""
+    """An experiment by name; :class:`ConfigurationError` naming the known ones otherwise.
+
+    Parameters
+    ----------
+    name : str
+        Experiment name (``eic-drake list``).
+    """
     table = experiments()
     if name not in table:
         raise ConfigurationError(f"unknown experiment '{name}': use one of {', '.join(sorted(table))}")
@@ -84,7 +131,24 @@ def get_experiment(name: str) -> Experiment:
 
 def make_scenario(name: str, overrides: Optional[dict] = None, duration: Optional[float] = None,
                   seed: Optional[int] = None) -> Scenario:
-    """The default scenario of an experiment with overrides applied and validated."""
+    """The default scenario of an experiment with overrides applied and validated.
+
+    Parameters
+    ----------
+    name : str
+        Experiment name (``eic-drake list``).
+    overrides : dict, optional
+        Nested scenario overrides (as parsed from ``--set KEY=VALUE``).
+    duration : float, optional
+        Shortcut for the ``duration`` key (simulated seconds).
+    seed : int, optional
+        Shortcut for the ``seed`` key.
+
+    Returns
+    -------
+    Scenario
+        A new scenario (the experiment's dataclass), checked by :meth:`Scenario.validate`.
+    """
     scenario = get_experiment(name).default()
     over = copy.deepcopy(overrides) if overrides else {}
     if duration is not None:
@@ -96,7 +160,23 @@ def make_scenario(name: str, overrides: Optional[dict] = None, duration: Optiona
 
 @dataclasses.dataclass
 class RunResult:
-    """Arrays (``log.npz``), metrics (``metrics.json``) and the scenario of a run."""
+    """Arrays (``log.npz``), metrics (``metrics.json``) and the scenario of a run.
+
+    Attributes
+    ----------
+    name : str
+        Experiment name.
+    scenario : Scenario
+        The scenario that was run.
+    arrays : dict
+        The ``log.npz`` content (module docstring lists the keys).
+    metrics : dict
+        The ``metrics.json`` content.
+    setup : Setup
+        The built closed loop (diagram, plant, controller handles).
+    log : RunLog
+        The raw simulation log.
+    """
 
     name: str
     scenario: Scenario
@@ -113,7 +193,17 @@ class RunResult:
 # ----------------------------------------------------------------------------- helpers
 
 def initial_conditions(scenario: Scenario, partition, reference) -> tuple:
-    """``(q0, v0)`` in plant order from ``initial_state`` / ``initial_velocity``."""
+    """``(q0, v0)`` in plant order from ``initial_state`` / ``initial_velocity``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``initial_state``, ``initial_velocity`` and ``start_at_reference_velocity``.
+    partition : Partition
+        The robot's joints.
+    reference : SumOfSinusoids
+        The reference, for the initial actuated velocities.
+    """
     names = list(partition.joint_names)
     q0 = np.zeros(len(names))
     v0 = np.zeros(len(names))
@@ -133,7 +223,15 @@ def initial_conditions(scenario: Scenario, partition, reference) -> tuple:
 
 
 def reference_terms(scenario: Scenario, partition) -> list:
-    """Sum-of-sinusoid terms per actuated coordinate (partition order) from ``reference``."""
+    """Sum-of-sinusoid terms per actuated coordinate (partition order) from ``reference``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``reference`` (actuated joint -> ``[[amplitude, rad/s], ...]``).
+    partition : Partition
+        The robot's joints (unknown or unactuated joints raise :class:`PartitionError`).
+    """
     for joint in scenario.reference:
         if joint not in partition.actuated_names:
             raise PartitionError(
@@ -143,7 +241,15 @@ def reference_terms(scenario: Scenario, partition) -> list:
 
 
 def impact_of(scenario: Scenario, robot_key: str) -> Optional[Impact]:
-    """The scenario's disturbance as an :class:`Impact` at the robot's tip."""
+    """The scenario's disturbance as an :class:`Impact` at the robot's tip.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``disturbance`` (``None``: no impact).
+    robot_key : str
+        Shipped robot name or URDF path (its tip point from ``robots.TIP_POINTS``).
+    """
     from .robots import TIP_POINTS
     from .scenario import robot_name
 
@@ -158,7 +264,17 @@ def impact_of(scenario: Scenario, robot_key: str) -> Optional[Impact]:
 
 
 def check_output_dir(out_dir) -> Path:
-    """Create ``out_dir`` and check it is writable (before any simulation)."""
+    """Create ``out_dir`` and check it is writable (before any simulation).
+
+    Parameters
+    ----------
+    out_dir : str or pathlib.Path
+        Output folder (created with its parents).
+
+    Returns
+    -------
+    pathlib.Path
+    """
     path = Path(out_dir)
     try:
         path.mkdir(parents=True, exist_ok=True)
@@ -174,7 +290,25 @@ def check_output_dir(out_dir) -> Path:
 
 def run_setup(name: str, scenario: Scenario, setup: Setup, progress: bool = False,
               extra_metrics: Optional[Callable] = None) -> RunResult:
-    """Simulate a built setup and compute arrays and metrics."""
+    """Simulate a built setup and compute arrays and metrics.
+
+    Parameters
+    ----------
+    name : str
+        Experiment name (labels the result and progress lines).
+    scenario : Scenario
+        The scenario the setup was built from (duration, steady window).
+    setup : Setup
+        The built closed loop.
+    progress : bool
+        Progress lines on stderr.
+    extra_metrics : callable, optional
+        ``extra_metrics(result) -> dict`` merged into the metrics.
+
+    Returns
+    -------
+    RunResult
+    """
     log = simulate(setup.loop, scenario.duration, setup.q0, setup.v0, impact=setup.impact,
                    unactuated_bound=setup.unactuated_bound, actuated_bound=setup.actuated_bound,
                    progress=progress, bem_guess=setup.bem_guess, label=name)
@@ -191,7 +325,15 @@ def run_setup(name: str, scenario: Scenario, setup: Setup, progress: bool = Fals
 
 
 def log_arrays(loop: ClosedLoop, log: RunLog) -> dict:
-    """The ``log.npz`` arrays of a run."""
+    """The ``log.npz`` arrays of a run.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The loop that was simulated (partition, controller coordinates).
+    log : RunLog
+        Its log.
+    """
     part = loop.partition
     N, n = len(part.joint_names), part.n
     m = N - n
@@ -232,7 +374,21 @@ def log_arrays(loop: ClosedLoop, log: RunLog) -> dict:
 
 
 def compute_metrics(name: str, scenario: Scenario, setup: Setup, log: RunLog, arrays: dict) -> dict:
-    """The ``metrics.json`` content of a run."""
+    """The ``metrics.json`` content of a run.
+
+    Parameters
+    ----------
+    name : str
+        Experiment name.
+    scenario : Scenario
+        Its ``steady_window`` sets the averaging window.
+    setup : Setup
+        For the input unit and limit.
+    log : RunLog
+        Status, divergence time, wall time.
+    arrays : dict
+        The run's :func:`log_arrays`.
+    """
     t = arrays["t"]
     n = int(np.sum(arrays["actuated"]))
     names = [str(x) for x in arrays["coordinate_names"]]
@@ -326,7 +482,17 @@ def run_experiment(name: str, overrides: Optional[dict] = None, *, duration: Opt
 
 
 def save_result(result: RunResult, out_dir, plots: bool = True) -> list:
-    """Write ``log.npz``, ``metrics.json`` and (optionally) the PNG plots; return the paths."""
+    """Write ``log.npz``, ``metrics.json`` and (optionally) the PNG plots; return the paths.
+
+    Parameters
+    ----------
+    result : RunResult
+        The run.
+    out_dir : str or pathlib.Path
+        Output folder (created).
+    plots : bool
+        Also write the PNG plots (and those of registered plot hooks).
+    """
     from .plotting import plot_run
 
     path = check_output_dir(out_dir)
@@ -346,7 +512,13 @@ _PLOT_HOOKS: list = []
 
 
 def add_plot_hook(hook: Callable):
-    """Register a function that writes more plots for every saved run."""
+    """Register a function that writes more plots for every saved run.
+
+    Parameters
+    ----------
+    hook : callable
+        ``hook(result, out_dir) -> list of paths``.
+    """
     if hook not in _PLOT_HOOKS:
         _PLOT_HOOKS.append(hook)
 
@@ -358,7 +530,13 @@ _METRICS_HOOKS: list = []
 
 
 def add_metrics_hook(hook: Callable):
-    """Register a function whose dictionary is merged into every run's ``metrics.json``."""
+    """Register a function whose dictionary is merged into every run's ``metrics.json``.
+
+    Parameters
+    ----------
+    hook : callable
+        ``hook(result) -> dict``; must not raise for a run it cannot analyse.
+    """
     if hook not in _METRICS_HOOKS:
         _METRICS_HOOKS.append(hook)
 
