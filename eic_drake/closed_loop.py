@@ -39,7 +39,40 @@ from .trajectory import SumOfSinusoids
 
 @dataclasses.dataclass
 class ClosedLoop:
-    """Handles of a built closed loop (see :func:`build_closed_loop`)."""
+    """Handles of a built closed loop (see :func:`build_closed_loop`).
+
+    Attributes
+    ----------
+    diagram : pydrake.systems.framework.Diagram
+        The whole closed loop (named ``closed_loop``).
+    plant : MultibodyPlant
+        The simulated robot (continuous, ``time_step = 0``).
+    partition : Partition
+        Actuated and unactuated joints of the robot.
+    controller : LeafSystem
+        The controller block (ports ``estimated_state``, ``reference``, ``u``, ``diagnostics``).
+    sensor : EncoderSensor
+        Quantised, noisy, delayed position measurements.
+    estimator : StateEstimator
+        α-β-γ filter: estimated state and acceleration.
+    reference : SumOfSinusoids
+        The reference source.
+    loggers : dict
+        ``VectorLogSink`` per logged signal (``state``, ``estimate``, ``u``, ``reference``,
+        ``diagnostics`` and any extra), sampled at the control period.
+    period : float
+        Control period (s).
+    gap : RealityGap
+        The reality gap of the simulated robot.
+    seed : int
+        Seed of the gap's draws and the sensor noise.
+    input_limit : (n,) ndarray
+        Saturation of ``u`` (controller units).
+    parameter_factors : dict
+        The parameter errors drawn by :meth:`create_context` (body -> factors).
+    extra : dict
+        Handles returned by the ``extra`` callback.
+    """
 
     diagram: object
     plant: MultibodyPlant
@@ -57,7 +90,14 @@ class ClosedLoop:
     extra: dict = dataclasses.field(default_factory=dict)
 
     def create_context(self, q0, v0):
-        """A diagram context with the reality gap's parameters and the initial state set."""
+        """A diagram context with the reality gap's parameters and the initial state set.
+
+        Parameters
+        ----------
+        q0, v0 : (N,) array_like
+            Initial plant positions and velocities (plant joint order); the estimator and
+            the encoders start from them too.
+        """
         context = self.diagram.CreateDefaultContext()
         plant_context = self.plant.GetMyMutableContextFromRoot(context)
         self.parameter_factors = apply_parameter_errors(self.plant, plant_context, self.gap, self.seed)

@@ -33,7 +33,21 @@ from .errors import ConfigurationError
 
 @dataclasses.dataclass
 class Impact:
-    """A force pulse of ``impulse`` N s over ``duration`` s at ``point`` of ``body`` at ``time``."""
+    """A force pulse of ``impulse`` N s over ``duration`` s at ``point`` of ``body`` at ``time``.
+
+    Attributes
+    ----------
+    time : float
+        Start of the pulse (s).
+    impulse : float
+        Impulse (N s); the force is ``impulse / duration``.
+    body : str
+        Name of the body pushed.
+    point : tuple of float
+        Point of the push in the body's frame (m).
+    duration : float
+        Length of the pulse (s).
+    """
 
     time: float
     impulse: float
@@ -87,6 +101,7 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
     Parameters
     ----------
     loop : ClosedLoop
+        The closed loop (:func:`~eic_drake.closed_loop.build_closed_loop`).
     duration : float
         Simulated seconds (> 0).
     q0, v0 : (N,) array_like
@@ -103,6 +118,16 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
         Print a progress line to stderr every simulated second.
     bem_guess : (m,) array_like, optional
         Initial BEM warm start (controller coordinates).
+    label : str
+        Name shown in the progress lines.
+    fixed_step : bool
+        Run the integrator in fixed-step mode (one step per control period) instead of
+        error control.
+
+    Returns
+    -------
+    RunLog
+        Logs up to the end or to the divergence, with the status.
     """
     if not (np.isfinite(duration) and duration > 0):
         raise ConfigurationError(f"duration must be positive, got {duration}")
