@@ -58,7 +58,33 @@ class Impact:
 
 @dataclasses.dataclass
 class RunLog:
-    """What a run recorded (all sampled at the control period)."""
+    """What a run recorded (all sampled at the control period).
+
+    Attributes
+    ----------
+    t : (T,) ndarray
+        Sample times (s).
+    state : (T, 2N) ndarray
+        True plant state ``[q; v]`` (plant joint order).
+    estimate : (T, 2N) ndarray
+        The estimator's state.
+    u : (T, n) ndarray
+        Applied input after saturation (controller units).
+    reference : (T, 3n) ndarray
+        ``[q_a^d, q̇_a^d, q̈_a^d]``.
+    diagnostics : (T, k) ndarray
+        The controller's ``diagnostics`` output (names in ``controller.diagnostics_names``).
+    extra : dict
+        Extra logged signals (name -> (T, k) ndarray).
+    status : str
+        ``"ok"`` or ``"diverged"``.
+    diverged_at : float or None
+        Time the run stopped, if it diverged.
+    reason : str
+        Why it stopped (empty when ok).
+    wall_s : float
+        Wall-clock seconds of the simulation.
+    """
 
     t: np.ndarray
     state: np.ndarray
