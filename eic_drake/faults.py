@@ -7,8 +7,10 @@ experiment's own scenario so that "×3" means three times *its* value:
 ==================  ===============================================================
 ``baseline``        the experiment with its disturbance removed (reference row)
 ``impact-X``        a tip push of X N s (1 N for 50 ms = 0.05 N s, SPEC.md 11)
-``noise-x3``        three times the position-noise standard deviation
-``encoder-div4``    a quarter of the encoder counts (four times the quantisation)
+``noise-x3``        three times the position-noise standard deviation (of the
+                    ``mild`` preset's 0.5 mrad when the scenario has none)
+``encoder-div4``    a quarter of the encoder counts, four times the quantisation
+                    (1024 counts when the scenario's encoders are exact)
 ``params-20pct``    ±20 % mass and inertia errors (signs drawn per body from the seed)
 ``delay+1``         one more control period of measurement delay
 ``saturation-half`` half the input limit (±5 V for the Furuta's amplifier), with the
@@ -61,7 +63,7 @@ class Fault:
     name : str
         Key of the fault (``eic-drake faults --only``).
     description : str
-        One line for the table; ``{...}`` fields are filled by :meth:`label`.
+        One line describing the fault (``faults.json``).
     make : callable
         ``make(scenario) -> dict`` of overrides relative to ``scenario``.
     """
