@@ -25,7 +25,15 @@ from .gap import RealityGap, gap_preset
 
 @dataclasses.dataclass
 class Gains:
-    """Constant parts of the gains (SPEC.md 2): tracking ``kp1, kd1``, balance ``kp2, kd2``."""
+    """Constant parts of the gains (SPEC.md 2): tracking ``kp1, kd1``, balance ``kp2, kd2``.
+
+    Attributes
+    ----------
+    kp1, kd1 : float
+        External (tracking) gains of ``v_ext = q̈_a^d − k_p1 e_a − k_d1 ė_a`` (1/s², 1/s).
+    kp2, kd2 : float
+        Balance gains of ``v_u^int = q̈_u^e − k_p2 e_u − k_d2 ė_u`` (1/s², 1/s).
+    """
 
     kp1: float = 10.0
     kd1: float = 3.0
@@ -35,7 +43,17 @@ class Gains:
 
 @dataclasses.dataclass
 class Disturbance:
-    """A horizontal push at the tip of the last link: ``impulse`` N s over ``duration`` s."""
+    """A horizontal push at the tip of the last link: ``impulse`` N s over ``duration`` s.
+
+    Attributes
+    ----------
+    time : float
+        Start of the push (s).
+    impulse : float
+        Impulse (N s); 0.05 is the papers' 1 N for 50 ms.
+    duration : float
+        Length of the push (s).
+    """
 
     time: float = 17.0
     impulse: float = 0.05
@@ -44,7 +62,21 @@ class Disturbance:
 
 @dataclasses.dataclass
 class Scenario:
-    """Settings shared by every experiment (see the module docstring for the contract)."""
+    """Settings shared by every experiment (see the module docstring for the contract).
+
+    Attributes
+    ----------
+    robot : str
+        Shipped robot name (``eic-drake robots``) or URDF path: the simulated robot.
+    duration : float
+        Simulated seconds.
+    seed : int
+        Seed of the reality gap's draws and the sensor noise.
+    gap : str
+        Reality-gap preset (``none``, ``mild``, ``hardware``; :func:`~eic_drake.gap.gap_preset`).
+
+    The other fields are documented where they are declared (``#:`` comments).
+    """
 
     robot: str = "furuta"
     duration: float = 30.0
@@ -76,7 +108,13 @@ class Scenario:
     actuated_bound: Optional[float] = None
 
     def reality_gap(self) -> RealityGap:
-        """The preset named by ``gap`` with ``gap_options`` applied."""
+        """The preset named by ``gap`` with ``gap_options`` applied.
+
+        Returns
+        -------
+        RealityGap
+            Validated; an unknown option raises :class:`ConfigurationError`.
+        """
         gap = gap_preset(self.gap, robot_name(self.robot))
         fields = {f.name for f in dataclasses.fields(RealityGap)}
         for key, value in self.gap_options.items():
@@ -111,24 +149,48 @@ class Scenario:
 
 
 def robot_name(robot: str) -> str:
-    """Shipped name of a robot key (the stem of a URDF path)."""
+    """Shipped name of a robot key (the stem of a URDF path).
+
+    Parameters
+    ----------
+    robot : str
+        Shipped robot name or URDF path.
+    """
     from pathlib import Path
 
     return Path(str(robot)).stem if ("/" in str(robot) or str(robot).endswith(".urdf")) else str(robot)
 
 
 def to_dict(scenario) -> dict:
-    """The scenario as plain data (for YAML, JSON and ``metrics.json``)."""
+    """The scenario as plain data (for YAML, JSON and ``metrics.json``).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Any scenario dataclass.
+    """
     return dataclasses.asdict(scenario)
 
 
 def to_yaml(scenario) -> str:
-    """The whole scenario as YAML (keys in declaration order)."""
+    """The whole scenario as YAML (keys in declaration order).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Any scenario dataclass.
+    """
     return yaml.safe_dump(to_dict(scenario), sort_keys=False, default_flow_style=None)
 
 
 def parse_overrides(pairs) -> dict:
-    """``["a.b=1", "c=[1, 2]"]`` → nested dict with YAML-parsed values."""
+    """``["a.b=1", "c=[1, 2]"]`` → nested dict with YAML-parsed values.
+
+    Parameters
+    ----------
+    pairs : iterable of str, optional
+        ``KEY=VALUE`` strings (``--set``); nested keys with dots.
+    """
     tree: dict = {}
     for pair in pairs or ():
         if "=" not in pair:
@@ -198,7 +260,20 @@ def _dataclass_type(schema, key):
 
 
 def apply_overrides(scenario, overrides: dict):
-    """A new scenario with ``overrides`` (nested dict) replacing values at their keys."""
+    """A new scenario with ``overrides`` (nested dict) replacing values at their keys.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The base scenario (not modified).
+    overrides : dict
+        Nested overrides; a mapping given replaces the default mapping at its key.
+
+    Returns
+    -------
+    Scenario
+        Type-checked by Drake's ``yaml_load_typed`` and by :meth:`Scenario.validate`.
+    """
     if not overrides:
         return copy.deepcopy(scenario).validate()
     schema = type(scenario)
