@@ -74,6 +74,12 @@ class Scenario:
         Seed of the reality gap's draws and the sensor noise.
     gap : str
         Reality-gap preset (``none``, ``mild``, ``hardware``; :func:`~eic_drake.gap.gap_preset`).
+    gains : Gains
+        Constant controller gains.
+    start_at_reference_velocity : bool
+        Actuated joints not in ``initial_velocity`` start at the reference velocity.
+    disturbance : Disturbance or None
+        The tip push (``None``: no push).
 
     The other fields are documented where they are declared (``#:`` comments).
     """
