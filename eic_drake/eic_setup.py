@@ -59,7 +59,15 @@ class EicScenario(Scenario):
 
 @dataclasses.dataclass
 class NeicScenario(EicScenario):
-    """NEIC: ``alpha`` weights the null-space tracking term."""
+    """NEIC: ``alpha`` weights the null-space tracking term.
+
+    Attributes
+    ----------
+    controller : str
+        ``"neic"``.
+    alpha : float
+        Weight ``α > 0`` of ``α V_n V_nᵀ v_ext`` (SPEC.md 2.4).
+    """
 
     controller: str = "neic"
     alpha: float = 1.0
@@ -73,7 +81,15 @@ class NeicScenario(EicScenario):
 
 @dataclasses.dataclass
 class PeicScenario(EicScenario):
-    """PEIC: ``q_au`` lists the actuated joints that balance (m of them)."""
+    """PEIC: ``q_au`` lists the actuated joints that balance (m of them).
+
+    Attributes
+    ----------
+    controller : str
+        ``"peic"``.
+    q_au : list of str
+        The m actuated joints that solve the unactuated rows (SPEC.md 2.4); the others track.
+    """
 
     controller: str = "peic"
     q_au: list[str] = dataclasses.field(default_factory=lambda: ["theta2"])
@@ -86,7 +102,22 @@ class PeicScenario(EicScenario):
 
 
 def coordinate_change(scenario: EicScenario, partition):
-    """``(J, names)`` for the scenario's ``coordinates`` (``(None, None)`` for joint angles)."""
+    """``(J, names)`` for the scenario's ``coordinates`` (``(None, None)`` for joint angles).
+
+    Parameters
+    ----------
+    scenario : EicScenario
+        Its ``coordinates`` (``joint`` or ``absolute``) and ``robot``.
+    partition : Partition
+        The robot's joints.
+
+    Returns
+    -------
+    J : (N, N) ndarray or None
+        ``q_p = J q'`` (absolute link angles of :data:`ABSOLUTE_CHAINS`).
+    names : list of str or None
+        Coordinate names (``theta3_abs`` for an absolute angle).
+    """
     from .scenario import robot_name
 
     if scenario.coordinates == "joint":
@@ -101,7 +132,19 @@ def coordinate_change(scenario: EicScenario, partition):
 
 
 def physical_model(scenario: EicScenario, motor: Optional[DcMotorParameters] = None) -> DynamicsModel:
-    """The controller's physical model: the URDF (no gap), the scenario's coordinates, the motor's map."""
+    """The controller's physical model: the URDF (no gap), the scenario's coordinates, the motor's map.
+
+    Parameters
+    ----------
+    scenario : EicScenario
+        Its ``robot`` and ``coordinates``.
+    motor : DcMotorParameters, optional
+        Put the motor's voltage-to-torque map in the model (``u`` in volts).
+
+    Returns
+    -------
+    MultibodyDynamics
+    """
     plant = make_plant(scenario.robot)
     J, names = coordinate_change(scenario, partition_of(plant))
     actuator = motor.actuator_map() if motor is not None else None

@@ -16,7 +16,15 @@ from .trajectory import SumOfSinusoids
 
 @dataclasses.dataclass
 class LqrWeights:
-    """Diagonal LQR weights: ``q`` for ``[q; q̇]`` (controller coordinates), ``r`` per input."""
+    """Diagonal LQR weights: ``q`` for ``[q; q̇]`` (controller coordinates), ``r`` per input.
+
+    Attributes
+    ----------
+    q : list of float
+        2N state weights, ``[q; q̇]`` in controller coordinates.
+    r : list of float
+        n input weights.
+    """
 
     q: list[float] = dataclasses.field(default_factory=list)
     r: list[float] = dataclasses.field(default_factory=list)
@@ -24,7 +32,17 @@ class LqrWeights:
 
 @dataclasses.dataclass
 class LqrScenario(Scenario):
-    """An LQR tracking baseline. ``gains.kp1``/``kd1`` only define the comparison BEM."""
+    """An LQR tracking baseline. ``gains.kp1``/``kd1`` only define the comparison BEM.
+
+    Attributes
+    ----------
+    lqr : LqrWeights
+        The LQR weights.
+    coordinates : str
+        ``joint`` or ``absolute`` (as :class:`~eic_drake.eic_setup.EicScenario`).
+    motor : bool
+        DC motor between the amplifier and the robot (``u`` in volts).
+    """
 
     lqr: LqrWeights = dataclasses.field(default_factory=LqrWeights)
     coordinates: str = "joint"
@@ -32,7 +50,19 @@ class LqrScenario(Scenario):
 
 
 def build_lqr_setup(scenario: LqrScenario, extra=None) -> Setup:
-    """Closed loop of the LQR baseline for a scenario (same plant, gap and sensing as EIC)."""
+    """Closed loop of the LQR baseline for a scenario (same plant, gap and sensing as EIC).
+
+    Parameters
+    ----------
+    scenario : LqrScenario
+        The scenario.
+    extra : callable, optional
+        Passed to :func:`~eic_drake.closed_loop.build_closed_loop`.
+
+    Returns
+    -------
+    Setup
+    """
     motor = DcMotorParameters(voltage_limit=scenario.input_limit) if scenario.motor else None
     plant = make_plant(scenario.robot)
     J, names = coordinate_change(scenario, partition_of(plant))

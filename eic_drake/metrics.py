@@ -15,13 +15,31 @@ import numpy as np
 
 
 def steady_mask(t: np.ndarray, start: float) -> np.ndarray:
-    """Samples at or after ``start``; all samples if the run ended before it."""
+    """Samples at or after ``start``; all samples if the run ended before it.
+
+    Parameters
+    ----------
+    t : (T,) ndarray
+        Sample times (s).
+    start : float
+        Start of the window (s).
+
+    Returns
+    -------
+    (T,) ndarray of bool
+    """
     mask = t >= start - 1e-12
     return mask if mask.any() else np.ones_like(t, dtype=bool)
 
 
 def error_stats(values: np.ndarray) -> dict:
-    """``{mean, std}`` of ``|values|`` (NaN-free floats, ``None`` if empty)."""
+    """``{mean, std}`` of ``|values|`` (NaN-free floats, ``None`` if empty).
+
+    Parameters
+    ----------
+    values : array_like
+        Errors; non-finite entries are dropped.
+    """
     a = np.abs(np.asarray(values, float))
     a = a[np.isfinite(a)]
     if a.size == 0:
@@ -30,7 +48,20 @@ def error_stats(values: np.ndarray) -> dict:
 
 
 def effort(t: np.ndarray, u: np.ndarray) -> float:
-    """``∫ uᵀu dt`` by the rectangle rule (``u`` is held between samples)."""
+    """``∫ uᵀu dt`` by the rectangle rule (``u`` is held between samples).
+
+    Parameters
+    ----------
+    t : (T,) ndarray
+        Sample times (s).
+    u : (T, n) array_like
+        Applied inputs.
+
+    Returns
+    -------
+    float
+        In the input's units² s.
+    """
     if len(t) < 2:
         return 0.0
     dt = np.diff(t)

@@ -19,7 +19,20 @@ def _finish(fig, path: Path):
 
 
 def plot_run(result, out_dir: Path) -> list:
-    """Write ``tracking.png``, ``bem.png``, ``null_space.png`` (n > m) and ``input.png``."""
+    """Write ``tracking.png``, ``bem.png``, ``null_space.png`` (n > m) and ``input.png``.
+
+    Parameters
+    ----------
+    result : RunResult
+        The run (:func:`~eic_drake.experiment.run_experiment`).
+    out_dir : str or pathlib.Path
+        Existing output folder.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written.
+    """
     out_dir = Path(out_dir)
     d = result.arrays
     t = d["t"]

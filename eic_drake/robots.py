@@ -63,6 +63,11 @@ def urdf_directory() -> Path:
 def resolve_robot(name_or_path: str | os.PathLike) -> tuple[str, Path]:
     """Return ``(robot_name, urdf_path)`` for a shipped robot name or a URDF path.
 
+    Parameters
+    ----------
+    name_or_path : str or os.PathLike
+        A shipped robot name (``eic-drake robots``) or a path to a URDF file.
+
     Raises
     ------
     RobotDescriptionError
@@ -139,6 +144,13 @@ def make_plant(name_or_path: str | os.PathLike, time_step: float = 0.0) -> Multi
 
     The partition of the finalized plant is checked (see :func:`partition_of`), so an
     unusable robot fails here with a message naming the problem.
+
+    Parameters
+    ----------
+    name_or_path : str or os.PathLike
+        A shipped robot name or a URDF path.
+    time_step : float
+        Plant time step (s); 0 (default) is a continuous plant.
     """
     plant = MultibodyPlant(time_step)
     add_robot(plant, name_or_path)
@@ -213,7 +225,13 @@ class Partition:
         return B
 
     def index(self, name: str) -> int:
-        """Plant position index of a joint, with a clear error for unknown names."""
+        """Plant position index of a joint, with a clear error for unknown names.
+
+        Parameters
+        ----------
+        name : str
+            Joint name.
+        """
         if name not in self.joint_names:
             raise PartitionError(
                 f"unknown joint '{name}': this robot has {', '.join(self.joint_names)}")
@@ -222,6 +240,17 @@ class Partition:
 
 def partition_of(plant: MultibodyPlant, source: str = "robot") -> Partition:
     """Read the partition of a finalized plant from its joints and actuators.
+
+    Parameters
+    ----------
+    plant : MultibodyPlant
+        A finalized plant; a joint is actuated when an actuator (URDF transmission) drives it.
+    source : str
+        Name used in error messages (robot name or path).
+
+    Returns
+    -------
+    Partition
 
     Raises
     ------
@@ -270,7 +299,18 @@ def partition_of(plant: MultibodyPlant, source: str = "robot") -> Partition:
 
 
 def joint_damping(plant: MultibodyPlant) -> np.ndarray:
-    """URDF joint damping per generalized velocity (plant order)."""
+    """URDF joint damping per generalized velocity (plant order).
+
+    Parameters
+    ----------
+    plant : MultibodyPlant
+        A finalized plant.
+
+    Returns
+    -------
+    (N,) ndarray
+        Viscous coefficients (N m s/rad or N s/m).
+    """
     b = np.zeros(plant.num_velocities())
     for index in plant.GetJointIndices():
         joint = plant.get_joint(index)
