@@ -5,5 +5,6 @@ Importing this package registers every experiment with :mod:`eic_drake.experimen
 """
 
 from . import furuta, leg3  # noqa: F401
+from . import gp  # noqa: F401  (after furuta and leg3: builds on their scenarios)
 
-__all__ = ["furuta", "leg3"]
+__all__ = ["furuta", "leg3", "gp"]

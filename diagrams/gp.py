@@ -1,0 +1,170 @@
+"""GP-enhanced EIC, PEIC and NEIC (paper 000 sections 3–4, 6; SPEC.md 4, 5).
+
+Each experiment trains (or loads from the cache, :func:`eic_drake.gp.training.cached_model`)
+a GP residual for its nominal model on data from *the same simulated robot* (same
+reality-gap preset, options and seed, so the same parameter errors), then runs the
+EIC-family controller unchanged on ``CorrectedDynamics(nominal, gp)`` (``H^gp = H̄ + μ``),
+with a :class:`~eic_drake.gp.estimator.GpEstimator` feeding the variance-adaptive gains
+``k̂ = k + k_n Σ`` (paper values, SPEC.md 5) and logging ``gp_mean``, ``gp_variance`` and
+``a_est``.
+
+- ``furuta-eic-gp``: ``--set nominal=n1|n2``, 400 Hz, motor in the loop (the nominal models
+  are in volts, so the controller outputs volts), impact at 17 s;
+- ``leg3-peic-gp``: PEIC with ``q_au = [theta2]`` on the 3-link nominal model;
+- ``leg3-neic-gp``: NEIC (``--set alpha=...``).
+
+Keys added to the EIC-family scenario: ``nominal``, ``points`` (training points), ``kn``
+(``[k_n1, k_n2, k_n3, k_n4]``), ``variance_limit`` (``[Σ_a max, Σ_u max]``, raw units; the
+gain bounds of paper section 4.1: ``Σ`` is clipped there before it scales the gains),
+``gp_inputs`` (:data:`eic_drake.gp.data.INPUT_SETS`) and ``data_duration`` (seconds of the
+data run). The leg runs in absolute link-3 coordinates like ``leg3-peic`` (SPEC.md 11); the
+nominal model (relative angles) gets the same coordinate change.
+"""
+
+import dataclasses
+
+import numpy as np
+
+from eic_drake.controllers.eic import VarianceGains
+from eic_drake.dynamics import CorrectedDynamics
+from eic_drake.eic_setup import EicScenario, NeicScenario, PeicScenario, build_eic_setup
+from eic_drake.errors import ConfigurationError
+from eic_drake.experiment import Experiment, register
+from eic_drake.gp.data import INPUT_SETS, default_settings, nominal_for
+from eic_drake.gp.estimator import gp_extra
+from eic_drake.gp.training import cached_model
+from eic_drake.nominal import NOMINAL_MODELS
+from eic_drake.scenario import robot_name
+
+from .furuta import furuta_eic_scenario
+from .leg3 import leg3_neic_scenario, leg3_peic_scenario
+
+
+def _validate_gp(scenario):
+    if scenario.nominal not in NOMINAL_MODELS:
+        raise ConfigurationError(f"unknown nominal model '{scenario.nominal}': use one of {', '.join(NOMINAL_MODELS)}")
+    platform = NOMINAL_MODELS[scenario.nominal][0]
+    if platform != robot_name(scenario.robot):
+        raise ConfigurationError(f"nominal model '{scenario.nominal}' is for '{platform}', not '{scenario.robot}'")
+    if not (isinstance(scenario.points, int) and scenario.points >= 5):
+        raise ConfigurationError(f"points must be an integer >= 5, got {scenario.points}")
+    if len(scenario.kn) != 4 or any(not np.isfinite(k) or k < 0 for k in scenario.kn):
+        raise ConfigurationError(f"kn needs four finite values >= 0 (k_n1..k_n4), got {scenario.kn}")
+    if len(scenario.variance_limit) != 2 or any(not (v > 0) for v in scenario.variance_limit):
+        raise ConfigurationError(f"variance_limit needs two positive values [Σ_a max, Σ_u max], "
+                                 f"got {scenario.variance_limit}")
+    if scenario.gp_inputs not in INPUT_SETS:
+        raise ConfigurationError(f"unknown gp_inputs '{scenario.gp_inputs}': use one of {', '.join(INPUT_SETS)}")
+    if not (scenario.data_duration > 0):
+        raise ConfigurationError(f"data_duration must be positive, got {scenario.data_duration}")
+
+
+@dataclasses.dataclass
+class GpEicScenario(EicScenario):
+    """EIC on a GP-corrected nominal model."""
+
+    nominal: str = "n1"
+    points: int = 500
+    kn: list[float] = dataclasses.field(default_factory=lambda: [50.0, 10.0, 500.0, 200.0])
+    variance_limit: list[float] = dataclasses.field(default_factory=lambda: [0.1, 1.0])
+    gp_inputs: str = "q,v,a_a"
+    data_duration: float = 60.0
+
+    def validate(self):
+        super().validate()
+        _validate_gp(self)
+        return self
+
+
+@dataclasses.dataclass
+class GpPeicScenario(PeicScenario):
+    """PEIC on a GP-corrected nominal model."""
+
+    nominal: str = "leg3"
+    points: int = 500
+    kn: list[float] = dataclasses.field(default_factory=lambda: [20.0, 10.0, 20.0, 10.0])
+    variance_limit: list[float] = dataclasses.field(default_factory=lambda: [0.5, 5.0])
+    gp_inputs: str = "q,v,a_a"
+    data_duration: float = 60.0
+
+    def validate(self):
+        super().validate()
+        _validate_gp(self)
+        return self
+
+
+@dataclasses.dataclass
+class GpNeicScenario(NeicScenario):
+    """NEIC on a GP-corrected nominal model."""
+
+    nominal: str = "leg3"
+    points: int = 500
+    kn: list[float] = dataclasses.field(default_factory=lambda: [20.0, 10.0, 20.0, 10.0])
+    variance_limit: list[float] = dataclasses.field(default_factory=lambda: [0.5, 5.0])
+    gp_inputs: str = "q,v,a_a"
+    data_duration: float = 60.0
+
+    def validate(self):
+        super().validate()
+        _validate_gp(self)
+        return self
+
+
+def data_settings(scenario):
+    """The data run that trains the scenario's model (same robot, gap, seed, sensing)."""
+    return default_settings(
+        scenario.robot, nominal=scenario.nominal, gap=scenario.gap, gap_options=dict(scenario.gap_options),
+        seed=scenario.seed, rate=scenario.rate, estimator_bandwidth=scenario.estimator_bandwidth,
+        input_limit=scenario.input_limit, motor=scenario.motor, coordinates=scenario.coordinates,
+        inputs=scenario.gp_inputs, duration=scenario.data_duration)
+
+
+def gp_model(scenario, progress: bool = False):
+    """``(CorrectedDynamics, GpResidual)`` of a GP scenario (trained or cached)."""
+    settings = data_settings(scenario)
+    gp = cached_model(settings, scenario.points, progress=progress)
+    return CorrectedDynamics(nominal_for(settings), gp, name=f"gp {scenario.nominal}"), gp
+
+
+def build_gp_setup(scenario):
+    """Closed loop of an EIC-family controller on the GP-corrected nominal model."""
+    model, gp = gp_model(scenario)
+    N = gp.C
+    n = model.n
+    actuated = np.asarray(model.partition.actuated, bool)
+    limit = np.where(actuated, scenario.variance_limit[0], scenario.variance_limit[1]).astype(float)
+    assert limit.shape == (N,) and n == int(actuated.sum())
+    return build_eic_setup(scenario, model=model, variance_gains=VarianceGains(*scenario.kn),
+                           extra=gp_extra(gp, variance_limit=limit))
+
+
+def _like(cls, base, **values):
+    fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(type(base))}
+    fields.update(values)
+    return cls(**fields)
+
+
+def furuta_eic_gp_scenario() -> GpEicScenario:
+    """Default of ``furuta-eic-gp``: ``furuta-eic`` with the ``hardware`` gap and ``S^n1``."""
+    return _like(GpEicScenario, furuta_eic_scenario(), gap="hardware", nominal="n1", points=500,
+                 kn=[50.0, 10.0, 500.0, 200.0])
+
+
+def leg3_peic_gp_scenario() -> GpPeicScenario:
+    """Default of ``leg3-peic-gp``: ``leg3-peic`` with the ``hardware`` gap on the GP model."""
+    return _like(GpPeicScenario, leg3_peic_scenario(), gap="hardware", nominal="leg3", points=500,
+                 kn=[20.0, 10.0, 20.0, 10.0])
+
+
+def leg3_neic_gp_scenario() -> GpNeicScenario:
+    """Default of ``leg3-neic-gp``: ``leg3-neic`` with the ``hardware`` gap on the GP model."""
+    return _like(GpNeicScenario, leg3_neic_scenario(), gap="hardware", nominal="leg3", points=500,
+                 kn=[20.0, 10.0, 20.0, 10.0])
+
+
+register(Experiment("furuta-eic-gp", "Furuta pendulum, EIC on a GP-corrected nominal model (--set nominal=n1|n2)",
+                    furuta_eic_gp_scenario, build_gp_setup))
+register(Experiment("leg3-peic-gp", "3-link leg, PEIC (q_au = theta2) on the GP-corrected nominal model",
+                    leg3_peic_gp_scenario, build_gp_setup))
+register(Experiment("leg3-neic-gp", "3-link leg, NEIC (alpha) on the GP-corrected nominal model",
+                    leg3_neic_gp_scenario, build_gp_setup))

@@ -1,0 +1,143 @@
+"""Train a GP residual model from a data run, report its held-out error, cache it.
+
+:func:`train` = :func:`~eic_drake.gp.data.collect` (the robot with the reality gap under an
+exciting LQR) → targets ``H^e`` for the nominal model → a seeded draw of ``points`` samples
+→ :func:`~eic_drake.gp.regression.fit_gp`, with the held-out error per channel of the GP
+(``H^e − μ``) beside that of the nominal model alone (``H^e``).
+
+:func:`cached_model` keys a trained model by everything it depends on (the data
+settings, the number of points, the seed, the GP input set and this module's
+``TRAINING_VERSION``) and keeps it under ``$EIC_DRAKE_CACHE`` (default
+``~/.cache/eic-drake``) as ``gp/<robot>-<nominal>-N<points>-<key>.npz``; a corrupted or
+foreign file there is retrained and replaced.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from ..errors import ModelFileError
+from .data import DataSettings, collect, draw, input_dims, input_names, nominal_for, residual_targets
+from .regression import FORMAT_VERSION, GpResidual, fit_gp
+
+#: Bump when the training pipeline changes what a model is (invalidates cached models).
+TRAINING_VERSION = 1
+
+
+@dataclasses.dataclass
+class TrainResult:
+    """A trained model and its report."""
+
+    model: GpResidual
+    report: dict
+
+    def table_rows(self):
+        """``(channel, GP RMSE, nominal RMSE, ratio)`` rows of the held-out error."""
+        rows = []
+        for ch in self.report["held_out"]:
+            rows.append((ch["channel"], ch["gp_rmse"], ch["nominal_rmse"], ch["gp_rmse"] / max(ch["nominal_rmse"], 1e-300)))
+        return rows
+
+
+def cache_dir() -> Path:
+    """Folder of cached models: ``$EIC_DRAKE_CACHE/gp`` or ``~/.cache/eic-drake/gp``."""
+    root = os.environ.get("EIC_DRAKE_CACHE")
+    return (Path(root) if root else Path.home() / ".cache" / "eic-drake") / "gp"
+
+
+def model_key(settings: DataSettings, points: int) -> str:
+    """Hash of everything a trained model depends on."""
+    text = json.dumps({"settings": dataclasses.asdict(settings), "points": int(points),
+                       "training_version": TRAINING_VERSION, "format_version": FORMAT_VERSION}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def train(settings: DataSettings, points: int = 500, held_out: int = 2000, progress: bool = False) -> TrainResult:
+    """Collect data, fit the GP and measure its held-out error.
+
+    Parameters
+    ----------
+    settings : DataSettings
+        Data run (robot, nominal model, gap, seed, excitation, GP input set).
+    points : int
+        Training points drawn from the log (the paper: 500).
+    held_out : int
+        Disjoint points of the same log for the held-out error.
+    progress : bool
+        Progress lines on stderr.
+
+    Returns
+    -------
+    TrainResult
+        ``report``: ``held_out`` (per channel ``gp_rmse``, ``nominal_rmse``), timings,
+        hyperparameters, settings.
+    """
+    settings.validate()
+    start = time.perf_counter()
+    if progress:
+        print(f"  collecting {settings.duration:g} s of data on {settings.robot} (gap {settings.gap}, "
+              f"seed {settings.seed}) ...", file=sys.stderr, flush=True)
+    data = collect(settings)
+    nominal = nominal_for(settings)
+    Y = residual_targets(data, nominal)
+    X = data.x
+    train_idx, test_idx = draw(data, points, settings.seed, held_out)
+    names = input_names(data.partition)
+    outputs = [f"H^e[{nm}]" for nm in data.partition.joint_names]
+    meta = {"platform": settings.robot, "nominal": settings.nominal, "input_names": names,
+            "output_names": outputs, "seed": int(settings.seed), "N": int(points),
+            "inputs": settings.inputs, "settings": dataclasses.asdict(settings),
+            "key": model_key(settings, points), "unit": nominal.actuator.unit,
+            "coordinates": "plant joint coordinates (relative angles)"}
+    if progress:
+        print(f"  fitting {len(outputs)} GPs on {points} points ...", file=sys.stderr, flush=True)
+    model = fit_gp(X[train_idx], Y[train_idx], metadata=meta, seed=settings.seed,
+                   input_dims=input_dims(data.partition, settings.inputs))
+    mu = model.predict_batch(X[test_idx])
+    err = Y[test_idx] - mu
+    held = [{"channel": outputs[c], "gp_rmse": float(np.sqrt(np.mean(err[:, c] ** 2))),
+             "nominal_rmse": float(np.sqrt(np.mean(Y[test_idx, c] ** 2))),
+             "gp_mae": float(np.mean(np.abs(err[:, c]))), "nominal_mae": float(np.mean(np.abs(Y[test_idx, c])))}
+            for c in range(len(outputs))]
+    report = {"platform": settings.robot, "nominal": settings.nominal, "points": int(points),
+              "held_out_points": int(len(test_idx)), "seed": int(settings.seed), "inputs": settings.inputs,
+              "held_out": held, "fit_seconds": float(model.metadata["fit_seconds"]),
+              "data_wall_s": float(data.wall_s), "total_s": float(time.perf_counter() - start),
+              "data_status": data.status, "unit": nominal.actuator.unit,
+              "hyperparameters": model.hyperparameters(), "settings": dataclasses.asdict(settings)}
+    model.metadata["held_out"] = held
+    return TrainResult(model, report)
+
+
+def cached_model(settings: DataSettings, points: int = 500, progress: bool = False,
+                 refresh: bool = False) -> GpResidual:
+    """The trained model for ``settings`` from the cache, training (and caching) it if needed."""
+    settings.validate()
+    key = model_key(settings, points)
+    path = cache_dir() / f"{settings.robot}-{settings.nominal}-N{points}-{key}.npz"
+    if path.is_file() and not refresh:
+        try:
+            model = GpResidual.load(path, platform=settings.robot, nominal=settings.nominal)
+            if model.metadata.get("key") == key:
+                if progress:
+                    print(f"  GP model from cache {path}", file=sys.stderr, flush=True)
+                return model
+        except ModelFileError as exc:
+            if progress:
+                print(f"  cached GP model unusable ({exc}); retraining", file=sys.stderr, flush=True)
+    result = train(settings, points, progress=progress)
+    try:
+        result.model.save(path)
+    except Exception as exc:  # an unwritable cache must not stop the experiment
+        if progress:
+            print(f"  could not cache the GP model at {path}: {exc}", file=sys.stderr, flush=True)
+    return result.model
