@@ -35,7 +35,30 @@ from .robots import Partition
 
 @dataclasses.dataclass
 class RealityGap:
-    """Options of the reality gap (all off by default = preset ``none``)."""
+    """Options of the reality gap (all off by default = preset ``none``).
+
+    Attributes
+    ----------
+    parameter_error : float
+        Fraction by which every body's mass and rotational inertia are scaled, ``1 ± e``.
+    com_error : float
+        Fraction by which every centre-of-mass offset is scaled, ``1 ± e``.
+    coulomb_actuated, coulomb_unactuated : float
+        Coulomb friction ``F_c`` of actuated / unactuated joints (N m, or N for prismatic).
+    viscous_actuated, viscous_unactuated : float
+        Viscous friction ``b`` of actuated / unactuated joints (N m s/rad or N s/m),
+        on top of the URDF damping that the model knows.
+    friction_velocity : float
+        ``v_s``: Coulomb friction is linear below this speed (rad/s or m/s).
+    encoder_counts : int
+        Counts per revolution of revolute joints (0: no quantisation).
+    linear_resolution : float
+        Quantisation step of prismatic joints (m) when ``encoder_counts > 0``.
+    noise_std : float
+        Standard deviation of the Gaussian position noise (rad or m).
+    delay_steps : int
+        Control periods of measurement delay.
+    """
 
     parameter_error: float = 0.0
     com_error: float = 0.0
@@ -92,6 +115,17 @@ def gap_preset(name: str, robot: str = "") -> RealityGap:
     0.5 mrad noise, no delay.
     ``hardware`` (a calibrated guess of a lab robot): ±20 % mass/inertia, ±5 % centre of
     mass, full friction, 4096-count encoders, 1 mrad noise, one period of delay.
+
+    Parameters
+    ----------
+    name : str
+        ``none``, ``mild`` or ``hardware``.
+    robot : str
+        Shipped robot name (selects its friction magnitudes; others get a default).
+
+    Returns
+    -------
+    RealityGap
     """
     fc_a, fc_u, b_a, b_u = _FRICTION.get(robot, _DEFAULT_FRICTION)
     if name == "none":
@@ -108,7 +142,17 @@ def gap_preset(name: str, robot: str = "") -> RealityGap:
 
 
 def parameter_factors(plant: MultibodyPlant, gap: RealityGap, seed: int) -> dict:
-    """Seeded scale factors ``{body name: (mass, inertia, com)}`` for the robot's bodies."""
+    """Seeded scale factors ``{body name: (mass, inertia, com)}`` for the robot's bodies.
+
+    Parameters
+    ----------
+    plant : MultibodyPlant
+        The (finalized) simulated plant.
+    gap : RealityGap
+        Its ``parameter_error`` and ``com_error``.
+    seed : int
+        Seed of the signs (one draw per body and quantity).
+    """
     rng = np.random.default_rng([seed, 7919])
     factors = {}
     for i in range(1, plant.num_bodies()):
@@ -127,6 +171,17 @@ def apply_parameter_errors(plant: MultibodyPlant, plant_context, gap: RealityGap
 
     Returns the factors used (``{body: (mass, inertia, com)}``); with zero errors the
     context is left untouched.
+
+    Parameters
+    ----------
+    plant : MultibodyPlant
+        The simulated plant.
+    plant_context : Context
+        Its context (the bodies' spatial inertias are parameters there).
+    gap : RealityGap
+        Its ``parameter_error`` and ``com_error``.
+    seed : int
+        Seed of the factors (:func:`parameter_factors`).
     """
     if gap.parameter_error == 0 and gap.com_error == 0:
         return {}
@@ -149,6 +204,15 @@ class JointFriction(Diagram):
     ``sat`` clips to ``[−1, 1]``: Coulomb friction regularised linearly below ``v_s``
     (continuous, so the integrator never sees a jump). Input ``plant_state`` ([q; q̇]),
     output ``generalized_force`` (plant order).
+
+    Parameters
+    ----------
+    coulomb : (N,) array_like
+        ``F_c`` per joint (N m or N), plant order.
+    viscous : (N,) array_like
+        ``b`` per joint (N m s/rad or N s/m).
+    velocity_scale : float
+        ``v_s`` (rad/s or m/s).
     """
 
     def __init__(self, coulomb, viscous, velocity_scale: float):
@@ -174,14 +238,32 @@ class JointFriction(Diagram):
         self.coulomb, self.viscous, self.velocity_scale = fc, b, velocity_scale
 
     def connect(self, builder, state_port, force_port):
-        """Wire ``state_port`` → this block → ``force_port`` in ``builder``."""
+        """Wire ``state_port`` → this block → ``force_port`` in ``builder``.
+
+        Parameters
+        ----------
+        builder : DiagramBuilder
+            The builder this block was added to.
+        state_port : OutputPort
+            The plant's state output ``[q; q̇]``.
+        force_port : InputPort
+            The plant's ``applied_generalized_force`` input.
+        """
         builder.Connect(state_port, self.GetInputPort("plant_state_scaled"))
         builder.Connect(state_port, self.GetInputPort("plant_state_viscous"))
         builder.Connect(self.GetOutputPort("generalized_force"), force_port)
 
 
 def friction_system(partition: Partition, gap: RealityGap) -> Optional[JointFriction]:
-    """The gap's joint friction (plant order), or ``None`` when the gap has none."""
+    """The gap's joint friction (plant order), or ``None`` when the gap has none.
+
+    Parameters
+    ----------
+    partition : Partition
+        Which joints are actuated (they get the actuated friction values).
+    gap : RealityGap
+        The friction options.
+    """
     if not gap.has_friction:
         return None
     fc = [gap.coulomb_actuated if a else gap.coulomb_unactuated for a in partition.actuated]
@@ -190,7 +272,17 @@ def friction_system(partition: Partition, gap: RealityGap) -> Optional[JointFric
 
 
 def quantization_steps(partition: Partition, plant: MultibodyPlant, gap: RealityGap) -> np.ndarray:
-    """Quantisation step per plant position (0 = none)."""
+    """Quantisation step per plant position (0 = none).
+
+    Parameters
+    ----------
+    partition : Partition
+        The robot's joints.
+    plant : MultibodyPlant
+        For the joint types (revolute: ``2π / encoder_counts``; else ``linear_resolution``).
+    gap : RealityGap
+        Its ``encoder_counts`` and ``linear_resolution``.
+    """
     if gap.encoder_counts <= 0:
         return np.zeros(len(partition.joint_names))
     steps = []

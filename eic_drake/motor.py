@@ -23,7 +23,23 @@ from .dynamics import ActuatorMap
 
 @dataclasses.dataclass(frozen=True)
 class DcMotorParameters:
-    """SRV02 motor and gearbox parameters (SI units)."""
+    """SRV02 motor and gearbox parameters (SI units).
+
+    Attributes
+    ----------
+    R_m : float
+        Armature resistance (Ω).
+    k_t : float
+        Torque constant (N m / A).
+    k_m : float
+        Back-EMF constant (V s / rad).
+    K_g : float
+        Gear ratio.
+    eta_g, eta_m : float
+        Gearbox and motor efficiencies.
+    voltage_limit : float
+        Amplifier limit (V).
+    """
 
     R_m: float = 2.6          # armature resistance, Ω
     k_t: float = 7.68e-3      # torque constant, N m / A
@@ -44,11 +60,33 @@ class DcMotorParameters:
         return self.torque_per_volt * self.K_g * self.k_m
 
     def stall_torque(self, voltage: float) -> float:
-        """Torque at zero speed."""
+        """Torque at zero speed.
+
+        Parameters
+        ----------
+        voltage : float
+            Motor voltage (V).
+
+        Returns
+        -------
+        float
+            Joint torque (N m).
+        """
         return self.torque_per_volt * voltage
 
     def no_load_speed(self, voltage: float) -> float:
-        """Joint speed at which the torque vanishes, ``V / (K_g k_m)``."""
+        """Joint speed at which the torque vanishes, ``V / (K_g k_m)``.
+
+        Parameters
+        ----------
+        voltage : float
+            Motor voltage (V).
+
+        Returns
+        -------
+        float
+            Joint speed (rad/s).
+        """
         return voltage / (self.K_g * self.k_m)
 
     def actuator_map(self) -> ActuatorMap:
@@ -62,6 +100,7 @@ class DcMotor(Diagram):
     Parameters
     ----------
     params : DcMotorParameters
+        Motor and gearbox constants.
     num_positions : int
         Plant positions (the ``plant_state`` input has ``2 * num_positions`` entries).
     joint_velocity_indices : sequence of int
