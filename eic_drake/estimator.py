@@ -25,7 +25,15 @@ from .errors import ConfigurationError
 
 
 def observer_gain(period: float, bandwidth: float) -> np.ndarray:
-    """Gain ``K`` (3,) of the α-β-γ filter with a triple error pole at ``exp(−ω T)``."""
+    """Gain ``K`` (3,) of the α-β-γ filter with a triple error pole at ``exp(−ω T)``.
+
+    Parameters
+    ----------
+    period : float
+        Sampling period T (s).
+    bandwidth : float
+        ω (rad/s): the error poles sit at ``exp(−ω T)``.
+    """
     if not (period > 0 and bandwidth > 0 and np.isfinite(period) and np.isfinite(bandwidth)):
         raise ConfigurationError(f"estimator period and bandwidth must be positive, got {period}, {bandwidth}")
     T = period
@@ -45,6 +53,17 @@ def observer_matrices(num_positions: int, period: float, bandwidth: float,
     ``ω_a``, a first-order low-pass of the acceleration estimate,
     ``ā_k = ā_{k−1} + β (q̂̈_k − ā_{k−1})``, ``β = 1 − exp(−ω_a T)`` (the acceleration of
     quantised positions is noisy). Output ``[q (N); q̇ (N); q̈ (N)]``.
+
+    Parameters
+    ----------
+    num_positions : int
+        Joints N (one filter each).
+    period : float
+        Sampling period (s).
+    bandwidth : float
+        Filter bandwidth ω (rad/s), :func:`observer_gain`.
+    acceleration_bandwidth : float, optional
+        ω_a (rad/s) of the acceleration low-pass (default: none).
     """
     T = period
     F = np.array([[1.0, T, T * T / 2], [0.0, 1.0, T], [0.0, 0.0, 1.0]])
@@ -79,7 +98,23 @@ def observer_matrices(num_positions: int, period: float, bandwidth: float,
 
 
 class StateEstimator(Diagram):
-    """Filtered differentiation of measured positions at the control rate (C++ inside)."""
+    """Filtered differentiation of measured positions at the control rate (C++ inside).
+
+    Input ``measured_positions`` (N); outputs ``estimated_state`` ``[q; q̇]`` (2N) and
+    ``estimated_acceleration`` (N), plant order; a discrete ``LinearSystem`` per
+    :func:`observer_matrices`.
+
+    Parameters
+    ----------
+    num_positions : int
+        Joints N.
+    period : float
+        Sampling period (s), the control period.
+    bandwidth : float
+        Filter bandwidth (rad/s).
+    acceleration_bandwidth : float, optional
+        Low-pass of the acceleration estimate (rad/s; default: none).
+    """
 
     def __init__(self, num_positions: int, period: float, bandwidth: float,
                  acceleration_bandwidth: float | None = None):
@@ -100,7 +135,17 @@ class StateEstimator(Diagram):
         self.bandwidth = bandwidth
 
     def set_initial_state(self, context, q0, v0, a0=None):
-        """Start the filter converged at ``(q0, v0, a0)`` (plant order)."""
+        """Start the filter converged at ``(q0, v0, a0)`` (plant order).
+
+        Parameters
+        ----------
+        context : Context
+            This diagram's context.
+        q0, v0 : (N,) array_like
+            Initial positions and velocities.
+        a0 : (N,) array_like, optional
+            Initial accelerations (default 0).
+        """
         N = self.num_positions
         a0 = np.zeros(N) if a0 is None else a0
         k = self._per_joint

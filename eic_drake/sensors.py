@@ -23,6 +23,7 @@ class EncoderSensor(LeafSystem):
     Parameters
     ----------
     num_positions : int
+        Plant positions N (the input has 2N entries, the output N).
     period : float
         Sampling period (s), the control period.
     quantization : (N,) array_like
@@ -60,7 +61,19 @@ class EncoderSensor(LeafSystem):
                                          prerequisites_of_calc={self.xd_ticket()})
 
     def measure(self, q, t):
-        """The measurement of positions ``q`` at time ``t`` (quantisation and noise)."""
+        """The measurement of positions ``q`` at time ``t`` (quantisation and noise).
+
+        Parameters
+        ----------
+        q : (N,) array_like
+            True positions (plant order).
+        t : float
+            Sample time (s): selects the noise-table row ``round(t / period)``.
+
+        Returns
+        -------
+        (N,) ndarray
+        """
         y = np.asarray(q, float)
         if self._quantize:
             y = np.where(self._step > 0, np.round(y / self._safe_step) * self._safe_step, y)
@@ -84,6 +97,14 @@ class EncoderSensor(LeafSystem):
         output.SetFromVector(buf[: self._n])
 
     def set_initial_positions(self, context, q0):
-        """Fill the delay line with ``q0`` (no effect without delay)."""
+        """Fill the delay line with ``q0`` (no effect without delay).
+
+        Parameters
+        ----------
+        context : Context
+            This system's context.
+        q0 : (N,) array_like
+            Initial positions (plant order).
+        """
         if self._delay:
             context.get_mutable_discrete_state(self._buffer).SetFromVector(np.tile(np.asarray(q0, float), self._delay))

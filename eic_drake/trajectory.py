@@ -22,7 +22,16 @@ def _terms(spec):
 
 
 class SumOfSinusoids(LeafSystem):
-    """Trajectory source. ``terms[j]`` lists ``[A, ω]`` (or ``[A, ω, φ]``) for coordinate ``j``."""
+    """Trajectory source. ``terms[j]`` lists ``[A, ω]`` (or ``[A, ω, φ]``) for coordinate ``j``.
+
+    Output port ``reference``: ``[q_d; q̇_d; q̈_d]`` (3n).
+
+    Parameters
+    ----------
+    terms : list of list of [float, float] or [float, float, float]
+        Per coordinate, its terms ``[amplitude, ω (rad/s)]`` or ``[amplitude, ω, phase (rad)]``;
+        an empty list is a zero reference.
+    """
 
     def __init__(self, terms):
         super().__init__()
@@ -32,7 +41,18 @@ class SumOfSinusoids(LeafSystem):
                                      prerequisites_of_calc={self.time_ticket()})
 
     def evaluate(self, t):
-        """``(q_d, q̇_d, q̈_d)`` at time ``t``."""
+        """``(q_d, q̇_d, q̈_d)`` at time ``t``.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+
+        Returns
+        -------
+        (3, n) ndarray
+            Rows ``q_d``, ``q̇_d``, ``q̈_d``.
+        """
         out = np.zeros((3, self._n))
         for j, T in enumerate(self._terms):
             if len(T):
