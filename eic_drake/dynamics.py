@@ -39,7 +39,15 @@ from .robots import Partition, joint_damping, make_plant, partition_of
 
 @dataclasses.dataclass(frozen=True)
 class Blocks:
-    """Partition blocks of ``D`` and ``H`` (controller coordinates)."""
+    """Partition blocks of ``D`` and ``H`` (controller coordinates).
+
+    Attributes
+    ----------
+    Daa, Dau, Dua, Duu : ndarray
+        ``D`` blocks, shapes (n, n), (n, m), (m, n), (m, m).
+    Ha, Hu : ndarray
+        ``H`` blocks, shapes (n,), (m,).
+    """
 
     Daa: np.ndarray
     Dau: np.ndarray
@@ -55,6 +63,15 @@ class ActuatorMap:
 
     ``g`` is a gain per actuated coordinate and ``c`` a velocity term (a DC motor's
     back-EMF, SPEC.md 10). The default (``g = 1``, ``c = 0``) means ``u`` is the force.
+
+    Attributes
+    ----------
+    gain : (n,) ndarray
+        ``g``, generalized force per unit of input.
+    velocity_coefficient : (n,) ndarray
+        ``c``, force per unit of actuated velocity (N m s/rad).
+    unit : str
+        Unit of ``u`` (``"N m"``, ``"N"``, ``"V"``).
     """
 
     gain: np.ndarray
@@ -63,14 +80,39 @@ class ActuatorMap:
 
     @staticmethod
     def identity(n: int, unit: str = "N m") -> "ActuatorMap":
+        """``u`` is the generalized force: ``g = 1``, ``c = 0``.
+
+        Parameters
+        ----------
+        n : int
+            Actuated coordinates.
+        unit : str
+            Unit of ``u``.
+        """
         return ActuatorMap(np.ones(n), np.zeros(n), unit)
 
     def force(self, u, qdot_a):
-        """``τ_a`` for input ``u`` at actuated velocities ``qdot_a``."""
+        """``τ_a`` for input ``u`` at actuated velocities ``qdot_a``.
+
+        Parameters
+        ----------
+        u : (n,) array_like
+            Input (the map's unit).
+        qdot_a : (n,) array_like
+            Actuated velocities.
+        """
         return self.gain * np.asarray(u) - self.velocity_coefficient * np.asarray(qdot_a)
 
     def input(self, tau_a, qdot_a):
-        """Inverse map: the input ``u`` that produces ``τ_a``."""
+        """Inverse map: the input ``u`` that produces ``τ_a``.
+
+        Parameters
+        ----------
+        tau_a : (n,) array_like
+            Actuated generalized force.
+        qdot_a : (n,) array_like
+            Actuated velocities.
+        """
         return (np.asarray(tau_a) + self.velocity_coefficient * np.asarray(qdot_a)) / self.gain
 
 
@@ -129,14 +171,26 @@ class Coordinates:
         return self.names[self.n:]
 
     def to_model(self, q_p):
-        """Controller coordinates of plant positions (or velocities, accelerations)."""
+        """Controller coordinates of plant positions (or velocities, accelerations).
+
+        Parameters
+        ----------
+        q_p : (N,) array_like
+            Plant-coordinate vector (plant joint order).
+        """
         if self._is_identity:
             return np.asarray(q_p, float)
         q_p = np.asarray(q_p)
         return q_p[self._perm] if self._is_permutation else self.T @ q_p
 
     def to_plant(self, q):
-        """Plant coordinates of controller coordinates."""
+        """Plant coordinates of controller coordinates.
+
+        Parameters
+        ----------
+        q : (N,) array_like
+            Controller-coordinate vector (partition order).
+        """
         if self._is_identity:
             return np.asarray(q, float)
         q = np.asarray(q)
@@ -147,7 +201,13 @@ class Coordinates:
         return self.T_inv @ q
 
     def force_to_model(self, tau_p):
-        """Generalized force in controller coordinates, ``T⁻ᵀ τ_p``."""
+        """Generalized force in controller coordinates, ``T⁻ᵀ τ_p``.
+
+        Parameters
+        ----------
+        tau_p : (N,) ndarray
+            Generalized force in plant coordinates.
+        """
         if self._is_identity:
             return tau_p
         if self._is_permutation:
@@ -155,7 +215,15 @@ class Coordinates:
         return self.T_inv.T @ tau_p
 
     def transform(self, D_p, H_p):
-        """``(T⁻ᵀ D_p T⁻¹, T⁻ᵀ H_p)``."""
+        """``(T⁻ᵀ D_p T⁻¹, T⁻ᵀ H_p)``.
+
+        Parameters
+        ----------
+        D_p : (N, N) ndarray
+            Mass matrix in plant coordinates.
+        H_p : (N,) ndarray
+            Bias vector in plant coordinates.
+        """
         if self._is_identity:
             return D_p, H_p
         if self._is_permutation:
@@ -173,6 +241,13 @@ class ResidualModel(Protocol):
     """
 
     def mean(self, x: np.ndarray) -> np.ndarray:  # pragma: no cover - protocol
+        """The residual ``μ(x)`` (N,) in plant coordinates.
+
+        Parameters
+        ----------
+        x : (3N,) ndarray
+            ``[q_p; q̇_p; q̈_p]``.
+        """
         ...
 
 
@@ -181,6 +256,15 @@ class DynamicsModel:
 
     Subclasses implement :meth:`plant_dynamics` (plant coordinates); everything else
     (coordinate change, blocks, input map) is shared.
+
+    Parameters
+    ----------
+    coordinates : Coordinates
+        The map between plant and controller coordinates.
+    actuator : ActuatorMap, optional
+        Input map (default: ``u`` is the generalized force).
+    name : str
+        Label of the model (diagnostics, messages).
     """
 
     def __init__(self, coordinates: Coordinates, actuator: Optional[ActuatorMap] = None, name: str = "model"):
@@ -199,7 +283,20 @@ class DynamicsModel:
 
     # -- to implement -----------------------------------------------------------------
     def plant_dynamics(self, q_p, v_p, vdot_p=None):
-        """``(D_p, H_p)`` in plant coordinates."""
+        """``(D_p, H_p)`` in plant coordinates.
+
+        Parameters
+        ----------
+        q_p, v_p : (N,) array_like
+            Positions and velocities in plant coordinates (plant joint order).
+        vdot_p : (N,) array_like, optional
+            Accelerations (used only by models whose ``H`` depends on them).
+
+        Returns
+        -------
+        D_p : (N, N) ndarray
+        H_p : (N,) ndarray
+        """
         raise NotImplementedError
 
     # -- shared -----------------------------------------------------------------------
@@ -208,47 +305,115 @@ class DynamicsModel:
         return self.coordinates.names
 
     def dynamics(self, q, v, vdot=None):
-        """``(D, H)`` at controller coordinates ``q, q̇`` (``q̈`` only for learned residuals)."""
+        """``(D, H)`` at controller coordinates ``q, q̇`` (``q̈`` only for learned residuals).
+
+        Parameters
+        ----------
+        q, v : (N,) array_like
+            Positions and velocities in controller coordinates.
+        vdot : (N,) array_like, optional
+            Accelerations (used only by models whose ``H`` depends on them, learned residuals).
+        """
         c = self.coordinates
         vdot_p = None if (vdot is None or not self.uses_acceleration) else c.to_plant(vdot)
         D_p, H_p = self.plant_dynamics(c.to_plant(q), c.to_plant(v), vdot_p)
         return c.transform(D_p, H_p)
 
     def plant_generalized_force(self, q_p, v_p, vdot_p):
-        """Inverse dynamics ``D_p q̈_p + H_p`` in plant coordinates."""
+        """Inverse dynamics ``D_p q̈_p + H_p`` in plant coordinates.
+
+        Parameters
+        ----------
+        q_p, v_p, vdot_p : (N,) array_like
+            Positions, velocities and accelerations (plant joint order).
+        """
         D_p, H_p = self.plant_dynamics(q_p, v_p, vdot_p)
         return D_p @ vdot_p + H_p
 
     def generalized_force(self, q, v, vdot):
-        """Inverse dynamics ``D(q) q̈ + H(q, q̇)`` (controller coordinates)."""
+        """Inverse dynamics ``D(q) q̈ + H(q, q̇)`` (controller coordinates).
+
+        Parameters
+        ----------
+        q, v, vdot : (N,) array_like
+            Positions, velocities and accelerations in controller coordinates.
+        """
         c = self.coordinates
         return c.force_to_model(self.plant_generalized_force(c.to_plant(q), c.to_plant(v), c.to_plant(vdot)))
 
     def mass_matrix(self, q):
-        """``D(q)``."""
+        """``D(q)``.
+
+        Parameters
+        ----------
+        q : (N,) array_like
+            Positions in controller coordinates.
+        """
         q = np.asarray(q, float)
         return self.dynamics(q, np.zeros_like(q))[0]
 
     def bias(self, q, v, vdot=None):
-        """``H(q, q̇) = C q̇ + G`` (+ damping, + learned residual)."""
+        """``H(q, q̇) = C q̇ + G`` (+ damping, + learned residual).
+
+        Parameters
+        ----------
+        q, v : (N,) array_like
+            Positions and velocities in controller coordinates.
+        vdot : (N,) array_like, optional
+            Accelerations (used only by models whose ``H`` depends on them, learned residuals).
+        """
         return self.dynamics(q, v, vdot)[1]
 
     def blocks(self, q, v, vdot=None) -> Blocks:
-        """``D_aa, D_au, D_ua, D_uu, H_a, H_u`` at a state."""
+        """``D_aa, D_au, D_ua, D_uu, H_a, H_u`` at a state.
+
+        Parameters
+        ----------
+        q, v : (N,) array_like
+            Positions and velocities in controller coordinates.
+        vdot : (N,) array_like, optional
+            Accelerations (used only by models whose ``H`` depends on them, learned residuals).
+
+        Returns
+        -------
+        Blocks
+        """
         D, H = self.dynamics(q, v, vdot)
         n = self.n
         return Blocks(D[:n, :n], D[:n, n:], D[n:, :n], D[n:, n:], H[:n], H[n:])
 
     def input_from_force(self, tau_a, qdot_a):
-        """Controller input ``u`` producing actuated generalized force ``τ_a``."""
+        """Controller input ``u`` producing actuated generalized force ``τ_a``.
+
+        Parameters
+        ----------
+        tau_a : (n,) array_like
+            Actuated generalized force.
+        qdot_a : (n,) array_like
+            Actuated velocities.
+        """
         return self.actuator.input(tau_a, qdot_a)
 
     def force_from_input(self, u, qdot_a):
-        """Actuated generalized force ``τ_a`` produced by input ``u``."""
+        """Actuated generalized force ``τ_a`` produced by input ``u``.
+
+        Parameters
+        ----------
+        u : (n,) array_like
+            Input (the model's unit).
+        qdot_a : (n,) array_like
+            Actuated velocities.
+        """
         return self.actuator.force(u, qdot_a)
 
     def with_actuator(self, actuator: ActuatorMap):
-        """A copy of this model with another input map."""
+        """A copy of this model with another input map.
+
+        Parameters
+        ----------
+        actuator : ActuatorMap
+            The new input map.
+        """
         clone = object.__new__(type(self))
         clone.__dict__.update(self.__dict__)
         clone.actuator = actuator
@@ -271,6 +436,8 @@ class MultibodyDynamics(DynamicsModel):
         Input map (default: ``u`` is the generalized force).
     extra_damping : (N,) array_like, optional
         Viscous coefficients added to the URDF damping (plant order), e.g. modelled friction.
+    name : str
+        Label of the model.
     """
 
     def __init__(self, robot, coordinate_change=None, coordinate_names=None,
@@ -288,7 +455,13 @@ class MultibodyDynamics(DynamicsModel):
             self.damping = self.damping + np.asarray(extra_damping, float)
 
     def plant_generalized_force(self, q_p, v_p, vdot_p):
-        """``D q̈ + H`` by Drake's inverse dynamics (one O(N) pass instead of ``D`` and ``H``)."""
+        """``D q̈ + H`` by Drake's inverse dynamics (one O(N) pass instead of ``D`` and ``H``).
+
+        Parameters
+        ----------
+        q_p, v_p, vdot_p : (N,) array_like
+            Positions, velocities and accelerations (plant joint order).
+        """
         plant, ctx = self.plant, self.context
         plant.SetPositions(ctx, q_p)
         plant.SetVelocities(ctx, v_p)
@@ -312,6 +485,27 @@ class NominalDynamics(DynamicsModel):
     nominal model in volts takes volts). Conditions C1 (``D̄`` symmetric positive definite,
     bounded) and C2 (``D̄_aa``, ``D̄_uu`` full rank) are checked at ``check_samples`` random
     states when the model is built.
+
+    Parameters
+    ----------
+    partition : Partition
+        The robot's partition (the model's joints).
+    D_fn : callable
+        ``D_fn(q_p) -> (N, N)``: ``D̄`` in plant coordinates.
+    H_fn : callable
+        ``H_fn(q_p, v_p) -> (N,)``: ``H̄`` in plant coordinates.
+    coordinate_change : (N, N) array_like, optional
+        ``J`` in ``q_p = J q'``.
+    coordinate_names : sequence of str, optional
+        Names of the primed coordinates, plant joint order.
+    actuator : ActuatorMap, optional
+        Input map (default identity).
+    name : str
+        Label of the model.
+    check_samples : int
+        Random states at which C1–C2 are checked.
+    seed : int
+        Seed of those states.
     """
 
     def __init__(self, partition: Partition, D_fn: Callable, H_fn: Callable, coordinate_change=None,
@@ -326,7 +520,17 @@ class NominalDynamics(DynamicsModel):
         return np.asarray(self.D_fn(q_p), float), np.asarray(self.H_fn(q_p, v_p), float)
 
     def check_conditions(self, samples: int = 50, seed: int = 0, scale: float = np.pi):
-        """Check C1–C2 at random states; raise :class:`ModelError` naming the failure."""
+        """Check C1–C2 at random states; raise :class:`ModelError` naming the failure.
+
+        Parameters
+        ----------
+        samples : int
+            Number of random states.
+        seed : int
+            Seed of the states.
+        scale : float
+            Positions and velocities are uniform in ``[−scale, scale]``.
+        """
         rng = np.random.default_rng(seed)
         size = self.n + self.m
         for _ in range(samples):
@@ -356,6 +560,15 @@ class CorrectedDynamics(DynamicsModel):
 
     The residual is evaluated in plant coordinates. When ``q̈`` is not given, zeros are
     used (the BEM evaluates the residual at ``q̈ = [v_ext; 0]`` and passes it).
+
+    Parameters
+    ----------
+    base : DynamicsModel
+        The model corrected (its coordinates and input map are kept).
+    residual : ResidualModel
+        ``residual.mean([q_p; q̇_p; q̈_p])`` (e.g. :class:`~eic_drake.gp.regression.GpResidual`).
+    name : str
+        Label of the model.
     """
 
     uses_acceleration = True
