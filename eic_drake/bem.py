@@ -28,6 +28,19 @@ class BemResult:
     """Outcome of one BEM solve.
 
     ``jacobian`` is the final estimate of ``∂Γ0/∂q_u``, the warm start of the next solve.
+
+    Attributes
+    ----------
+    q_u : (m,) ndarray
+        The BEM point ``q_u^e`` (controller coordinates), or the warm start on failure.
+    residual : float
+        ``‖Γ0(q_u)‖`` at the returned point.
+    converged : bool
+        Whether the step fell below the tolerance with finite values.
+    iterations : int
+        Evaluations of ``Γ0`` used.
+    jacobian : (m, m) ndarray
+        The final Jacobian estimate.
     """
 
     q_u: np.ndarray
@@ -79,12 +92,40 @@ class _Gamma:
 
 
 def bem_residual(model: DynamicsModel, q_a, q_u, qdot_a, v_ext):
-    """``Γ0(q_u)`` for a model (controller coordinates)."""
+    """``Γ0(q_u)`` for a model (controller coordinates).
+
+    Parameters
+    ----------
+    model : DynamicsModel
+        The controller's model.
+    q_a : (n,) array_like
+        Actuated positions.
+    q_u : (m,) array_like
+        Candidate unactuated positions.
+    qdot_a : (n,) array_like
+        Actuated velocities in the centrifugal terms (``q̇_u = 0``).
+    v_ext : (n,) array_like
+        Tracking acceleration ``q̈_a``.
+
+    Returns
+    -------
+    (m,) ndarray
+    """
     return _Gamma(model, q_a, qdot_a, v_ext)(q_u)
 
 
 def bem_jacobian(model: DynamicsModel, q_a, q_u, qdot_a, v_ext, fd_step: float = 1e-6):
-    """Forward-difference ``∂Γ0/∂q_u`` (m × m)."""
+    """Forward-difference ``∂Γ0/∂q_u`` (m × m).
+
+    Parameters
+    ----------
+    model : DynamicsModel
+        The controller's model.
+    q_a, q_u, qdot_a, v_ext : array_like
+        As :func:`bem_residual`.
+    fd_step : float
+        Forward-difference step (rad).
+    """
     gamma = _Gamma(model, q_a, qdot_a, v_ext)
     return gamma.jacobian(q_u, gamma(q_u), fd_step)
 

@@ -15,28 +15,62 @@ from .robots import Partition
 
 
 def furuta_sn1_D(q):
-    """``S^n1``: ``D̄ = [[5, −2 c2], [−2 c2, 2]] / 100`` (input in volts)."""
+    """``S^n1``: ``D̄ = [[5, −2 c2], [−2 c2, 2]] / 100`` (input in volts).
+
+    Parameters
+    ----------
+    q : (N,) array_like
+        Plant joint positions (rad).
+    """
     c2 = np.cos(q[1])
     return np.array([[5.0, -2.0 * c2], [-2.0 * c2, 2.0]]) / 100.0
 
 
 def furuta_sn1_H(q, v):
-    """``S^n1``: ``H̄ = [0; −s2]``."""
+    """``S^n1``: ``H̄ = [0; −s2]``.
+
+    Parameters
+    ----------
+    q : (N,) array_like
+        Plant joint positions (rad).
+    v : (N,) array_like
+        Plant joint velocities (rad/s).
+    """
     return np.array([0.0, -np.sin(q[1])])
 
 
 def furuta_sn2_D(q):
-    """``S^n2``: constant ``D̄ = [[2, 1], [1, 2]] / 100``."""
+    """``S^n2``: constant ``D̄ = [[2, 1], [1, 2]] / 100``.
+
+    Parameters
+    ----------
+    q : (N,) array_like
+        Plant joint positions (rad).
+    """
     return np.array([[2.0, 1.0], [1.0, 2.0]]) / 100.0
 
 
 def furuta_sn2_H(q, v):
-    """``S^n2``: ``H̄ = 0``."""
+    """``S^n2``: ``H̄ = 0``.
+
+    Parameters
+    ----------
+    q : (N,) array_like
+        Plant joint positions (rad).
+    v : (N,) array_like
+        Plant joint velocities (rad/s).
+    """
     return np.zeros(2)
 
 
 def leg3_D(q):
-    """3-link nominal ``D̄`` (paper 000 section 6.2), relative angles."""
+    """3-link nominal ``D̄`` (paper 000 section 6.2), relative angles.
+
+    Parameters
+    ----------
+    q : (N,) array_like
+        Plant joint positions (rad).
+    """
     c2, c3, c23 = np.cos(q[1]), np.cos(q[2]), np.cos(q[1] - q[2])
     return np.array([[0.15, 0.025 * c2, 0.025 * c3],
                      [0.025 * c2, 0.15, 0.05 * c23],
@@ -44,7 +78,15 @@ def leg3_D(q):
 
 
 def leg3_H(q, v):
-    """3-link nominal ``H̄ = [0; 0.2 c2; 0.1 s3]``."""
+    """3-link nominal ``H̄ = [0; 0.2 c2; 0.1 s3]``.
+
+    Parameters
+    ----------
+    q : (N,) array_like
+        Plant joint positions (rad).
+    v : (N,) array_like
+        Plant joint velocities (rad/s).
+    """
     return np.array([0.0, 0.2 * np.cos(q[1]), 0.1 * np.sin(q[2])])
 
 
@@ -58,6 +100,21 @@ NOMINAL_MODELS = {
 
 def nominal_model(name: str, partition: Partition, coordinate_change=None, coordinate_names=None) -> NominalDynamics:
     """Build a paper nominal model by name (``n1``, ``n2`` for the Furuta, ``leg3``).
+
+    Parameters
+    ----------
+    name : str
+        ``n1``, ``n2`` or ``leg3`` (:data:`NOMINAL_MODELS`).
+    partition : Partition
+        The robot's partition.
+    coordinate_change : (N, N) array_like, optional
+        ``J`` in ``q_p = J q'`` (e.g. the leg's absolute link-3 angle).
+    coordinate_names : sequence of str, optional
+        Names of the primed coordinates.
+
+    Returns
+    -------
+    NominalDynamics
 
     Raises
     ------
