@@ -26,6 +26,7 @@ COMMAND_MODULES = [
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``eic-drake`` argument parser with the verbs of every :data:`COMMAND_MODULES` entry."""
     parser = argparse.ArgumentParser(
         prog="eic-drake",
         description="EIC-family balance controllers and GP models in Drake: run the papers' experiments.")
@@ -45,7 +46,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """Entry point of the console script."""
+    """Entry point of the console script.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments without the program name (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        Exit code: 0 done (a diverged run included), 2 a user error, 130 interrupted.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

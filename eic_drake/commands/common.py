@@ -8,7 +8,15 @@ from ..scenario import parse_overrides
 
 
 def add_scenario_arguments(parser, duration=True):
-    """``NAME``, ``--duration``, ``--seed``, ``--set KEY=VALUE`` (repeatable)."""
+    """``NAME``, ``--duration``, ``--seed``, ``--set KEY=VALUE`` (repeatable).
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        A verb's sub-parser.
+    duration : bool
+        Add ``--duration`` (verbs that do not simulate leave it out).
+    """
     parser.add_argument("name", metavar="NAME", help="experiment name (see 'eic-drake list')")
     if duration:
         parser.add_argument("--duration", type=float, default=None, help="simulated seconds")
@@ -18,11 +26,26 @@ def add_scenario_arguments(parser, duration=True):
 
 
 def overrides_of(args) -> dict:
+    """The nested overrides of the ``--set`` options.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed arguments (its ``overrides`` list, if any).
+    """
     return parse_overrides(getattr(args, "overrides", []))
 
 
 def format_table(rows, headers) -> str:
-    """A plain-text table (left-aligned first column, right-aligned others)."""
+    """A plain-text table (left-aligned first column, right-aligned others).
+
+    Parameters
+    ----------
+    rows : iterable of sequence
+        Cells per row (floats are printed with 4 significant digits, ``None`` as ``-``).
+    headers : sequence of str
+        Column titles.
+    """
     cells = [[str(h) for h in headers]] + [[_fmt(c) for c in row] for row in rows]
     widths = [max(len(r[i]) for r in cells) for i in range(len(headers))]
     lines = []
@@ -43,6 +66,13 @@ def _fmt(value) -> str:
 
 
 def dump_json(data) -> str:
+    """Indented JSON (NumPy scalars and arrays, paths converted).
+
+    Parameters
+    ----------
+    data : object
+        JSON-serialisable data.
+    """
     from ..experiment import _json_default
 
     return json.dumps(data, indent=2, default=_json_default)

@@ -48,7 +48,22 @@ def cmd_robots(args):
 
 
 def describe(robot: str, q=None) -> dict:
-    """The ``describe`` report as a dictionary (keys of ``--json``)."""
+    """The ``describe`` report as a dictionary (keys of ``--json``).
+
+    Parameters
+    ----------
+    robot : str
+        Shipped robot name or URDF path.
+    q : (N,) array_like, optional
+        Joint positions (plant order) at which ``D``, the singular values of ``D_ua`` and
+        ``G`` are evaluated (default zeros).
+
+    Returns
+    -------
+    dict
+        ``robot``, ``urdf``, ``joints``, ``actuated``, ``n``, ``m``, ``family``, ``q``,
+        ``mass_matrix``, ``d_ua_singular_values``, ``gravity``, ``damping``.
+    """
     from ..robots import make_plant, partition_of, resolve_robot
 
     plant = make_plant(robot)
@@ -124,6 +139,13 @@ def cmd_show(args):
 
 
 def metrics_rows(metrics: dict):
+    """Rows ``(label, mean, std)`` of the error table of a run's metrics.
+
+    Parameters
+    ----------
+    metrics : dict
+        A run's ``metrics.json`` content.
+    """
     rows = []
     for name, stats in metrics["errors"].items():
         rows.append((f"|e| {name}", stats["mean"], stats["std"]))
@@ -132,7 +154,17 @@ def metrics_rows(metrics: dict):
 
 
 def print_metrics(name: str, metrics: dict, out=None):
-    """Print a run's metrics table (to stdout by default)."""
+    """Print a run's metrics table (to stdout by default).
+
+    Parameters
+    ----------
+    name : str
+        Experiment name (the title line).
+    metrics : dict
+        The run's ``metrics.json`` content.
+    out : file, optional
+        Where to print (default ``sys.stdout``).
+    """
     out = sys.stdout if out is None else out
     print(f"{name}: status {metrics['status']}"
           + (f" at {metrics['diverged_at']:.3f} s ({metrics['reason']})" if metrics["diverged_at"] is not None else ""),
