@@ -35,6 +35,13 @@ class StateLayout:
     A subsystem may list states that are not dynamics (stored outputs, counters, solver
     warm starts) in ``analysis_excluded_states() -> {discrete group: [indices]}``; those
     are held at the operating point and left out of the Jacobian.
+
+    Parameters
+    ----------
+    diagram : Diagram
+        The closed loop.
+    context : Context
+        A root context of it (for the state sizes).
     """
 
     def __init__(self, diagram, context):
@@ -65,6 +72,13 @@ class StateLayout:
         self.included = np.array(self.included, dtype=int)
 
     def get(self, context) -> np.ndarray:
+        """The whole state (continuous and discrete, every subsystem) as one vector.
+
+        Parameters
+        ----------
+        context : Context
+            Root context of the diagram.
+        """
         parts = []
         for system, kind, group, size in self.entries:
             sub = system.GetMyContextFromRoot(context)
@@ -75,6 +89,15 @@ class StateLayout:
         return np.concatenate(parts) if parts else np.zeros(0)
 
     def set(self, context, x: np.ndarray):
+        """Write a whole-state vector (as from :meth:`get`) into a context.
+
+        Parameters
+        ----------
+        context : Context
+            Root context of the diagram.
+        x : ndarray
+            The state, :attr:`size` entries.
+        """
         offset = 0
         for system, kind, group, size in self.entries:
             sub = system.GetMyMutableContextFromRoot(context)
@@ -86,7 +109,17 @@ class StateLayout:
 
 
 class PeriodMap:
-    """``Φ``: the closed loop's state after one control period from a given state."""
+    """``Φ``: the closed loop's state after one control period from a given state.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The closed loop (its own context and simulator are created here).
+    q0, v0 : (N,) array_like
+        Plant state the context starts from.
+    bem_guess : (m,) array_like, optional
+        Warm start of the controller's BEM.
+    """
 
     def __init__(self, loop, q0, v0, bem_guess=None):
         self.loop = loop
@@ -115,7 +148,13 @@ class PeriodMap:
         return self.layout.get(self.context)
 
     def settle(self, periods: int = 4) -> np.ndarray:
-        """Run a few periods from the current state; return the state before the next update."""
+        """Run a few periods from the current state; return the state before the next update.
+
+        Parameters
+        ----------
+        periods : int
+            Control periods to run.
+        """
         x = self.state()
         for _ in range(periods):
             x = self(x)
@@ -123,7 +162,17 @@ class PeriodMap:
 
 
 def linearize(period_map: PeriodMap, x_star: np.ndarray, eps: float = 1e-6) -> np.ndarray:
-    """``∂Φ/∂x`` over the dynamic states at ``x_star`` (central differences, step ``eps (1 + |x|)``)."""
+    """``∂Φ/∂x`` over the dynamic states at ``x_star`` (central differences, step ``eps (1 + |x|)``).
+
+    Parameters
+    ----------
+    period_map : PeriodMap
+        ``Φ``.
+    x_star : ndarray
+        The operating point (whole state, as from :meth:`PeriodMap.settle`).
+    eps : float
+        Relative finite-difference step.
+    """
     idx = period_map.layout.included
     A = np.zeros((idx.size, idx.size))
     for k, j in enumerate(idx):
@@ -137,7 +186,15 @@ def linearize(period_map: PeriodMap, x_star: np.ndarray, eps: float = 1e-6) -> n
 
 
 def eigen_report(A: np.ndarray, period: float) -> dict:
-    """Eigenvalues sorted by magnitude, spectral radius, continuous-time real parts."""
+    """Eigenvalues sorted by magnitude, spectral radius, continuous-time real parts.
+
+    Parameters
+    ----------
+    A : (k, k) ndarray
+        Jacobian of the period map.
+    period : float
+        Control period T (s), for ``s = log(z) / T``.
+    """
     z = np.linalg.eigvals(A)
     order = np.argsort(-np.abs(z))
     z = z[order]
@@ -160,7 +217,20 @@ def eigen_report(A: np.ndarray, period: float) -> dict:
 
 
 def analyze_setup(setup, eps: float = 1e-6) -> dict:
-    """Linearise a built setup (reference, state, disturbance ignored: upright, zero reference)."""
+    """Linearise a built setup (reference, state, disturbance ignored: upright, zero reference).
+
+    Parameters
+    ----------
+    setup : Setup
+        Built from an :func:`analysis_scenario`.
+    eps : float
+        Relative finite-difference step.
+
+    Returns
+    -------
+    dict
+        :func:`eigen_report` plus ``fixed_point_residual`` and the Jacobian ``A``.
+    """
     N = len(setup.loop.partition.joint_names)
     pm = PeriodMap(setup.loop, np.zeros(N), np.zeros(N))
     x_star = pm.settle(6)
@@ -173,7 +243,17 @@ def analyze_setup(setup, eps: float = 1e-6) -> dict:
 
 
 def analysis_scenario(name: str, overrides: Optional[dict] = None, seed: Optional[int] = None):
-    """The experiment's scenario prepared for linearisation (zero reference, no noise)."""
+    """The experiment's scenario prepared for linearisation (zero reference, no noise).
+
+    Parameters
+    ----------
+    name : str
+        Experiment name.
+    overrides : dict, optional
+        Scenario overrides (``--set``).
+    seed : int, optional
+        Seed of the parameter errors.
+    """
     from ..experiment import make_scenario
 
     over = copy.deepcopy(overrides) if overrides else {}
@@ -189,7 +269,25 @@ def analysis_scenario(name: str, overrides: Optional[dict] = None, seed: Optiona
 
 def analyze_experiment(name: str, overrides: Optional[dict] = None, seed: Optional[int] = None,
                        eps: float = 1e-6) -> dict:
-    """Build an experiment at the upright with zero reference and linearise its period map."""
+    """Build an experiment at the upright with zero reference and linearise its period map.
+
+    Parameters
+    ----------
+    name : str
+        Experiment name.
+    overrides : dict, optional
+        Scenario overrides (``--set``).
+    seed : int, optional
+        Seed of the parameter errors (kept in the analysis; noise is off).
+    eps : float
+        Relative finite-difference step.
+
+    Returns
+    -------
+    dict
+        ``spectral_radius``, ``stable``, ``max_real_part``, ``eigenvalues`` (z),
+        ``continuous_eigenvalues`` (s), ``state_dimension``, ``period``, ``A``, ...
+    """
     from ..experiment import get_experiment
 
     if not (eps > 0):

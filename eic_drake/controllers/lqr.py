@@ -46,6 +46,11 @@ def _qdd(model: DynamicsModel, q, v, u):
 def equilibrium_input(model: DynamicsModel) -> np.ndarray:
     """Input ``u*`` holding the upright ``q = 0, q̇ = 0`` (its actuated gravity load).
 
+    Parameters
+    ----------
+    model : DynamicsModel
+        The controller's model.
+
     Raises
     ------
     ModelError
@@ -61,7 +66,15 @@ def equilibrium_input(model: DynamicsModel) -> np.ndarray:
 
 
 def linearize_model(model: DynamicsModel, eps: float = 1e-6):
-    """Continuous ``(A, B)`` of ``ẋ = f(x, u)`` at the upright (controller coordinates)."""
+    """Continuous ``(A, B)`` of ``ẋ = f(x, u)`` at the upright (controller coordinates).
+
+    Parameters
+    ----------
+    model : DynamicsModel
+        The controller's model.
+    eps : float
+        Central-difference step.
+    """
     n, N = model.n, model.n + model.m
     u0 = equilibrium_input(model)
     A = np.zeros((2 * N, 2 * N))
@@ -81,7 +94,17 @@ def linearize_model(model: DynamicsModel, eps: float = 1e-6):
 
 
 def discretize(A, B, period: float):
-    """Zero-order-hold discretisation ``(A_d, B_d)``."""
+    """Zero-order-hold discretisation ``(A_d, B_d)``.
+
+    Parameters
+    ----------
+    A : (k, k) ndarray
+        Continuous state matrix.
+    B : (k, p) ndarray
+        Continuous input matrix.
+    period : float
+        Sampling period (s).
+    """
     nx, nu = B.shape
     M = np.zeros((nx + nu, nx + nu))
     M[:nx, :nx] = A
