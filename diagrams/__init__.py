@@ -6,5 +6,6 @@ Importing this package registers every experiment with :mod:`eic_drake.experimen
 
 from . import furuta, leg3  # noqa: F401
 from . import gp  # noqa: F401  (after furuta and leg3: builds on their scenarios)
+from . import cart3  # noqa: F401
 
-__all__ = ["furuta", "leg3", "gp"]
+__all__ = ["furuta", "leg3", "gp", "cart3"]

@@ -128,11 +128,19 @@ class EicChoice:
 
     name = "eic"
 
-    def __init__(self, n: int, m: int):
-        if n < m:
-            raise PartitionError(f"EIC-family controllers need n >= m (here n = {n}, m = {m}): use CEIC")
+    def __init__(self, n: int, m: int, allow_underactuated: bool = False):
+        if n < m and not allow_underactuated:
+            raise PartitionError(
+                f"EIC-family controllers need n >= m (here n = {n}, m = {m}): use CEIC "
+                "(eic_drake.controllers.ceic.CeicController)")
+        #: n < m opt-in, only to demonstrate EIC's failure (paper 001 eq. 4): least-squares
+        #: (left) inverse of the tall D_ua; (U) then holds only in the range of D_ua.
+        self.underactuated = n < m
 
     def choose(self, Dua, Duu, Hu, v_u, v_ext, Vn, tol):
+        if self.underactuated:
+            sol, _, rank, sv = np.linalg.lstsq(Dua, -(Hu + Duu @ v_u), rcond=None)
+            return sol, float(sv[-1]), bool(rank < Dua.shape[1])
         Dinv, sigma, damped = damped_right_inverse(Dua, tol)
         return -Dinv @ (Hu + Duu @ v_u), sigma, damped
 
@@ -237,7 +245,7 @@ class EicFamilyController(LeafSystem):
         self._coords = model.coordinates
         self._empty_basis = np.zeros((n, 0))
         self._input_order = self._coords.input_order
-        k = n - m
+        k = max(n - m, 0)
         self.diagnostics_names = (
             [f"q_bem[{nm}]" for nm in model.coordinate_names[n:]]
             + [f"e_a[{nm}]" for nm in model.coordinate_names[:n]]
@@ -272,7 +280,7 @@ class EicFamilyController(LeafSystem):
     # memory: [samples so far, BEM at k-1 (m), BEM at k-2 (m), BEM Jacobian (m*m),
     #          filtered BEM derivatives d1, d2 (m each), null-space basis (n*k)]
     def _memory_layout(self, n, m):
-        k = n - m
+        k = max(n - m, 0)
         sizes = (("init", 1), ("prev", m), ("prev2", m), ("jac", m * m), ("d1", m), ("d2", m), ("Vn", n * k))
         self._mem = {}
         offset = 0
@@ -358,7 +366,7 @@ class EicFamilyController(LeafSystem):
         tol = self.singular_tolerance * (abs(float(Duu[0, 0])) if m == 1 else float(np.linalg.norm(Duu)))
 
         # Null-space basis with a continuous orientation (for diagnostics and NEIC).
-        k = n - m
+        k = max(n - m, 0)
         if k:
             Vn = null_space_basis(Dua)
             signs = np.sign(np.sum(mem[M["Vn"]].reshape(n, k) * Vn, axis=0))

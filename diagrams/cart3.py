@@ -1,0 +1,275 @@
+"""Triple inverted pendulum on a cart (paper 001 section V; SPEC.md 3, 5, 7, 11).
+
+Cart ``x`` actuated by a horizontal force, links θ1..θ3 unactuated. The controllers work
+in *absolute* link angles (``coordinates: absolute``: ``theta1``, ``theta2_abs = θ1 + θ2``,
+``theta3_abs = θ1 + θ2 + θ3``, the paper's coordinates, SPEC.md 5/11); the scenario's
+``initial_state`` is in the URDF's *relative* joint coordinates. Reference
+``x^d = 2 sin 0.8t``. Default initial state: the paper's ``x = 2``, absolute
+``θ = (−0.1, 0.1, 0.35)``, i.e. relative ``(−0.1, 0.2, 0.25)``; a small one is
+:data:`SMALL_INITIAL_STATE` (``--set initial_state="{x: 0.0, theta1: 0.02, theta2: 0.0,
+theta3: 0.0}"``). Reality gap ``mild``.
+
+Control rate 500 Hz: the published law's unstable pair is at ≈ 20 rad/s and the estimator
+bandwidth is 100 rad/s, so at 200 Hz (ω T = 0.5) the sample-and-hold and the observer lag
+would be a visible part of any result; at 500 Hz they are small (ω T ≤ 0.2), and a CEIC
+step (≈ 0.1–0.3 ms) still fits the 2 ms period.
+
+Experiments
+-----------
+- ``cart3-ceic``: the published CEIC, paper gains and order (x → θ1 → θ2 → θ3);
+- ``cart3-ceic-tuned``: our flat cascade (``variant: flat``) with our gains;
+- ``cart3-eic``: plain EIC with the least-squares inverse of the 3×1 ``D_ua`` (paper eq. 4,
+  the opt-in ``EicChoice(allow_underactuated=True)``), to show that it fails;
+- ``cart3-lqr``: Drake's ``DiscreteTimeLinearQuadraticRegulator`` on the linearised plant
+  (:class:`~eic_drake.controllers.lqr.LqrController`), tracking by the steady-state map;
+- ``cart3-ceic-gp``: the flat cascade on a GP-corrected model (registered when
+  :mod:`eic_drake.gp` can train one for the cart).
+
+Gains of the CEIC scenarios: the cascade's gains are the keys ``a0..a3, b0..b3`` (level i:
+``v_i = … − a_i e_i − b_i ė_i``). The contract keys ``gains.kp1, kd1`` *are* ``a0, b0`` (the
+tracking level) and ``gains.kp2, kd2`` *are* ``a3, b3`` (the deepest level): one value,
+two names. Set either; :meth:`CeicScenario.validate` copies the one that changed onto the
+other and raises if both changed to different values.
+"""
+
+import dataclasses
+from typing import Optional
+
+import numpy as np
+
+from eic_drake.closed_loop import build_closed_loop
+from eic_drake.controllers.ceic import VARIANTS, CascadeGains, CeicController
+from eic_drake.controllers.eic import EicChoice, EicFamilyController, EicGains
+from eic_drake.controllers.lqr import LqrController
+from eic_drake.dynamics import DynamicsModel, MultibodyDynamics
+from eic_drake.eic_setup import coordinate_change
+from eic_drake.errors import ConfigurationError
+from eic_drake.experiment import Experiment, Setup, impact_of, initial_conditions, reference_terms, register
+from eic_drake.robots import make_plant, partition_of
+from eic_drake.scenario import Gains, Scenario
+from eic_drake.trajectory import SumOfSinusoids
+
+#: Paper 001's gains (section V) and initial state (absolute angles → relative joints).
+PAPER_A = (0.8, 35.0, 38.0, 50.0)
+PAPER_B = (2.5, 3.5, 4.85, 15.0)
+PAPER_INITIAL_STATE = {"x": 2.0, "theta1": -0.1, "theta2": 0.2, "theta3": 0.25}
+#: A small initial offset (relative joints: every link leans 0.02 rad, cart at 0.1 m).
+SMALL_INITIAL_STATE = {"x": 0.1, "theta1": 0.02, "theta2": 0.0, "theta3": 0.0}
+#: Gains of ``cart3-ceic-tuned`` (flat cascade; issue note: per-level poles).
+TUNED_A = (0.8, 35.0, 38.0, 50.0)
+TUNED_B = (2.5, 3.5, 4.85, 15.0)
+#: LQR weights (controller coordinates [x, θ1, θ2, θ3, ẋ, θ̇1, θ̇2, θ̇3]; input in N).
+LQR_Q = [10.0, 100.0, 100.0, 100.0, 1.0, 1.0, 1.0, 1.0]
+LQR_R = [0.01]
+
+
+@dataclasses.dataclass
+class Cart3Scenario(Scenario):
+    """Settings shared by the triple-cart experiments."""
+
+    robot: str = "triple_cart"
+    duration: float = 30.0
+    reference: dict[str, list[list[float]]] = dataclasses.field(default_factory=lambda: {"x": [[2.0, 0.8]]})
+    initial_state: dict[str, float] = dataclasses.field(default_factory=lambda: dict(PAPER_INITIAL_STATE))
+    rate: float = 500.0
+    estimator_bandwidth: float = 100.0
+    #: Cart force limit (N).
+    input_limit: float = 200.0
+    steady_window: float = 5.0
+    unactuated_bound: float = 1.2
+    #: Stop when the cart leaves ±10 m.
+    actuated_bound: Optional[float] = 10.0
+    #: ``absolute`` link angles (the paper's) or the URDF's ``joint`` angles.
+    coordinates: str = "absolute"
+
+    def validate(self):
+        super().validate()
+        if self.coordinates not in ("joint", "absolute"):
+            raise ConfigurationError(f"coordinates must be 'joint' or 'absolute', got '{self.coordinates}'")
+        return self
+
+
+@dataclasses.dataclass
+class CeicScenario(Cart3Scenario):
+    """CEIC on the triple cart: ``variant``, elimination ``order``, gains ``a0..a3, b0..b3``."""
+
+    #: ``published`` (paper 001) or ``flat`` (ours, see :mod:`eic_drake.controllers.ceic`).
+    variant: str = "published"
+    #: Elimination order (joint or coordinate names, actuated first).
+    order: list[str] = dataclasses.field(default_factory=lambda: ["x", "theta1", "theta2", "theta3"])
+    a0: float = PAPER_A[0]
+    a1: float = PAPER_A[1]
+    a2: float = PAPER_A[2]
+    a3: float = PAPER_A[3]
+    b0: float = PAPER_B[0]
+    b1: float = PAPER_B[1]
+    b2: float = PAPER_B[2]
+    b3: float = PAPER_B[3]
+    gains: Gains = dataclasses.field(default_factory=lambda: Gains(PAPER_A[0], PAPER_B[0], PAPER_A[3], PAPER_B[3]))
+    #: Nested BEM formation tried with the published law: ``measured`` (paper) or ``chained``.
+    bem_reference: str = "measured"
+    #: Acceleration of the BEM's own level in ``Γ``: ``zero`` (paper) or ``designed``.
+    bem_acceleration: str = "zero"
+    #: Actuated velocities in the BEM terms: ``measured`` or ``reference``.
+    bem_velocity: str = "measured"
+
+    _MIRROR = (("kp1", "a0"), ("kd1", "b0"), ("kp2", "a3"), ("kd2", "b3"))
+
+    def __post_init__(self):
+        self._synced = self._pair() if self._consistent() else None
+
+    def _pair(self):
+        return (tuple(float(getattr(self.gains, g)) for g, _ in self._MIRROR),
+                tuple(float(getattr(self, k)) for _, k in self._MIRROR))
+
+    def _consistent(self):
+        g, k = self._pair()
+        return g == k
+
+    def cascade_gains(self) -> CascadeGains:
+        """The cascade's gains (levels 0..3)."""
+        return CascadeGains([self.a0, self.a1, self.a2, self.a3], [self.b0, self.b1, self.b2, self.b3])
+
+    def validate(self):
+        g, k = self._pair()
+        if g != k:
+            synced = getattr(self, "_synced", None)
+            if synced is None:
+                raise ConfigurationError(
+                    f"gains (kp1, kd1, kp2, kd2) = {g} disagree with (a0, b0, a3, b3) = {k}: they are the same "
+                    "gains in CEIC scenarios (level 0 and the deepest level); set one of them")
+            g_changed, k_changed = g != synced[0], k != synced[1]
+            if g_changed and k_changed:
+                raise ConfigurationError(
+                    f"gains (kp1, kd1, kp2, kd2) = {g} and (a0, b0, a3, b3) = {k} were both set to different "
+                    "values: they are the same gains in CEIC scenarios; set one of them")
+            if g_changed:
+                for (gname, kname), value in zip(self._MIRROR, g):
+                    setattr(self, kname, value)
+            else:
+                for (gname, kname), value in zip(self._MIRROR, k):
+                    setattr(self.gains, gname, value)
+        self._synced = self._pair()
+        super().validate()
+        if self.variant not in VARIANTS:
+            raise ConfigurationError(f"variant must be one of {', '.join(VARIANTS)}, got '{self.variant}'")
+        for key, allowed in (("bem_reference", ("measured", "chained")), ("bem_acceleration", ("zero", "designed")),
+                             ("bem_velocity", ("measured", "reference"))):
+            if getattr(self, key) not in allowed:
+                raise ConfigurationError(f"{key} must be one of {', '.join(allowed)}, got '{getattr(self, key)}'")
+        if not isinstance(self.order, list) or not all(isinstance(x, str) for x in self.order):
+            raise ConfigurationError(f"order must be a list of joint names, got {self.order!r}")
+        self.cascade_gains().vector([1, 1, 1, 1])  # positive and finite
+        return self
+
+
+@dataclasses.dataclass
+class Cart3EicScenario(Cart3Scenario):
+    """Plain EIC on the cart (n < m opt-in): ``gains`` are EIC's ``k_p1, k_d1`` (cart), ``k_p2, k_d2`` (links)."""
+
+    gains: Gains = dataclasses.field(default_factory=lambda: Gains(PAPER_A[0], PAPER_B[0], PAPER_A[3], PAPER_B[3]))
+    bem_velocity: str = "measured"
+
+
+@dataclasses.dataclass
+class Cart3LqrScenario(Cart3Scenario):
+    """LQR on the cart: weights ``lqr_q`` (8), ``lqr_r`` (1). ``gains.kp1, kd1``: the comparison BEM's
+    tracking gains in the diagnostics (not used by the control); ``kp2, kd2`` unused."""
+
+    lqr_q: list[float] = dataclasses.field(default_factory=lambda: list(LQR_Q))
+    lqr_r: list[float] = dataclasses.field(default_factory=lambda: list(LQR_R))
+    gains: Gains = dataclasses.field(default_factory=lambda: Gains(PAPER_A[0], PAPER_B[0], PAPER_A[3], PAPER_B[3]))
+
+
+def cart_model(scenario: Cart3Scenario) -> MultibodyDynamics:
+    """The controller's physical model: the URDF (no gap) in the scenario's coordinates."""
+    plant = make_plant(scenario.robot)
+    J, names = coordinate_change(scenario, partition_of(plant))
+    return MultibodyDynamics(plant, J, names)
+
+
+def _setup(scenario: Cart3Scenario, factory, model: DynamicsModel, extra=None) -> Setup:
+    terms = reference_terms(scenario, model.partition)
+    loop = build_closed_loop(scenario.robot, lambda partition: factory(), rate=scenario.rate,
+                             gap=scenario.reality_gap(), seed=scenario.seed, reference_terms=terms,
+                             input_limit=scenario.input_limit, estimator_bandwidth=scenario.estimator_bandwidth,
+                             extra=extra)
+    q0, v0 = initial_conditions(scenario, loop.partition, SumOfSinusoids(terms))
+    return Setup(loop=loop, q0=q0, v0=v0, impact=impact_of(scenario, scenario.robot),
+                 input_unit=model.actuator.unit if model.actuator.unit != "N m" else "N",
+                 unactuated_bound=scenario.unactuated_bound, actuated_bound=scenario.actuated_bound)
+
+
+def make_ceic_controller(scenario: CeicScenario, model: Optional[DynamicsModel] = None) -> CeicController:
+    """The scenario's CEIC block on ``model`` (default :func:`cart_model`)."""
+    model = cart_model(scenario) if model is None else model
+    return CeicController(model, scenario.cascade_gains(), scenario.rate, order=scenario.order,
+                          variant=scenario.variant, bem_reference=scenario.bem_reference,
+                          bem_acceleration=scenario.bem_acceleration, bem_velocity=scenario.bem_velocity)
+
+
+def build_ceic(scenario: CeicScenario, model: Optional[DynamicsModel] = None, extra=None) -> Setup:
+    """Closed loop of a CEIC scenario."""
+    model = cart_model(scenario) if model is None else model
+    return _setup(scenario, lambda: make_ceic_controller(scenario, model), model, extra)
+
+
+def build_eic(scenario: Cart3EicScenario) -> Setup:
+    """Closed loop of plain EIC on the cart (least-squares inverse of ``D_ua``)."""
+    model = cart_model(scenario)
+    g = scenario.gains
+    choice = EicChoice(model.n, model.m, allow_underactuated=True)
+    return _setup(scenario, lambda: EicFamilyController(
+        model, choice, EicGains(g.kp1, g.kd1, g.kp2, g.kd2), scenario.rate, bem_velocity=scenario.bem_velocity),
+        model)
+
+
+def build_lqr(scenario: Cart3LqrScenario) -> Setup:
+    """Closed loop of the LQR baseline."""
+    model = cart_model(scenario)
+    return _setup(scenario, lambda: LqrController(model, scenario.rate, scenario.lqr_q, scenario.lqr_r,
+                                                  bem_gains=(scenario.gains.kp1, scenario.gains.kd1)), model)
+
+
+def cart3_ceic_scenario() -> CeicScenario:
+    """Default of ``cart3-ceic``: the published law, paper gains and order."""
+    return CeicScenario()
+
+
+def cart3_ceic_tuned_scenario() -> CeicScenario:
+    """Default of ``cart3-ceic-tuned``: our flat cascade and gains."""
+    a, b = TUNED_A, TUNED_B
+    return CeicScenario(variant="flat", a0=a[0], a1=a[1], a2=a[2], a3=a[3], b0=b[0], b1=b[1], b2=b[2], b3=b[3],
+                        gains=Gains(a[0], b[0], a[3], b[3]))
+
+
+def cart3_eic_scenario() -> Cart3EicScenario:
+    """Default of ``cart3-eic``."""
+    return Cart3EicScenario()
+
+
+def cart3_lqr_scenario() -> Cart3LqrScenario:
+    """Default of ``cart3-lqr``."""
+    return Cart3LqrScenario()
+
+
+def cart3_metrics(result) -> dict:
+    """Extra metrics: time to fall, largest link angle, a summary line."""
+    arrays = result.arrays
+    q = arrays["q_ctrl"]
+    n = int(np.sum(arrays["actuated"]))
+    out = {"time_to_fall": result.metrics["diverged_at"],
+           "max_abs_link_angle": float(np.max(np.abs(q[:, n:]))) if len(q) else 0.0}
+    status = "balanced" if result.metrics["status"] == "ok" else f"fell at {result.metrics['diverged_at']:.2f} s"
+    out["summary_lines"] = [("outcome", status)]
+    return out
+
+
+register(Experiment("cart3-ceic", "triple cart, CEIC as published (paper gains and order x → θ1 → θ2 → θ3)",
+                    cart3_ceic_scenario, build_ceic, cart3_metrics))
+register(Experiment("cart3-ceic-tuned", "triple cart, our flat cascade (CEIC variant 'flat') and gains",
+                    cart3_ceic_tuned_scenario, build_ceic, cart3_metrics))
+register(Experiment("cart3-eic", "triple cart, plain EIC (least-squares inverse of D_ua): fails",
+                    cart3_eic_scenario, build_eic, cart3_metrics))
+register(Experiment("cart3-lqr", "triple cart, discrete LQR on the linearised plant (baseline)",
+                    cart3_lqr_scenario, build_lqr, cart3_metrics))
