@@ -73,17 +73,35 @@ class Fault:
     make: Callable[[Scenario], dict]
 
     def overrides(self, scenario: Scenario) -> dict:
-        """The overrides of this fault on top of ``scenario``."""
+        """The overrides of this fault on top of ``scenario``.
+
+        Parameters
+        ----------
+        scenario : Scenario
+            The scenario the fault is applied to (its values set the fault's size).
+        """
         return self.make(scenario)
 
     def apply(self, scenario: Scenario) -> Scenario:
-        """A new, validated scenario with this fault applied."""
+        """A new, validated scenario with this fault applied.
+
+        Parameters
+        ----------
+        scenario : Scenario
+            The scenario the fault is applied to (its values set the fault's size).
+        """
         return apply_overrides(scenario, self.overrides(scenario))
 
 
 def impact_time(scenario: Scenario) -> float:
     """When impacts hit: the scenario's disturbance time (or 17 s) when at least
-    :data:`RECOVERY_TIME` seconds remain after it, else half the duration."""
+    :data:`RECOVERY_TIME` seconds remain after it, else half the duration.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``disturbance`` and ``duration``.
+    """
     t = scenario.disturbance.time if scenario.disturbance is not None else IMPACT_TIME
     return float(t if t + RECOVERY_TIME <= scenario.duration else 0.5 * scenario.duration)
 
@@ -136,7 +154,17 @@ def _coulomb(s: Scenario) -> dict:
 
 
 def catalogue(impulses: Sequence[float] = CATALOGUE_IMPULSES) -> list:
-    """The fault catalogue (``baseline`` first), with impacts of the given sizes (N s)."""
+    """The fault catalogue (``baseline`` first), with impacts of the given sizes (N s).
+
+    Parameters
+    ----------
+    impulses : sequence of float
+        Impulses (N s) of the ``impact-X`` faults.
+
+    Returns
+    -------
+    list of Fault
+    """
     faults = [Fault("baseline", "no fault (experiment without its disturbance)",
                     lambda s: {"disturbance": None})]
     faults += [_impact(float(x)) for x in impulses]
@@ -152,7 +180,15 @@ def catalogue(impulses: Sequence[float] = CATALOGUE_IMPULSES) -> list:
 
 
 def select_faults(names: Optional[Sequence[str]] = None, impulses: Sequence[float] = CATALOGUE_IMPULSES) -> list:
-    """Faults by name (all when ``names`` is empty); unknown names raise :class:`ConfigurationError`."""
+    """Faults by name (all when ``names`` is empty); unknown names raise :class:`ConfigurationError`.
+
+    Parameters
+    ----------
+    names : sequence of str, optional
+        Fault names (``eic-drake faults --only``).
+    impulses : sequence of float
+        Impulses (N s) of the catalogue's impact faults.
+    """
     faults = catalogue(impulses)
     if not names:
         return faults
@@ -165,7 +201,45 @@ def select_faults(names: Optional[Sequence[str]] = None, impulses: Sequence[floa
 
 @dataclasses.dataclass
 class FaultOutcome:
-    """One row of the fault table."""
+    """One row of the fault table.
+
+    Attributes
+    ----------
+    fault, description : str
+        Name and description of the fault.
+    setting : str
+        What the fault changed, as text (e.g. ``noise_std 0.0005→0.0015``).
+    status : str
+        ``ok`` or ``diverged``.
+    diverged_at : float or None
+        When the run stopped (s).
+    reason : str
+        Why it stopped.
+    duration : float
+        Requested duration (s).
+    final_time : float
+        Last logged time (s).
+    log_complete : bool
+        :func:`log_is_complete`.
+    errors : dict
+        Coordinate -> mean ``|e|`` over the steady window.
+    error_norm : float or None
+        Mean ``‖e‖``.
+    peak_unactuated : float
+        Largest ``|q_u|`` of the run (rad).
+    settle_s : float or None
+        :func:`settle_time` after the impact (impacts only).
+    max_abs_u : float
+        Largest ``|u|``.
+    saturated_fraction : float
+        Fraction of samples at the input limit.
+    bem_failures, dua_damped_samples : int or None
+        Samples where the BEM did not converge / ``D_ua`` needed the damped inverse.
+    input_unit : str
+        Unit of ``u``.
+    overrides : dict
+        The fault's scenario overrides.
+    """
 
     fault: str
     description: str
@@ -197,6 +271,17 @@ def log_is_complete(arrays: dict, metrics: dict, duration: float, period: float)
     The last sample must be at ``duration`` for ``ok`` and at ``diverged_at`` for
     ``diverged``; samples must be no further apart than one control period, and every
     logged array must have one row per sample.
+
+    Parameters
+    ----------
+    arrays : dict
+        The run's ``log.npz`` content.
+    metrics : dict
+        Its metrics (``status``, ``diverged_at``).
+    duration : float
+        Requested duration (s).
+    period : float
+        Control period (s).
     """
     t = np.asarray(arrays["t"])
     if t.size == 0:
@@ -227,7 +312,19 @@ def _setting(fault: Fault, base: Scenario, scenario: Scenario, unit: str) -> str
 
 
 def settle_time(arrays: dict, n: int, t_impact: float, threshold: float = SETTLE_THRESHOLD) -> Optional[float]:
-    """Seconds after ``t_impact`` until ``|q_u − q_u^e|`` stays below ``threshold`` (None if never)."""
+    """Seconds after ``t_impact`` until ``|q_u − q_u^e|`` stays below ``threshold`` (None if never).
+
+    Parameters
+    ----------
+    arrays : dict
+        A run's ``log.npz`` content (``t``, ``q_ctrl``, ``q_bem``).
+    n : int
+        Actuated coordinates (the columns of ``q_ctrl`` after them are unactuated).
+    t_impact : float
+        End of the impact (s).
+    threshold : float
+        Balance error (rad) that counts as recovered.
+    """
     t = np.asarray(arrays["t"])
     e_u = np.abs(np.asarray(arrays["q_ctrl"])[:, n:] - np.asarray(arrays["q_bem"]))
     e_u = np.where(np.isfinite(e_u), e_u, np.inf).max(axis=1) if e_u.size else np.zeros(t.size)
@@ -244,7 +341,17 @@ def settle_time(arrays: dict, n: int, t_impact: float, threshold: float = SETTLE
 
 
 def outcome_of(fault: Fault, base: Scenario, result) -> FaultOutcome:
-    """A :class:`FaultOutcome` from a :class:`~eic_drake.experiment.RunResult`."""
+    """A :class:`FaultOutcome` from a :class:`~eic_drake.experiment.RunResult`.
+
+    Parameters
+    ----------
+    fault : Fault
+        The fault that was run.
+    base : Scenario
+        The scenario before the fault.
+    result : RunResult
+        The run with the fault.
+    """
     arrays, metrics, scenario = result.arrays, result.metrics, result.scenario
     n = int(np.sum(arrays["actuated"]))
     q_u = np.asarray(arrays["q_ctrl"])[:, n:]
@@ -269,7 +376,19 @@ def outcome_of(fault: Fault, base: Scenario, result) -> FaultOutcome:
 
 def base_scenario(name: str, overrides: Optional[dict] = None, duration: Optional[float] = None,
                   seed: Optional[int] = None) -> Scenario:
-    """The experiment's scenario (with the user's overrides) that every fault starts from."""
+    """The experiment's scenario (with the user's overrides) that every fault starts from.
+
+    Parameters
+    ----------
+    name : str
+        Experiment name.
+    overrides : dict, optional
+        Scenario overrides (``--set``).
+    duration : float, optional
+        Simulated seconds.
+    seed : int, optional
+        Scenario seed.
+    """
     from .experiment import make_scenario
 
     return make_scenario(name, overrides, duration, seed)
@@ -283,6 +402,7 @@ def run_fault(name: str, fault: Fault, base: Scenario, out_dir=None):
     name : str
         Experiment name.
     fault : Fault
+        The fault to apply.
     base : Scenario
         The experiment's scenario (:func:`base_scenario`).
     out_dir : path, optional
@@ -353,6 +473,17 @@ class ImpactThreshold:
     that diverged (``None`` if none did up to ``upper``); ``runs`` lists ``(impulse,
     status, diverged_at, impact time)`` in the order tried. Both are ``None``, with a
     ``note``, when the robot falls without any push.
+
+    Attributes
+    ----------
+    experiment : str
+        Experiment name.
+    recovered : float or None
+        Largest impulse (N s) recovered.
+    failed : float or None
+        Smallest impulse (N s) that made the robot fall.
+    runs : list of tuple
+        ``(impulse, status, diverged_at, impact time)`` per run.
     """
 
     experiment: str
@@ -455,7 +586,13 @@ def _num(value, fmt="{:.4g}") -> str:
 
 
 def table_rows(outcomes: Sequence[FaultOutcome]) -> tuple:
-    """``(headers, rows)`` of the fault table (strings)."""
+    """``(headers, rows)`` of the fault table (strings).
+
+    Parameters
+    ----------
+    outcomes : sequence of FaultOutcome
+        The rows.
+    """
     coords = []
     for o in outcomes:
         for k in o.errors:
@@ -476,7 +613,19 @@ def table_rows(outcomes: Sequence[FaultOutcome]) -> tuple:
 
 def format_markdown(name: str, base: Scenario, outcomes: Sequence[FaultOutcome],
                     threshold: Optional[ImpactThreshold] = None) -> str:
-    """The fault table as Markdown (with the command that regenerates it)."""
+    """The fault table as Markdown (with the command that regenerates it).
+
+    Parameters
+    ----------
+    name : str
+        Experiment name.
+    base : Scenario
+        The scenario every fault started from.
+    outcomes : sequence of FaultOutcome
+        The rows.
+    threshold : ImpactThreshold, optional
+        Adds the impact-threshold line.
+    """
     headers, rows = table_rows(outcomes)
     lines = [f"# Fault table: {name}", "",
              f"{base.duration:g} s runs, seed {base.seed}, gap `{base.gap}`, robot `{robot_name(base.robot)}`. "
@@ -494,7 +643,21 @@ def format_markdown(name: str, base: Scenario, outcomes: Sequence[FaultOutcome],
 
 def write_report(name: str, base: Scenario, outcomes: Sequence[FaultOutcome], out_dir,
                  threshold: Optional[ImpactThreshold] = None) -> list:
-    """Write ``faults.md`` and ``faults.json`` into ``out_dir``; return the paths."""
+    """Write ``faults.md`` and ``faults.json`` into ``out_dir``; return the paths.
+
+    Parameters
+    ----------
+    name : str
+        Experiment name.
+    base : Scenario
+        The scenario every fault started from.
+    outcomes : sequence of FaultOutcome
+        The rows.
+    out_dir : str or pathlib.Path
+        Output folder (created).
+    threshold : ImpactThreshold, optional
+        Included in both files.
+    """
     from .experiment import _json_default, check_output_dir
     from .scenario import to_dict
 
