@@ -349,7 +349,31 @@ def fit_perturbation_bound(x, y, *, fit: str = "radius", quantile: float = 0.99,
 
 @dataclasses.dataclass
 class LyapunovReport:
-    """Theorem 1 on one run: the numbers (:meth:`summary`) and the series for the plots."""
+    """Theorem 1 on one run: the numbers (:meth:`summary`) and the series for the plots.
+
+    Parameters
+    ----------
+    n, m : int
+        Actuated and unactuated coordinates (``e`` has ``2(n + m)`` entries).
+    Q, P, A0 : ndarray
+        Lyapunov-equation matrices ``A0ᵀP + P A0 + Q = 0``.
+    lambda_min_Q, lambda_max_P, lambda_min_P, lambda_max_Q_sigma : float
+        Eigenvalues in ``γ`` and ``r`` (``λmax(Q_Σ)``: the largest over the run).
+    d1, d2 : float
+        ``‖O‖ ≤ d1 + d2‖e‖``; ``fit`` says how they were fitted.
+    denominator : float
+        ``λmin(Q) − λmax(Q_Σ) − 2 d2 λmax(P)``.
+    gamma, r, V_r : float or None
+        Rate, ball radius, ``λmax(P) r²`` (``None`` when the denominator is not positive).
+    converged_after : float
+        Start (s) of the ball check.
+    t, e, V, O_norm : ndarray
+        Per-sample times, errors ``[e_q; ė_q]``, ``V = eᵀPe`` and ``‖O‖``.
+    states : str
+        ``"true"`` or ``"estimated"``.
+    disturbance_time : float, optional
+        Marked on the plots.
+    """
 
     n: int
     m: int
@@ -511,23 +535,27 @@ def theorem1_bound(arrays: dict, gains, *, T: Optional[np.ndarray] = None, Q: Op
     # Samples logged before the controller's first update (log sample 0: its diagnostics,
     # BEM included, are still the zero initial state) carry no controller data: drop them.
     ok = np.all(np.isfinite(e), axis=1) & np.all(kp_hat > 0, axis=1) & np.all(kd_hat > 0, axis=1)
+    # A run stopped by the divergence monitor logs its last instant twice: keep the first.
+    ok &= np.r_[True, np.diff(t) > 0]
     if ok.sum() < 5:
         raise ModelError(f"only {int(ok.sum())} finite samples in the log: too few for the bound")
     # Drop trailing/leading non-finite rows (e.g. a log cut at divergence); keep the time order.
     idx = np.flatnonzero(ok)
-    t, e = t[idx[0]:idx[-1] + 1], e[idx[0]:idx[-1] + 1]
-    ok = ok[idx[0]:idx[-1] + 1]
-    if not ok.all():
+    span = slice(idx[0], idx[-1] + 1)
+    repeated = np.r_[False, np.diff(t) <= 0][span]
+    keep = ok[span] | repeated
+    if not keep.all():
         raise ModelError("non-finite samples (or samples without controller output) inside the log: "
                          "cannot differentiate the error")
+    sel = np.arange(len(t))[span][~repeated]
+    t, e = t[sel], e[sel]
     if len(t) < 5 or not np.all(np.diff(t) > 0):
         raise ModelError("the log's times are not strictly increasing with at least 5 samples")
     kp0, kd0 = gain_vectors(gains, n, m)
     A0 = error_matrix(kp0, kd0)
     P = lyapunov_matrix(A0, Q)
     Qm = np.eye(2 * N) if Q is None else np.asarray(Q, float)
-    kp_hat = kp_hat[idx[0]:idx[-1] + 1]
-    kd_hat = kd_hat[idx[0]:idx[-1] + 1]
+    kp_hat, kd_hat = kp_hat[sel], kd_hat[sel]
     dkp, dkd = kp_hat - kp0, kd_hat - kd0
     if not (np.all(np.isfinite(dkp)) and np.all(np.isfinite(dkd))):
         raise ModelError("the logged adapted gains are not finite")
@@ -608,12 +636,17 @@ def lyapunov_metrics(result) -> dict:
         return {"lyapunov": {"available": False, "reason": str(exc)}}
     except Exception as exc:  # a run must finish even if its log defeats the analysis
         return {"lyapunov": {"available": False, "reason": f"{type(exc).__name__}: {exc}"}}
+    return {"lyapunov": section(result, report)}
+
+
+def section(result, report: LyapunovReport) -> dict:
+    """The ``lyapunov`` metrics section of a run from its report (kept for the plots)."""
     object.__setattr__(result, "_lyapunov_report", report)
     summary = report.summary()
     status = result.metrics.get("status") if isinstance(result.metrics, dict) else None
     if status is not None and status != "ok":
         summary["note"] = f"run {status} at {result.metrics.get('diverged_at')} s: bound fitted on the log up to there"
-    return {"lyapunov": summary}
+    return summary
 
 
 def plot_lyapunov(result, out_dir) -> list:

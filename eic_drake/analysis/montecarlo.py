@@ -278,7 +278,19 @@ def summarize(records: list) -> dict:
 
 @dataclasses.dataclass
 class MonteCarloResult:
-    """Records (one per run, by index) and their summary."""
+    """Records (one per run, by index) and their summary.
+
+    Parameters
+    ----------
+    name : str
+        Experiment name.
+    records : list of dict
+        One plain record per run (:func:`run_one`), sorted by index.
+    summary : dict
+        :func:`summarize` of the records.
+    options : dict
+        The study's settings (runs, base seed, box, executor, wall time).
+    """
 
     name: str
     records: list

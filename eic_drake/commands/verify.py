@@ -74,7 +74,7 @@ def report_rows(s: dict):
 
 
 def cmd_verify(args):
-    from ..analysis.lyapunov import report_from_result
+    from ..analysis.lyapunov import report_from_result, section
     from ..experiment import check_output_dir, run_experiment, save_result
 
     if args.out is not None:
@@ -92,14 +92,10 @@ def cmd_verify(args):
     from ..errors import EicError
 
     try:
-        report = report_from_result(result, **options)
-        summary = report.summary()
+        summary = section(result, report_from_result(result, **options))
+        m["lyapunov"] = summary
     except EicError as exc:
         summary = {"available": False, "reason": str(exc)}
-        report = None
-    if report is not None:
-        m["lyapunov"] = summary
-        object.__setattr__(result, "_lyapunov_report", report)
     if args.out is not None:
         save_result(result, args.out)
     if args.json:
@@ -113,6 +109,8 @@ def cmd_verify(args):
         print(f"no bound: {summary.get('reason')}")
         return 0
     print(format_table(report_rows(summary), ["quantity", "value"]))
+    if summary.get("note"):
+        print(summary["note"])
     if not summary["denominator_positive"]:
         print(summary["reason"])
     if args.out is not None:
