@@ -14,7 +14,9 @@ variation drawn from ``numpy.random.default_rng([s, 4242])``. The default variat
 - where the experiment learns (its scenario has ``nominal`` and ``points``, the GP
   experiments): the training subset. A scenario field named in
   :data:`TRAINING_SEED_FIELDS` gets its own draw; without one the subset follows the
-  scenario ``seed`` (which changes every run anyway).
+  scenario ``seed``, which changes every run: the GP experiments of ``diagrams/gp.py``
+  draw their ``points`` training samples with that seed (``eic_drake.gp.data.draw``), so
+  each run trains (or loads from the cache) its own model.
 
 Experiments with other needs register their own variation with :func:`register_variation`.
 The variations are drawn in the calling process, so each task sent to a worker is plain
