@@ -446,6 +446,8 @@ class CascadeLaw:
         self.period = float(period)
         self.singular_tolerance = float(singular_tolerance)
         self.bem_step_tolerance = float(bem_step_tolerance)
+        #: Use the general (block) computation also for n = 1 (tests compare the two).
+        self.force_general = False
         self.bounds = []
         s = 0
         for size in self.sizes:
@@ -457,13 +459,20 @@ class CascadeLaw:
         B = np.zeros((self.N, n))
         B[:n] = np.eye(n)
         self.B = B[self.perm]
+        self._Bcol = self.B[:, 0].copy()
+        self._Bcol_list = self._Bcol.tolist()
         # Fast path for a multibody model: evaluate Drake's plant directly in cascade order.
         self._fast = isinstance(model, MultibodyDynamics) and not model.uses_acceleration
         if self._fast:
             self._plant, self._ctx = model.plant, model.plant.CreateDefaultContext()
             self._Pc = model.coordinates.T_inv[:, self.perm]  # q_plant = Pc q_cascade
-            self._damping = model.damping
-            self._xp = np.empty(2 * self.N)
+            self._PcT = self._Pc.T.copy()
+            N = self.N
+            self._P2 = np.zeros((2 * N, 2 * N))
+            self._P2[:N, :N] = self._Pc
+            self._P2[N:, N:] = self._Pc
+            self._damping = np.asarray(model.damping, float)
+            self._has_damping = bool(np.any(self._damping != 0))
         # Memory: [samples, per BEM level (prev, prev2, jac), reference history (ẍ^d, x⃛^d)].
         self.mem = {}
         off = 1
@@ -483,16 +492,14 @@ class CascadeLaw:
     def dynamics(self, qc, vc, acc=None):
         """``(D, H)`` in cascade order at cascade-order ``qc, vc``."""
         if self._fast:
-            P = self._Pc
-            x = self._xp
-            N = self.N
-            x[:N] = P @ qc
-            x[N:] = P @ vc
+            x = self._P2 @ np.concatenate((qc, vc))
             plant, ctx = self._plant, self._ctx
             plant.SetPositionsAndVelocities(ctx, x)
             Dp = plant.CalcMassMatrix(ctx)
-            Hp = plant.CalcBiasTerm(ctx) - plant.CalcGravityGeneralizedForces(ctx) + self._damping * x[N:]
-            return P.T @ Dp @ P, Hp @ P
+            Hp = plant.CalcBiasTerm(ctx) - plant.CalcGravityGeneralizedForces(ctx)
+            if self._has_damping:
+                Hp = Hp + self._damping * x[self.N:]
+            return self._PcT @ Dp @ self._Pc, Hp @ self._Pc
         ip = self.inv_perm
         D, H = self.model.dynamics(qc[ip], vc[ip], None if acc is None else acc[ip])
         p = self.perm
@@ -646,6 +653,8 @@ class CascadeLaw:
             return dict(tau=tau, bem=bem, e=e, edot=edot, v_des=v_des, v_int=v_int,
                         levels=[(0.0, True, 0)] * (L - 1), conds=conds, backward_residual=0.0,
                         converged=True, damped=damped)
+        if n == 1 and not self.force_general:
+            return self._step_n1(qc, vc, ref, gains, memory, acc_c)
         samples = memory[0]
         M = self.mem
         a_idx = p[:n]
@@ -717,6 +726,158 @@ class CascadeLaw:
         return dict(tau=tau[np.argsort(p[:n])] if n > 1 else tau, bem=bem, e=e, edot=edot, v_des=v_des,
                     v_int=v_int, levels=level_info, conds=conds, backward_residual=back,
                     converged=converged_all, damped=damped)
+
+    # -- n = 1: the same computation with scalar levels (the common case; ~3x faster) -----
+    def _eliminate_n1(self, D, H, upto):
+        """Scalar elimination of ``[D | H | b]`` through levels ``0 … upto−1`` (rows as lists)."""
+        N = self.N
+        Bc = self._Bcol_list
+        Dl = D.tolist()
+        Hl = H.tolist()
+        rows = [Dl[r] + [Hl[r], Bc[r]] for r in range(N)]
+        for j in range(upto):
+            pj = rows[j]
+            inv = 1.0 / pj[j]
+            for r in range(j + 1, N):
+                row = rows[r]
+                f = row[j] * inv
+                if f != 0.0:
+                    for c in range(j + 1, N + 2):
+                        row[c] -= f * pj[c]
+        return rows
+
+    def _gamma_n1(self, D, H, i, v_i, acc):
+        """Scalar ``Γ_{i+1}`` from the candidate state's ``D, H`` (rows i, i+1 of ``S^(i)``)."""
+        N = self.N
+        Bc = self._Bcol_list
+        Dl = D.tolist()
+        Hl = H.tolist()
+        rows = [Dl[r] + [Hl[r], Bc[r]] for r in range(i + 2)]
+        for j in range(i):
+            pj = rows[j]
+            inv = 1.0 / pj[j]
+            for r in range(j + 1, i + 2):
+                row = rows[r]
+                f = row[j] * inv
+                if f != 0.0:
+                    for c in range(j + 1, N + 2):
+                        row[c] -= f * pj[c]
+        r, r1 = rows[i], rows[i + 1]
+        d, dau, h, bb = r[i], r[i + 1], r[N], r[N + 1]
+        f = r1[i] / d
+        d1, h1, b1 = r1[i + 1] - f * dau, r1[N] - f * h, r1[N + 1] - f * bb
+        rhs = d * v_i + h + (dau * acc if acc is not None else 0.0)
+        tol = self.singular_tolerance * abs(d)
+        u_ext = rhs / bb if abs(bb) >= tol else rhs * bb / tol ** 2
+        g = h1 - b1 * u_ext
+        return g + d1 * acc if acc is not None else g
+
+    def _step_n1(self, qc, vc, ref, gains, memory, acc_c):
+        N, m = self.N, self.m
+        a, b = gains[:N], gains[N:]
+        samples = memory[0]
+        M = self.mem
+        tol = self.bem_step_tolerance
+        e = np.empty(N)
+        edot = np.empty(N)
+        v_des = np.empty(N)
+        bem = np.empty(m)
+        e[0] = qc[0] - ref[0]
+        edot[0] = vc[0] - ref[1]
+        v_des[0] = ref[2] - a[0] * e[0] - b[0] * edot[0]
+        qq = qc.copy()
+        vv = vc.copy()
+        if self.bem_use_reference:
+            vv[0] = ref[1]
+        level_info = []
+        converged_all = True
+        dyn = self.dynamics
+        for i in range(m):
+            j = i + 1
+            o_prev, o_prev2, o_jac = M[("prev", j)].start, M[("prev2", j)].start, M[("jac", j)].start
+            prev = memory[o_prev]
+            if samples <= 0:
+                x = qc[j] if samples == 0 else prev
+                slope = None
+            elif samples == 1:
+                x, slope = prev, memory[o_jac]
+            else:
+                x, slope = 2.0 * prev - memory[o_prev2], memory[o_jac]
+            v_i = v_des[i]
+            acc = None
+            vv_j = vv[j]
+            vv[j] = 0.0
+            ka, kb, qm, vm = a[j], b[j], qc[j], vc[j]
+
+            def G(p):
+                qq[j] = p
+                D, H = dyn(qq, vv)
+                ac = (-ka * (qm - p) - kb * vm) if self.designed_acceleration else None
+                return self._gamma_n1(D, H, i, v_i, ac)
+
+            x0 = x
+            g = G(x)
+            iters, ok = 0, False
+            if slope is None or not math.isfinite(slope) or slope == 0.0:
+                slope = (G(x + 1e-6) - g) / 1e-6
+            for it in range(1, 11):
+                iters = it
+                if not (math.isfinite(g) and math.isfinite(slope)) or slope == 0.0:
+                    break
+                step = -g / slope
+                if abs(step) > 0.5:
+                    step = math.copysign(0.5, step)
+                x_new = x + step
+                if abs(step) < tol:
+                    x, ok = x_new, True
+                    break
+                g_new = G(x_new)
+                slope = (g_new - g) / step
+                x, g = x_new, g_new
+                if it == 5:
+                    slope = (G(x + 1e-6) - g) / 1e-6
+            if not ok:
+                converged_all = False
+                x = prev if samples > 0 else x0
+            if math.isfinite(slope):
+                memory[o_jac] = slope
+            memory[o_prev2] = prev if samples > 0 else x
+            memory[o_prev] = x
+            level_info.append((abs(g) if math.isfinite(g) else math.inf, ok, iters))
+            bem[i] = x
+            e[j] = qm - x
+            edot[j] = vm
+            v_des[j] = -ka * e[j] - kb * vm
+            if self.chained:
+                qq[j] = x  # deeper levels see this level at its BEM, at rest
+            else:
+                qq[j] = qm
+                vv[j] = vv_j
+
+        # Deepest level at the measured state, then the backward pass (back-substitution).
+        D, H = dyn(qc, vc, acc_c)
+        A = self._eliminate_n1(D, H, m)
+        dm, hm, bm = A[m][m], A[m][N], A[m][N + 1]
+        tol_b = self.singular_tolerance * abs(dm)
+        damped = abs(bm) < tol_b
+        rhs = dm * v_des[m] + hm
+        tau = rhs / bm if not damped else rhs * bm / tol_b ** 2
+        vi = [0.0] * N
+        vi[m] = (bm * tau - hm) / dm
+        back = 0.0
+        conds = [None] * N
+        conds[m] = (float(abs(dm) > 1e-12), 1.0, float(abs(bm) > 1e-12), abs(bm))
+        for i in range(m - 1, -1, -1):
+            r = A[i]
+            coupling = sum(r[k] * vi[k] for k in range(i + 1, N))
+            vi[i] = (r[N + 1] * tau - coupling - r[N]) / r[i]
+            u_i = (r[i] * vi[i] + coupling + r[N]) / r[N + 1]
+            back = max(back, abs(u_i - tau))
+            conds[i] = (float(abs(r[i]) > 1e-12), 1.0, float(abs(r[N + 1]) > 1e-12), abs(r[N + 1]))
+        v_int = np.array(vi)
+        memory[0] = 2.0 if samples >= 1 else 1.0
+        return dict(tau=np.array([tau]), bem=bem, e=e, edot=edot, v_des=v_des, v_int=v_int, levels=level_info,
+                    conds=conds, backward_residual=back, converged=converged_all, damped=damped)
 
 
 # ----------------------------------------------------------------------------- the system
