@@ -426,6 +426,8 @@ def compute_metrics(name: str, scenario: Scenario, setup: Setup, log: RunLog, ar
     damped = diag_col("Dua_damped")
     if damped is not None:
         metrics["dua_damped_samples"] = int(np.sum(damped > 0.5))
+    if "gp_far" in arrays:  # GP queried far from its data (GpEstimator.far_from_data)
+        metrics["gp_far_samples"] = int(np.sum(np.any(np.asarray(arrays["gp_far"]) > 0.5, axis=1)))
     step = diag_col("step_time_us")
     if step is not None and len(step) > 1:
         metrics["controller_step_us"] = {"median": float(np.median(step[1:])),

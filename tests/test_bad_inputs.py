@@ -422,3 +422,108 @@ def test_console_script_prints_one_line_and_exits_2(tmp_path):
     proc = subprocess.run([str(script), "describe", str(path)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "no actuated joint" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+
+
+# ----------------------------------------------------------------------------- GP models
+
+def small_gp(platform="furuta", nominal="n1", spread=0.3, seed=0):
+    """A GP residual on x = [q; q̇; q̈] of the Furuta (6 inputs, 2 outputs), data in ±spread."""
+    from eic_drake.gp.regression import GpResidual
+
+    rng = np.random.default_rng(seed)
+    X = rng.uniform(-spread, spread, (40, 6))
+    Y = 1e-3 * np.column_stack([np.sin(X[:, 0] / spread) + X[:, 2] / spread, X[:, 1] / spread])
+    return GpResidual(X, Y, np.ones((2, 6)), np.ones(2), np.full(2, 1e-2), X.mean(0), X.std(0),
+                      Y.mean(0), Y.std(0), metadata={"platform": platform, "nominal": nominal})
+
+
+def test_gp_model_file_of_another_platform_or_corrupted(tmp_path):
+    from eic_drake.errors import ModelFileError
+    from eic_drake.gp.regression import GpResidual
+
+    gp = small_gp()
+    path = gp.save(tmp_path / "furuta_gp.npz")
+    x = gp.X[3]
+    assert np.allclose(GpResidual.load(path, platform="furuta", nominal="n1").mean(x), gp.mean(x))
+    with pytest.raises(ModelFileError, match="trained on platform 'furuta', not 'leg3'"):
+        GpResidual.load(path, platform="leg3")
+    with pytest.raises(ModelFileError, match="trained for nominal model 'n1', not 'n2'"):
+        GpResidual.load(path, platform="furuta", nominal="n2")
+    with pytest.raises(ModelFileError, match="does not exist"):
+        GpResidual.load(tmp_path / "nowhere.npz")
+    raw = path.read_bytes()
+    cases = {"garbage.npz": b"this is not a zip file" * 10, "truncated.npz": raw[: len(raw) // 2]}
+    for name, content in cases.items():
+        (tmp_path / name).write_bytes(content)
+        with pytest.raises(ModelFileError, match="corrupted or not an .npz file"):
+            GpResidual.load(tmp_path / name)
+    np.savez(tmp_path / "foreign.npz", weights=np.ones(3))
+    with pytest.raises(ModelFileError, match="not an eic-drake GP model \\(missing X, Y"):
+        GpResidual.load(tmp_path / "foreign.npz")
+    with np.load(path, allow_pickle=False) as data:
+        arrays = {k: np.array(data[k]) for k in data.files}
+    arrays["Y"] = arrays["Y"] + 1e-3  # a flipped value: the stored weights no longer match
+    np.savez(tmp_path / "tampered.npz", **arrays)
+    with pytest.raises(ModelFileError, match="tampered.npz.* is corrupted: "):
+        GpResidual.load(tmp_path / "tampered.npz")
+
+
+def test_gp_far_from_its_data_raises_variance_gains_and_a_flag():
+    """Near the data Σ is small; far away it tends to the prior bound, the flag is set, gains rise."""
+    from eic_drake.controllers.eic import VarianceGains
+    from eic_drake.gp.estimator import GpEstimator
+
+    gp = small_gp()
+    block = GpEstimator(gp)
+    ctx = block.CreateDefaultContext()
+    bound = gp.variance_bound()
+    results = {}
+    for label, x in (("near", gp.X[5]), ("far", gp.X[5] + 5.0)):
+        block.GetInputPort("x").FixValue(ctx, x)
+        results[label] = (block.GetOutputPort("variance").Eval(ctx).copy(),
+                          block.GetOutputPort("far_from_data").Eval(ctx).copy())
+    (var_near, flag_near), (var_far, flag_far) = results["near"], results["far"]
+    assert np.all(var_near < 0.1 * bound) and np.all(flag_near == 0.0)
+    assert np.allclose(var_far, bound, rtol=1e-6) and np.all(flag_far == 1.0)
+    with pytest.raises(ConfigurationError, match="far_fraction"):
+        GpEstimator(gp, far_fraction=0.0)
+
+    ctrl = EicFamilyController(MultibodyDynamics("furuta"), EicChoice(1, 1), EicGains(10, 3, 1000, 100), 400.0,
+                               variance_gains=VarianceGains(50, 10, 500, 200))
+    names = ctrl.diagnostics_names
+    gains = {}
+    for label in ("near", "far"):
+        c = ctrl.CreateDefaultContext()
+        ctrl.GetInputPort("estimated_state").FixValue(c, np.zeros(4))
+        ctrl.GetInputPort("reference").FixValue(c, np.zeros(3))
+        ctrl.GetInputPort("estimated_acceleration").FixValue(c, np.zeros(2))
+        ctrl.GetInputPort("variance").FixValue(c, results[label][0])
+        diag = ctrl.EvalUniquePeriodicDiscreteUpdate(c).get_vector(1).CopyToVector()
+        gains[label] = np.array([diag[names.index(f"{g}_hat[{j}]")] for g, j in
+                                 (("kp1", "theta1"), ("kd1", "theta1"), ("kp2", "theta2"), ("kd2", "theta2"))])
+    assert np.all(gains["far"] > gains["near"])
+    assert np.allclose(gains["far"], np.array([10, 3, 1000, 100]) + np.array([50, 10, 500, 200]) * var_far[[0, 0, 1, 1]])
+
+
+def test_gp_run_far_from_its_data_is_flagged_in_the_log_and_metrics():
+    """A GP trained on a tiny region: the closed loop leaves it at once, every sample is flagged."""
+    from eic_drake.controllers.eic import VarianceGains
+    from eic_drake.dynamics import CorrectedDynamics
+    from eic_drake.eic_setup import physical_model
+    from eic_drake.gp.estimator import gp_extra
+    from eic_drake.motor import DcMotorParameters
+
+    scenario = make_scenario("furuta-eic", {"gap": "none", "disturbance": None}, duration=0.5)
+    motor = DcMotorParameters(voltage_limit=scenario.input_limit)
+    gp = small_gp(spread=1e-3)
+    model = CorrectedDynamics(physical_model(scenario, motor), gp)
+    setup = build_eic_setup(scenario, model=model, variance_gains=VarianceGains(50, 10, 500, 200),
+                            extra=gp_extra(gp))
+    result = run_setup("gp-far", scenario, setup)
+    a, metrics = result.arrays, result.metrics
+    assert metrics["status"] == "ok"
+    far = np.any(a["gp_far"] > 0.5, axis=1)
+    assert far[len(far) // 2:].all() and metrics["gp_far_samples"] == int(far.sum())
+    names = [str(x) for x in a["diagnostics_names"]]
+    kp1_hat = a["diagnostics"][far, names.index("kp1_hat[theta1]")]
+    assert np.all(kp1_hat[1:] > 10.0 + 0.5 * 50 * gp.variance_bound()[0])

@@ -44,6 +44,10 @@ class GpEstimator(LeafSystem):
         Upper bound of the ``variance`` output per channel (raw units): with
         ``k̂ = k + k_n Σ`` it is the gain bound ``λ(k̂) ≤ k_i3, k_i4`` that paper 000 section
         4.1 requires. ``variance_raw`` is the unclipped value.
+    far_fraction : float
+        ``far_from_data`` flags a channel (1.0) whose unclipped ``Σ`` exceeds this fraction
+        of its prior variance bound (:meth:`GpResidual.variance_bound`): the query is far
+        from the training data and ``μ`` has fallen back towards the prior mean.
 
     Raises
     ------
@@ -51,7 +55,8 @@ class GpEstimator(LeafSystem):
         If the model's input size is not three times its output size.
     """
 
-    def __init__(self, gp: GpResidual, include_noise: bool = False, variance_limit=None):
+    def __init__(self, gp: GpResidual, include_noise: bool = False, variance_limit=None,
+                 far_fraction: float = 0.5):
         super().__init__()
         if gp.input_size != 3 * gp.C:
             raise ConfigurationError(f"GpEstimator needs a GP on x = [q; v; a] (3N entries for N outputs), "
@@ -64,6 +69,9 @@ class GpEstimator(LeafSystem):
         if np.any(~(limit > 0)):
             raise ConfigurationError(f"variance_limit must be positive, got {limit.tolist()}")
         self.variance_limit = limit
+        if not (0 < far_fraction <= 1):
+            raise ConfigurationError(f"far_fraction must be in (0, 1], got {far_fraction}")
+        self._far_level = float(far_fraction) * np.asarray(gp.variance_bound(self.include_noise), float)
         self._x_port = self.DeclareVectorInputPort("x", gp.input_size)
         self._cache = self.DeclareCacheEntry(
             "GP mean and variance",
@@ -73,6 +81,7 @@ class GpEstimator(LeafSystem):
         self.DeclareVectorOutputPort("mean", C, self._calc_mean, prerequisites_of_calc=ticket)
         self.DeclareVectorOutputPort("variance", C, self._calc_variance, prerequisites_of_calc=ticket)
         self.DeclareVectorOutputPort("variance_raw", C, self._calc_variance_raw, prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort("far_from_data", C, self._calc_far, prerequisites_of_calc=ticket)
 
     def _predict(self, context, value):
         x = self._x_port.Eval(context)
@@ -91,6 +100,10 @@ class GpEstimator(LeafSystem):
     def _calc_variance_raw(self, context, output):
         output.SetFromVector(self._cache.Eval(context).value()[self.gp.C:])
 
+    def _calc_far(self, context, output):
+        var = self._cache.Eval(context).value()[self.gp.C:]
+        output.SetFromVector((var > self._far_level).astype(float))
+
 
 def gp_extra(gp: GpResidual, wire_variance: bool = True, log_acceleration: bool = True, variance_limit=None,
              include_noise: bool = False):
@@ -99,7 +112,9 @@ def gp_extra(gp: GpResidual, wire_variance: bool = True, log_acceleration: bool 
     Adds ``[estimated_state; estimated_acceleration] → GpEstimator``, connects its
     ``variance`` to the controller's ``variance`` input when ``wire_variance`` and the
     controller has that port, and returns the log ports ``gp_mean``, ``gp_variance`` (as
-    fed to the gains, clipped at ``variance_limit``), ``gp_variance_raw`` (and ``a_est``).
+    fed to the gains, clipped at ``variance_limit``), ``gp_variance_raw``, ``gp_far`` (the
+    ``far_from_data`` flags; counted in ``metrics.json`` as ``gp_far_samples``) and
+    ``a_est``.
     """
 
     def extra(builder, handles):
@@ -114,7 +129,8 @@ def gp_extra(gp: GpResidual, wire_variance: bool = True, log_acceleration: bool 
         if wire_variance and controller.HasInputPort("variance"):
             builder.Connect(block.GetOutputPort("variance"), controller.GetInputPort("variance"))
         ports = {"gp_mean": block.GetOutputPort("mean"), "gp_variance": block.GetOutputPort("variance"),
-                 "gp_variance_raw": block.GetOutputPort("variance_raw")}
+                 "gp_variance_raw": block.GetOutputPort("variance_raw"),
+                 "gp_far": block.GetOutputPort("far_from_data")}
         if log_acceleration:
             ports["a_est"] = estimator.GetOutputPort("estimated_acceleration")
         return {"log_ports": ports, "gp_estimator": block}
