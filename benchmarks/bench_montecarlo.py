@@ -49,7 +49,10 @@ def main():
     r2, warm2, cold2, used = study(args.name, args.runs, args.duration, 2)
     per_run = sum(r["wall_s"] for r in r1.records) / args.runs
     print(f"1 worker : {warm1:7.2f} s (cold {cold1:.2f} s), {per_run:.2f} s per run")
-    print(f"2 workers: {warm2:7.2f} s (cold {cold2:.2f} s), {used} worker processes")
+    per_run2 = sum(r["wall_s"] for r in r2.records) / args.runs
+    print(f"2 workers: {warm2:7.2f} s (cold {cold2:.2f} s), {per_run2:.2f} s per run, {used} worker processes")
+    print(f"concurrency (sum of run walls / study wall): 1 worker {per_run * args.runs / warm1:.2f}, "
+          f"2 workers {per_run2 * args.runs / warm2:.2f} (2.0 = both busy; the speed-up then needs 2 free cores)")
     print(f"speed-up : {warm1 / warm2:.2f}x warm, {cold1 / cold2:.2f}x cold (target >= 1.7x on 2 cores)")
     print(f"identical records: {r1.comparable() == r2.comparable()}; balanced {r2.summary['balanced']}/{args.runs}")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
