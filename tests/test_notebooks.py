@@ -2,7 +2,8 @@
 
 Each notebook is executed in a fresh Jupyter kernel (``nbclient``) with the environment
 variable ``EIC_DRAKE_NOTEBOOK_DURATION`` set, which every notebook reads into its
-``DURATION`` constant, so the simulations are short. A cell that raises (including the
+``DURATION`` constant, so the simulations are short, and an empty GP model cache
+(``EIC_DRAKE_CACHE``), so a stale cached model cannot hide a training failure. A cell that raises (including the
 notebooks' own ``assert`` checks of the results they show) fails the test.
 """
 
@@ -26,7 +27,8 @@ def _ids(paths):
 
 def test_the_notebooks_exist():
     names = {p.stem for p in NOTEBOOKS}
-    assert {"01_furuta_eic", "02_uncontrolled_motion"} <= names, names
+    assert {"01_furuta_eic", "02_uncontrolled_motion", "03_gp_learning", "04_ceic_triple_cart",
+            "05_bounds"} <= names, names
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=_ids(NOTEBOOKS))
@@ -54,6 +56,7 @@ def test_notebook_executes(path, monkeypatch, tmp_path):
     import nbformat
 
     monkeypatch.setenv("EIC_DRAKE_NOTEBOOK_DURATION", TEST_DURATION)  # the kernel inherits it
+    monkeypatch.setenv("EIC_DRAKE_CACHE", str(tmp_path / "cache"))  # GP models trained afresh
     nb = nbformat.read(path, as_version=4)
     client = nbclient.NotebookClient(nb, timeout=CELL_TIMEOUT, kernel_name="python3",
                                      resources={"metadata": {"path": str(NOTEBOOK_DIR)}})
