@@ -163,11 +163,39 @@ def test_eic_family_for_n_less_than_m_points_to_ceic(variant):
 
 
 def test_ceic_for_n_at_least_m_points_to_the_eic_family():
-    from eic_drake.controllers.ceic import CascadeLaw
+    from eic_drake.controllers.ceic import CascadeGains, CascadeLaw, CeicController
 
+    gains = CascadeGains([1.0, 1.0, 1.0], [1.0, 1.0, 1.0])
     for robot in ("furuta", "leg3"):
         with pytest.raises(PartitionError, match="n < m .*use the EIC family"):
+            CeicController(MultibodyDynamics(robot), gains, 200.0)
+        with pytest.raises(PartitionError, match="n < m .*use the EIC family"):
             CascadeLaw(MultibodyDynamics(robot))
+
+
+def test_ceic_options():
+    from eic_drake.controllers.ceic import CascadeGains, CeicController
+
+    model = MultibodyDynamics("triple_cart")
+    good = CascadeGains([0.8, 35.0, 38.0, 50.0], [2.5, 3.5, 4.85, 15.0])
+    for rate in (0.0, -200.0, float("nan")):
+        with pytest.raises(ConfigurationError, match="control rate must be positive"):
+            CeicController(model, good, rate)
+    with pytest.raises(ConfigurationError, match="gain a2 must be positive and finite"):
+        CeicController(model, CascadeGains([0.8, 35.0, -38.0, 50.0], good.b), 200.0)
+    with pytest.raises(ConfigurationError, match="CEIC needs 4 gains b0..b3"):
+        CeicController(model, CascadeGains(good.a, [2.5, 3.5]), 200.0)
+    with pytest.raises(PartitionError, match="order: unknown coordinate 'theta9'"):
+        CeicController(model, good, 200.0, order=["x", "theta1", "theta9", "theta3"])
+
+
+def test_ceic_options_on_the_command_line(capsys, tmp_path):
+    assert_one_line_error(capsys, ["show", "cart3-ceic", "--set", "a1=-1"], "gain a1 must be positive and finite")
+    assert_one_line_error(capsys, ["show", "cart3-ceic", "--set", "b2=.nan"], "gain b2 must be positive and finite")
+    assert_one_line_error(capsys, ["show", "cart3-ceic", "--set", "rate=0"], "'rate' must be positive")
+    assert_one_line_error(capsys, ["run", "cart3-ceic", "--duration", "0.01", "--no-plots", "--quiet",
+                                   "--out", str(tmp_path), "--set", "order=[x, theta1, theta9, theta3]"],
+                          "unknown coordinate 'theta9'")
 
 
 @pytest.mark.parametrize("alpha", [0.0, -1.0, float("nan")])

@@ -214,3 +214,28 @@ def test_leg3_peic_threshold_below_the_papers_push():
     assert result.failed is not None and result.failed <= 0.05
     assert result.recovered is not None and result.recovered < result.failed
     assert result.runs[0][:2] == (0.05, "diverged")
+
+
+@pytest.mark.parametrize("name", ["cart3-ceic-tuned", "cart3-ceic"])
+def test_ceic_short_catalogue_keeps_complete_logs(tmp_path, name):
+    """CEIC on the triple cart: whatever each fault does, its log reaches the status's end."""
+    names = ["baseline", "impact-0.05", "delay+1", "saturation-half"]
+    outcomes = run_faults(name, select_faults(names), duration=2.0, out_dir=tmp_path)
+    assert [o.fault for o in outcomes] == names
+    for o in outcomes:
+        assert o.status in ("ok", "diverged")
+        assert (o.diverged_at is None) == (o.status == "ok")
+    _assert_saved_logs_complete(tmp_path, outcomes, 1 / base_scenario(name).rate)
+    sat = {o.fault: o for o in outcomes}["saturation-half"]
+    assert sat.max_abs_u <= 0.5 * base_scenario(name).input_limit + 1e-9
+
+
+@pytest.mark.slow
+def test_gp_short_catalogue_keeps_complete_logs(tmp_path):
+    """GP-corrected EIC (trains or loads the cached GP first): complete logs for each fault."""
+    names = ["baseline", "impact-0.05", "noise-x3", "delay+1"]
+    outcomes = run_faults("furuta-eic-gp", select_faults(names), duration=3.0, out_dir=tmp_path)
+    _assert_saved_logs_complete(tmp_path, outcomes, 1 / 400)
+    for o in outcomes:
+        log = np.load(tmp_path / o.fault / "log.npz")
+        assert log["gp_variance"].shape[0] == log["t"].size
