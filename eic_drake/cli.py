@@ -22,6 +22,7 @@ COMMAND_MODULES = [
     "eic_drake.commands.montecarlo",
     "eic_drake.commands.faults",
     "eic_drake.commands.diagram",
+    "eic_drake.commands.ceic",
 ]
 
 

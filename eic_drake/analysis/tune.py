@@ -1,0 +1,236 @@
+"""Gain tuning by the sampled loop's spectral radius (``eic-drake tune NAME``).
+
+The objective is the spectral radius ``ρ`` of the linearised one-period map of the whole
+closed loop at the upright (:mod:`eic_drake.analysis.linearize`: plant with the reality
+gap's parameter errors and viscous friction, encoders, estimator, controller, holds;
+noise, quantisation and Coulomb friction off). ``ρ < 1`` is local stability, and a
+smaller ``ρ`` a faster slowest mode. ``scipy.optimize.differential_evolution`` (seeded,
+so a run is repeatable) searches the chosen scenario keys in log space within bounds.
+
+When the controller keeps its gains in a numeric parameter (:class:`CeicController`:
+``a0..a3, b0..b3``) the diagram is built once and each candidate only rewrites that
+parameter; otherwise every candidate rebuilds the experiment with ``--set`` overrides.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import time
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+from ..errors import ConfigurationError
+from .linearize import PeriodMap, analysis_scenario, eigen_report, linearize
+
+#: Keys tuned by default: the cascade's gains for CEIC scenarios, else the EIC gains.
+CEIC_KEYS = ("a0", "a1", "a2", "a3", "b0", "b1", "b2", "b3")
+EIC_KEYS = ("gains.kp1", "gains.kd1", "gains.kp2", "gains.kd2")
+
+
+@dataclasses.dataclass
+class TuneResult:
+    """Outcome of a tuning run."""
+
+    experiment: str
+    keys: list
+    bounds: list
+    values: dict
+    spectral_radius: float
+    max_real_part: float
+    initial_spectral_radius: float
+    evaluations: int
+    wall_s: float
+    report: dict
+
+    def overrides(self) -> list:
+        """``--set KEY=VALUE`` strings reproducing the result."""
+        return [f"{k}={_fmt(v)}" for k, v in self.values.items()]
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.6g}"
+
+
+def _get(scenario, key: str):
+    obj = scenario
+    for part in key.split(".")[:-1]:
+        obj = getattr(obj, part)
+    name = key.split(".")[-1]
+    if not hasattr(obj, name):
+        raise ConfigurationError(f"tune: scenario has no key '{key}'")
+    value = getattr(obj, name)
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        raise ConfigurationError(f"tune: key '{key}' is not a number ({value!r})")
+    return float(value)
+
+
+def _nested(key: str, value: float) -> dict:
+    out: dict = {}
+    node = out
+    parts = key.split(".")
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+    node[parts[-1]] = float(value)
+    return out
+
+
+def _merge(a: dict, b: dict) -> dict:
+    out = copy.deepcopy(a)
+    for k, v in b.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def default_keys(scenario) -> list:
+    """The cascade gains for a CEIC scenario, else the four EIC gains."""
+    return list(CEIC_KEYS) if all(hasattr(scenario, k) for k in CEIC_KEYS) else list(EIC_KEYS)
+
+
+class SpectralRadius:
+    """``ρ`` of an experiment's sampled loop as a function of scenario keys.
+
+    Parameters
+    ----------
+    name : str
+        Experiment name.
+    keys : sequence of str
+        Scenario keys to vary.
+    overrides : dict, optional
+        Fixed scenario overrides.
+    eps : float
+        Finite-difference step of the linearisation.
+    """
+
+    def __init__(self, name: str, keys: Sequence[str], overrides: Optional[dict] = None, eps: float = 1e-6):
+        from ..experiment import get_experiment
+
+        self.name = name
+        self.keys = list(keys)
+        self.overrides = copy.deepcopy(overrides) if overrides else {}
+        self.eps = eps
+        self.experiment = get_experiment(name)
+        self.scenario = analysis_scenario(name, self.overrides)
+        self.start = [_get(self.scenario, k) for k in self.keys]
+        self.evaluations = 0
+        setup = self.experiment.build(self.scenario)
+        ctrl = setup.loop.controller
+        self._fast = hasattr(ctrl, "set_gains") and set(self.keys) <= set(CEIC_KEYS) \
+            and hasattr(self.scenario, "cascade_gains")
+        if self._fast:
+            N = len(setup.loop.partition.joint_names)
+            self._pm = PeriodMap(setup.loop, np.zeros(N), np.zeros(N))
+            self._ctrl = ctrl
+            self._x_star = self._pm.settle(6)
+            self._x0_state = self._pm.state().copy()
+
+    def scenario_with(self, values: Sequence[float]):
+        """The analysis scenario with ``keys = values``."""
+        over = self.overrides
+        for k, v in zip(self.keys, values):
+            over = _merge(over, _nested(k, v))
+        return analysis_scenario(self.name, over)
+
+    def report(self, values: Sequence[float]) -> dict:
+        """Eigen report of the loop with ``keys = values``."""
+        self.evaluations += 1
+        if self._fast:
+            scenario = copy.deepcopy(self.scenario)
+            for k, v in zip(self.keys, values):
+                setattr(scenario, k, float(v))
+            gains = scenario.cascade_gains()
+            pm = self._pm
+            self._ctrl.set_gains(self._ctrl.GetMyMutableContextFromRoot(pm.context), gains)
+            A = linearize(pm, self._x_star, self.eps)
+            return eigen_report(A, pm.period)
+        from .linearize import analyze_setup
+
+        setup = self.experiment.build(self.scenario_with(values))
+        return analyze_setup(setup, self.eps)
+
+    def __call__(self, values: Sequence[float]) -> float:
+        try:
+            return float(self.report(values)["spectral_radius"])
+        except Exception:  # noqa: BLE001 - an infeasible candidate (e.g. a singular model) is just bad
+            return 10.0
+
+
+def tune(name: str, keys: Optional[Sequence[str]] = None, bounds: Optional[Sequence[tuple]] = None,
+         overrides: Optional[dict] = None, seed: int = 0, maxiter: int = 20, popsize: int = 6,
+         spread: float = 20.0, eps: float = 1e-6, progress: Optional[Callable] = None) -> TuneResult:
+    """Minimise the sampled loop's spectral radius over scenario keys.
+
+    Parameters
+    ----------
+    name : str
+        Experiment name.
+    keys : sequence of str, optional
+        Keys to tune (default: :func:`default_keys`).
+    bounds : sequence of (low, high), optional
+        Bounds per key (positive); default ``[v / spread, v · spread]`` around each default.
+    overrides : dict, optional
+        Fixed scenario overrides (as from ``--set``).
+    seed : int
+        Seed of the differential evolution.
+    maxiter, popsize : int
+        Differential-evolution generations and population factor.
+    spread : float
+        Default bound factor (> 1).
+    eps : float
+        Linearisation step.
+    progress : callable, optional
+        ``progress(generation, best_rho)``.
+
+    Returns
+    -------
+    TuneResult
+    """
+    from scipy.optimize import differential_evolution
+
+    if not (spread > 1):
+        raise ConfigurationError(f"--spread must be > 1, got {spread}")
+    if maxiter < 1 or popsize < 1:
+        raise ConfigurationError("--maxiter and --popsize must be >= 1")
+    from ..experiment import make_scenario
+
+    base = make_scenario(name, overrides)
+    keys = default_keys(base) if not keys else list(keys)
+    f = SpectralRadius(name, keys, overrides, eps)
+    if bounds is None:
+        bounds = [(v / spread, v * spread) for v in f.start]
+    bounds = [(float(lo), float(hi)) for lo, hi in bounds]
+    if len(bounds) != len(keys):
+        raise ConfigurationError(f"tune: {len(keys)} keys but {len(bounds)} bounds")
+    for k, (lo, hi) in zip(keys, bounds):
+        if not (0 < lo < hi and math.isfinite(hi)):
+            raise ConfigurationError(f"tune: bounds of '{k}' must satisfy 0 < low < high, got {lo}, {hi}")
+    rho0 = f(f.start)
+    start = time.perf_counter()
+    generation = [0]
+
+    def objective(z):
+        return f(np.exp(z))
+
+    def callback(xk, convergence=None):
+        generation[0] += 1
+        if progress is not None:
+            progress(generation[0], objective(xk))
+        return False
+
+    lb = np.log([b[0] for b in bounds])
+    ub = np.log([b[1] for b in bounds])
+    x0 = np.clip(np.log(f.start), lb, ub)
+    res = differential_evolution(objective, list(zip(lb, ub)), seed=seed, maxiter=maxiter, popsize=popsize,
+                                 tol=1e-10, polish=False, init="latinhypercube", x0=x0, callback=callback,
+                                 updating="immediate")
+    best = np.exp(res.x)
+    report = f.report(best)
+    return TuneResult(experiment=name, keys=keys, bounds=bounds, values=dict(zip(keys, map(float, best))),
+                      spectral_radius=float(report["spectral_radius"]), max_real_part=float(report["max_real_part"]),
+                      initial_spectral_radius=float(rho0), evaluations=f.evaluations,
+                      wall_s=time.perf_counter() - start, report=report)
