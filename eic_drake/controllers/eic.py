@@ -53,7 +53,15 @@ from ..errors import ConfigurationError, PartitionError
 
 @dataclasses.dataclass
 class EicGains:
-    """Constant gains (diagonal; a scalar is repeated on the diagonal)."""
+    """Constant gains (diagonal; a scalar is repeated on the diagonal).
+
+    Attributes
+    ----------
+    kp1, kd1 : float or sequence of float
+        Tracking gains (n values or one), ``v_ext = q̈_a^d − k_p1 e_a − k_d1 ė_a``.
+    kp2, kd2 : float or sequence of float
+        Balance gains (m values or one), ``v_u^int = q̈_u^e − k_p2 e_u − k_d2 ė_u``.
+    """
 
     kp1: float | Sequence[float] = 10.0
     kd1: float | Sequence[float] = 3.0
@@ -61,7 +69,13 @@ class EicGains:
     kd2: float | Sequence[float] = 100.0
 
     def arrays(self, n: int, m: int):
-        """``(kp1, kd1, kp2, kd2)`` as arrays of length n, n, m, m; checks they are positive."""
+        """``(kp1, kd1, kp2, kd2)`` as arrays of length n, n, m, m; checks they are positive.
+
+        Parameters
+        ----------
+        n, m : int
+            Actuated and unactuated coordinates.
+        """
         out = []
         for name, size in (("kp1", n), ("kd1", n), ("kp2", m), ("kd2", m)):
             value = np.atleast_1d(np.asarray(getattr(self, name), float))
@@ -77,7 +91,15 @@ class EicGains:
 
 @dataclasses.dataclass
 class VarianceGains:
-    """Variance-adaptive gain coefficients ``k_n1 .. k_n4`` (SPEC.md 4)."""
+    """Variance-adaptive gain coefficients ``k_n1 .. k_n4`` (SPEC.md 4).
+
+    Attributes
+    ----------
+    kn1, kn2 : float
+        ``k̂_p1 = k_p1 + k_n1 Σ_a``, ``k̂_d1 = k_d1 + k_n2 Σ_a``.
+    kn3, kn4 : float
+        ``k̂_p2 = k_p2 + k_n3 Σ_u``, ``k̂_d2 = k_d2 + k_n4 Σ_u``.
+    """
 
     kn1: float = 0.0
     kn2: float = 0.0
@@ -97,6 +119,13 @@ def damped_right_inverse(A: np.ndarray, tolerance: float):
 
     ``λ² = tolerance² − σ_min²`` when the smallest singular value ``σ_min < tolerance``,
     else 0. Returns ``(A⁺, σ_min, damped)``.
+
+    Parameters
+    ----------
+    A : (m, n) ndarray
+        A wide matrix (m ≤ n), e.g. ``D_ua``.
+    tolerance : float
+        Damping starts when ``σ_min`` falls below this.
     """
     AAt = A @ A.T
     if A.shape[0] == 1:
@@ -111,7 +140,13 @@ def damped_right_inverse(A: np.ndarray, tolerance: float):
 
 
 def null_space_basis(A: np.ndarray) -> np.ndarray:
-    """Orthonormal basis ``V_n`` (n × (n−m)) of ``ker A`` for a full-row-rank wide ``A``."""
+    """Orthonormal basis ``V_n`` (n × (n−m)) of ``ker A`` for a full-row-rank wide ``A``.
+
+    Parameters
+    ----------
+    A : (m, n) ndarray
+        A wide matrix of full row rank.
+    """
     m, n = A.shape
     if n == m:
         return np.zeros((n, 0))
@@ -124,7 +159,16 @@ def null_space_basis(A: np.ndarray) -> np.ndarray:
 
 
 class EicChoice:
-    """EIC: minimum-norm solution of (U); no motion in ``ker D_ua`` is commanded (Lemma 1)."""
+    """EIC: minimum-norm solution of (U); no motion in ``ker D_ua`` is commanded (Lemma 1).
+
+    Parameters
+    ----------
+    n, m : int
+        Actuated and unactuated coordinates.
+    allow_underactuated : bool
+        Accept ``n < m`` (least-squares inverse of the tall ``D_ua``, paper 001 eq. 4), only
+        to demonstrate that EIC fails there; otherwise ``n < m`` raises :class:`PartitionError`.
+    """
 
     name = "eic"
 
@@ -138,6 +182,33 @@ class EicChoice:
         self.underactuated = n < m
 
     def choose(self, Dua, Duu, Hu, v_u, v_ext, Vn, tol):
+        """``(q̈_a*, σ_min, damped)``: the actuated acceleration that satisfies (U).
+
+        Parameters
+        ----------
+        Dua : (m, n) ndarray
+            ``D_ua`` at the current state.
+        Duu : (m, m) ndarray
+            ``D_uu``.
+        Hu : (m,) ndarray
+            ``H_u``.
+        v_u : (m,) ndarray
+            Balance acceleration ``v_u^int``.
+        v_ext : (n,) ndarray
+            Tracking acceleration ``v_ext``.
+        Vn : (n, n − m) ndarray
+            Orthonormal basis of ``ker D_ua`` (used by NEIC).
+        tol : float
+            Absolute threshold on ``σ_min`` below which the inverse is damped.
+
+        Returns
+        -------
+        qdd_a : (n,) ndarray
+        sigma_min : float
+            Smallest singular value of the inverted block.
+        damped : bool
+            Whether the damped inverse was used.
+        """
         if self.underactuated:
             sol, _, rank, sv = np.linalg.lstsq(Dua, -(Hu + Duu @ v_u), rcond=None)
             return sol, float(sv[-1]), bool(rank < Dua.shape[1])
@@ -146,7 +217,15 @@ class EicChoice:
 
 
 class NeicChoice(EicChoice):
-    """NEIC: EIC plus tracking in the null space, ``+ α V_n V_nᵀ v_ext``."""
+    """NEIC: EIC plus tracking in the null space, ``+ α V_n V_nᵀ v_ext``.
+
+    Parameters
+    ----------
+    n, m : int
+        Actuated and unactuated coordinates (n ≥ m).
+    alpha : float
+        Weight ``α > 0`` of the null-space tracking term.
+    """
 
     name = "neic"
 
@@ -162,7 +241,17 @@ class NeicChoice(EicChoice):
 
 
 class PeicChoice:
-    """PEIC: ``q_aa`` tracks, the m joints ``q_au`` solve (U)."""
+    """PEIC: ``q_aa`` tracks, the m joints ``q_au`` solve (U).
+
+    Parameters
+    ----------
+    n, m : int
+        Actuated and unactuated coordinates (n ≥ m).
+    actuated_names : sequence of str
+        Names of the actuated coordinates (partition order).
+    q_au : sequence of str
+        The m actuated coordinates that balance.
+    """
 
     name = "peic"
 
@@ -180,6 +269,33 @@ class PeicChoice:
         self.aa = np.array([i for i in range(n) if i not in set(self.au.tolist())], dtype=int)
 
     def choose(self, Dua, Duu, Hu, v_u, v_ext, Vn, tol):
+        """``(q̈_a*, σ_min, damped)``: the actuated acceleration that satisfies (U).
+
+        Parameters
+        ----------
+        Dua : (m, n) ndarray
+            ``D_ua`` at the current state.
+        Duu : (m, m) ndarray
+            ``D_uu``.
+        Hu : (m,) ndarray
+            ``H_u``.
+        v_u : (m,) ndarray
+            Balance acceleration ``v_u^int``.
+        v_ext : (n,) ndarray
+            Tracking acceleration ``v_ext``.
+        Vn : (n, n − m) ndarray
+            Orthonormal basis of ``ker D_ua`` (used by NEIC).
+        tol : float
+            Absolute threshold on ``σ_min`` below which the inverse is damped.
+
+        Returns
+        -------
+        qdd_a : (n,) ndarray
+        sigma_min : float
+            Smallest singular value of the inverted block.
+        damped : bool
+            Whether the damped inverse was used.
+        """
         Du = Dua[:, self.au]
         qdd = v_ext.copy()
         rhs = Hu + Dua[:, self.aa] @ v_ext[self.aa] + Duu @ v_u
@@ -204,6 +320,7 @@ class EicFamilyController(LeafSystem):
     choice : EicChoice, NeicChoice or PeicChoice
         How ``q̈_a*`` is chosen.
     gains : EicGains
+        Constant gains.
     rate : float
         Control rate (Hz).
     variance_gains : VarianceGains, optional
@@ -217,6 +334,8 @@ class EicFamilyController(LeafSystem):
         Time constant (s) of the BEM-derivative filter.
     singular_tolerance : float
         Relative threshold (× ‖D_uu‖) on ``σ_min(D_ua)`` below which the inverse is damped.
+    bem_step_tolerance : float
+        The BEM iteration stops when its step is below this (rad).
     """
 
     def __init__(self, model: DynamicsModel, choice, gains: EicGains, rate: float,
@@ -290,7 +409,15 @@ class EicFamilyController(LeafSystem):
         return offset
 
     def initial_bem_guess(self, context, q_u_guess):
-        """Set the BEM warm start (controller coordinates) in a context."""
+        """Set the BEM warm start (controller coordinates) in a context.
+
+        Parameters
+        ----------
+        context : Context
+            This system's context.
+        q_u_guess : (m,) array_like
+            Warm start of the first BEM solve.
+        """
         mem = context.get_mutable_discrete_state(self._mem_index)
         value = mem.get_value().copy()
         value[self._mem["prev"]] = q_u_guess
@@ -401,13 +528,41 @@ class EicFamilyController(LeafSystem):
         return {int(self._diag_index): list(range(self._num_diag)), int(self._mem_index): mem}
 
     def diagnostic(self, name: str) -> slice | int:
-        """Index of a named diagnostic in the ``diagnostics`` output."""
+        """Index of a named diagnostic in the ``diagnostics`` output.
+
+        Parameters
+        ----------
+        name : str
+            One of :attr:`diagnostics_names`.
+        """
         return self.diagnostics_names.index(name)
 
 
 def make_eic_family_controller(variant: str, model: DynamicsModel, gains: EicGains, rate: float,
                                alpha: float = 1.0, q_au: Optional[Sequence[str]] = None, **kwargs):
-    """Factory: ``variant`` in ``{"eic", "neic", "peic"}``."""
+    """Factory: ``variant`` in ``{"eic", "neic", "peic"}``.
+
+    Parameters
+    ----------
+    variant : {"eic", "neic", "peic"}
+        The choice of ``q̈_a*`` (SPEC.md 2.4).
+    model : DynamicsModel
+        The controller's model.
+    gains : EicGains
+        Constant gains.
+    rate : float
+        Control rate (Hz).
+    alpha : float
+        NEIC's null-space weight.
+    q_au : sequence of str or str, optional
+        PEIC's balancing joints (required for ``peic``).
+    **kwargs
+        Passed to :class:`EicFamilyController` (``variance_gains``, ``bem_velocity``, ...).
+
+    Returns
+    -------
+    EicFamilyController
+    """
     n, m = model.n, model.m
     if variant == "eic":
         choice = EicChoice(n, m)
