@@ -120,6 +120,11 @@ VARIANTS = ("published", "flat")
 def cascade_sizes(n: int, m: int) -> list:
     """Level sizes ``[n, n, …, n, z]`` (k + 2 levels, ``m = k n + z``, ``1 ≤ z ≤ n``).
 
+    Parameters
+    ----------
+    n, m : int
+        Actuated and unactuated coordinates (n < m).
+
     Raises
     ------
     PartitionError
@@ -140,6 +145,13 @@ def resolve_order(model: DynamicsModel, order: Optional[Sequence[str]]) -> np.nd
     ``order`` names either all N coordinates (the actuated ones first) or only the m
     unactuated ones; a name is a controller coordinate name (``theta2_abs``) or the plant
     joint it comes from (``theta2``). ``None`` or empty: the partition's order.
+
+    Parameters
+    ----------
+    model : DynamicsModel
+        The controller's model (its coordinate names).
+    order : sequence of str, optional
+        The elimination order.
     """
     c = model.coordinates
     n, N = model.n, model.n + model.m
@@ -185,7 +197,13 @@ class CascadeGains:
     b: Sequence
 
     def vector(self, sizes) -> np.ndarray:
-        """``[a; b]`` expanded to one entry per coordinate in cascade order (2N)."""
+        """``[a; b]`` expanded to one entry per coordinate in cascade order (2N).
+
+        Parameters
+        ----------
+        sizes : sequence of int
+            Level sizes (:func:`cascade_sizes`).
+        """
         L = len(sizes)
         out = {"a": [], "b": []}
         for key in ("a", "b"):
@@ -207,7 +225,19 @@ class CascadeGains:
 
 @dataclasses.dataclass
 class Level:
-    """Blocks of ``S^(i)``: ``D_aa, D_au, H_a, B_a`` (the last level: ``D^(k+1), ∅, H^(k+1), B^(k+1)``)."""
+    """Blocks of ``S^(i)``: ``D_aa, D_au, H_a, B_a`` (the last level: ``D^(k+1), ∅, H^(k+1), B^(k+1)``).
+
+    Attributes
+    ----------
+    Daa : ndarray
+        ``D_aa^(i)``, the level's pivot block.
+    Dau : ndarray
+        ``D_au^(i)``, its coupling to the deeper levels.
+    Ha : ndarray
+        ``H_a^(i)``.
+    Ba : ndarray
+        ``B_a^(i)``.
+    """
 
     Daa: np.ndarray
     Dau: np.ndarray
@@ -262,6 +292,15 @@ def back_substitute(levels: list, bounds, rhs: np.ndarray) -> np.ndarray:
 
     ``rhs`` is given as a callable ``rhs(i, level) -> block``; returns the solution
     (N, ...) in cascade order. This is the paper's backward pass (eqs. 14–16).
+
+    Parameters
+    ----------
+    levels : list of Level
+        From :func:`eliminate`.
+    bounds : list of (start, stop)
+        Index range of each level.
+    rhs : callable
+        ``rhs(i, level) -> ndarray``: the level-``i`` block of the right-hand side.
     """
     N = bounds[-1][1]
     out = None
@@ -281,6 +320,15 @@ def damped_solve(M: np.ndarray, rhs: np.ndarray, tol: float):
     """``M⁻¹ rhs`` (square) or ``M⁺ rhs`` (right inverse of a wide ``M``), damped when ``σ_min(M) < tol``.
 
     Returns ``(x, sigma_min, damped)``.
+
+    Parameters
+    ----------
+    M : (r, c) ndarray
+        Square, or wide (r < c); a tall one gets the damped least-squares solution.
+    rhs : ndarray
+        Right-hand side (r, ...).
+    tol : float
+        Damping starts when ``σ_min(M)`` falls below this.
     """
     r, c = M.shape
     if r == 1 and c == 1:
@@ -302,7 +350,15 @@ def damped_solve(M: np.ndarray, rhs: np.ndarray, tol: float):
 
 
 def rank_report(Daa: np.ndarray, Ba: np.ndarray):
-    """``(rank D_aa, cond₂ D_aa, rank B_a, σ_min B_a)`` of one level (paper §IV.B conditions)."""
+    """``(rank D_aa, cond₂ D_aa, rank B_a, σ_min B_a)`` of one level (paper §IV.B conditions).
+
+    Parameters
+    ----------
+    Daa : ndarray
+        The level's ``D_aa^(i)``.
+    Ba : ndarray
+        The level's ``B_a^(i)``.
+    """
     if Daa.shape == (1, 1) and Ba.size == 1:
         d = abs(float(Daa[0, 0]))
         bm = abs(float(Ba.flat[0]))
@@ -318,7 +374,21 @@ def rank_report(Daa: np.ndarray, Ba: np.ndarray):
 
 @dataclasses.dataclass
 class LevelBem:
-    """Outcome of one level's BEM solve (``residual`` at the last evaluated point)."""
+    """Outcome of one level's BEM solve (``residual`` at the last evaluated point).
+
+    Attributes
+    ----------
+    q : ndarray
+        The level's BEM point (the warm start on failure).
+    residual : float
+        ``max |fun|`` at the last evaluated point.
+    converged : bool
+        Whether a step fell below the tolerance with finite values.
+    iterations : int
+        Iterations used.
+    jacobian : ndarray
+        The final slope / Jacobian (warm start of the next solve).
+    """
 
     q: np.ndarray
     residual: float
@@ -335,6 +405,27 @@ def solve_level_bem(fun, x0, jac0=None, max_iterations: int = 10, step_tolerance
     (its error is second order in the step with a good slope), so a well warm-started
     control step costs one evaluation per level. Never returns non-finite values: on
     failure ``q`` is the warm start and ``converged`` is False.
+
+    Parameters
+    ----------
+    fun : callable
+        ``fun(x) -> ndarray`` of the size of ``x``.
+    x0 : array_like
+        Warm start.
+    jac0 : array_like, optional
+        Warm-start Jacobian (a forward-difference one when missing or singular).
+    max_iterations : int
+        Iterations at most.
+    step_tolerance : float
+        Accept a step shorter than this.
+    max_step : float
+        Largest step norm per iteration.
+    fd_step : float
+        Forward-difference step of a fresh Jacobian.
+
+    Returns
+    -------
+    LevelBem
     """
     x = np.array(x0, float).reshape(-1)
     x_start = x.copy()
@@ -490,7 +581,15 @@ class CascadeLaw:
 
     # -- model evaluations in cascade order --------------------------------------------
     def dynamics(self, qc, vc, acc=None):
-        """``(D, H)`` in cascade order at cascade-order ``qc, vc``."""
+        """``(D, H)`` in cascade order at cascade-order ``qc, vc``.
+
+        Parameters
+        ----------
+        qc, vc : (N,) ndarray
+            Positions and velocities in cascade order.
+        acc : (N,) ndarray, optional
+            Accelerations in cascade order (learned models only).
+        """
         if self._fast:
             x = self._P2 @ np.concatenate((qc, vc))
             plant, ctx = self._plant, self._ctx
@@ -506,7 +605,23 @@ class CascadeLaw:
         return D[p][:, p], H[p]
 
     def gamma(self, i: int, qc, vc, v_i, p, upper=None, gains=None):
-        """``Γ_{i+1}(p)``: first rows of ``S^(i+1)`` under ``u_i^ext`` (module docstring)."""
+        """``Γ_{i+1}(p)``: first rows of ``S^(i+1)`` under ``u_i^ext`` (module docstring).
+
+        Parameters
+        ----------
+        i : int
+            The level whose control ``u_i^ext`` is applied.
+        qc, vc : (N,) ndarray
+            Measured state in cascade order.
+        v_i : ndarray
+            Level ``i``'s designed acceleration.
+        p : ndarray
+            Candidate position of level ``i + 1``.
+        upper : ndarray, optional
+            Positions of the upper unactuated levels (``bem_reference="chained"``).
+        gains : tuple, optional
+            ``(a, b)`` of level ``i + 1`` (``bem_acceleration="designed"``).
+        """
         s, e = self.bounds[i + 1]
         q = qc.copy()
         v = vc.copy()
@@ -965,17 +1080,39 @@ class CeicController(LeafSystem):
         self.law.bem_step_tolerance = float(value)
 
     def gain_vector(self, context=None) -> np.ndarray:
-        """``[a; b]`` (cascade order) of a context, or the default."""
+        """``[a; b]`` (cascade order) of a context, or the default.
+
+        Parameters
+        ----------
+        context : Context, optional
+            This system's context (the gains are numeric parameters there).
+        """
         if context is None:
             return self._gain_vector.copy()
         return context.get_numeric_parameter(self._gain_index).CopyToVector()
 
     def set_gains(self, context, gains: CascadeGains):
-        """Write gains into this system's context (e.g. for a tuner)."""
+        """Write gains into this system's context (e.g. for a tuner).
+
+        Parameters
+        ----------
+        context : Context
+            This system's context.
+        gains : CascadeGains
+            The new gains.
+        """
         context.get_mutable_numeric_parameter(self._gain_index).SetFromVector(gains.vector(self.law.sizes))
 
     def initial_bem_guess(self, context, q_u_guess):
-        """Set the BEM warm starts (unactuated controller coordinates, model order)."""
+        """Set the BEM warm starts (unactuated controller coordinates, model order).
+
+        Parameters
+        ----------
+        context : Context
+            This system's context.
+        q_u_guess : (m,) array_like
+            Warm starts of the levels' BEMs.
+        """
         law = self.law
         guess = np.asarray(q_u_guess, float)[law.perm[self.n:] - self.n]
         mem = context.get_mutable_discrete_state(self._mem_index)
@@ -1026,5 +1163,11 @@ class CeicController(LeafSystem):
                 int(self._mem_index): list(range(self.law.memory_size))}
 
     def diagnostic(self, name: str) -> int:
-        """Index of a named diagnostic in the ``diagnostics`` output."""
+        """Index of a named diagnostic in the ``diagnostics`` output.
+
+        Parameters
+        ----------
+        name : str
+            One of :attr:`diagnostics_names`.
+        """
         return self.diagnostics_names.index(name)
