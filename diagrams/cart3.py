@@ -91,7 +91,16 @@ class Cart3Scenario(Scenario):
 
 @dataclasses.dataclass
 class CeicScenario(Cart3Scenario):
-    """CEIC on the triple cart: ``variant``, elimination ``order``, gains ``a0..a3, b0..b3``."""
+    """CEIC on the triple cart: ``variant``, elimination ``order``, gains ``a0..a3, b0..b3``.
+
+    Attributes
+    ----------
+    a0, a1, a2, a3 : float
+        Position gains of cascade levels 0..3 (``v_i = … − a_i e_i − b_i ė_i``); ``a0`` is
+        also ``gains.kp1`` and ``a3`` ``gains.kp2``.
+    b0, b1, b2, b3 : float
+        Velocity gains of levels 0..3; ``b0`` is also ``gains.kd1`` and ``b3`` ``gains.kd2``.
+    """
 
     #: ``published`` (paper 001) or ``flat`` (ours, see :mod:`eic_drake.controllers.ceic`).
     variant: str = "published"
@@ -165,7 +174,13 @@ class CeicScenario(Cart3Scenario):
 
 @dataclasses.dataclass
 class Cart3EicScenario(Cart3Scenario):
-    """Plain EIC on the cart (n < m opt-in): ``gains`` are EIC's ``k_p1, k_d1`` (cart), ``k_p2, k_d2`` (links)."""
+    """Plain EIC on the cart (n < m opt-in): ``gains`` are EIC's ``k_p1, k_d1`` (cart), ``k_p2, k_d2`` (links).
+
+    Attributes
+    ----------
+    bem_velocity : str
+        Velocities in the BEM's centrifugal terms: ``measured`` or ``reference``.
+    """
 
     gains: Gains = dataclasses.field(default_factory=lambda: Gains(PAPER_A[0], PAPER_B[0], PAPER_A[3], PAPER_B[3]))
     bem_velocity: str = "measured"
@@ -174,7 +189,15 @@ class Cart3EicScenario(Cart3Scenario):
 @dataclasses.dataclass
 class Cart3LqrScenario(Cart3Scenario):
     """LQR on the cart: weights ``lqr_q`` (8), ``lqr_r`` (1). ``gains.kp1, kd1``: the comparison BEM's
-    tracking gains in the diagnostics (not used by the control); ``kp2, kd2`` unused."""
+    tracking gains in the diagnostics (not used by the control); ``kp2, kd2`` unused.
+
+    Attributes
+    ----------
+    lqr_q : list of float
+        Diagonal state weights (8: ``[x, θ1, θ2, θ3, ẋ, θ̇1, θ̇2, θ̇3]``, controller coordinates).
+    lqr_r : list of float
+        Input weight (1).
+    """
 
     lqr_q: list[float] = dataclasses.field(default_factory=lambda: list(LQR_Q))
     lqr_r: list[float] = dataclasses.field(default_factory=lambda: list(LQR_R))
@@ -182,7 +205,13 @@ class Cart3LqrScenario(Cart3Scenario):
 
 
 def cart_model(scenario: Cart3Scenario) -> MultibodyDynamics:
-    """The controller's physical model: the URDF (no gap) in the scenario's coordinates."""
+    """The controller's physical model: the URDF (no gap) in the scenario's coordinates.
+
+    Parameters
+    ----------
+    scenario : Cart3Scenario
+        The scenario.
+    """
     plant = make_plant(scenario.robot)
     J, names = coordinate_change(scenario, partition_of(plant))
     return MultibodyDynamics(plant, J, names)
@@ -201,7 +230,15 @@ def _setup(scenario: Cart3Scenario, factory, model: DynamicsModel, extra=None) -
 
 
 def make_ceic_controller(scenario: CeicScenario, model: Optional[DynamicsModel] = None) -> CeicController:
-    """The scenario's CEIC block on ``model`` (default :func:`cart_model`)."""
+    """The scenario's CEIC block on ``model`` (default :func:`cart_model`).
+
+    Parameters
+    ----------
+    scenario : CeicScenario
+        The scenario.
+    model : DynamicsModel, optional
+        The controller's model.
+    """
     model = cart_model(scenario) if model is None else model
     return CeicController(model, scenario.cascade_gains(), scenario.rate, order=scenario.order,
                           variant=scenario.variant, bem_reference=scenario.bem_reference,
@@ -209,13 +246,29 @@ def make_ceic_controller(scenario: CeicScenario, model: Optional[DynamicsModel] 
 
 
 def build_ceic(scenario: CeicScenario, model: Optional[DynamicsModel] = None, extra=None) -> Setup:
-    """Closed loop of a CEIC scenario."""
+    """Closed loop of a CEIC scenario.
+
+    Parameters
+    ----------
+    scenario : CeicScenario
+        The scenario.
+    model : DynamicsModel, optional
+        The controller's model (default :func:`cart_model`).
+    extra : callable, optional
+        Passed to :func:`~eic_drake.closed_loop.build_closed_loop`.
+    """
     model = cart_model(scenario) if model is None else model
     return _setup(scenario, lambda: make_ceic_controller(scenario, model), model, extra)
 
 
 def build_eic(scenario: Cart3EicScenario) -> Setup:
-    """Closed loop of plain EIC on the cart (least-squares inverse of ``D_ua``)."""
+    """Closed loop of plain EIC on the cart (least-squares inverse of ``D_ua``).
+
+    Parameters
+    ----------
+    scenario : Cart3EicScenario
+        The scenario.
+    """
     model = cart_model(scenario)
     g = scenario.gains
     choice = EicChoice(model.n, model.m, allow_underactuated=True)
@@ -225,7 +278,13 @@ def build_eic(scenario: Cart3EicScenario) -> Setup:
 
 
 def build_lqr(scenario: Cart3LqrScenario) -> Setup:
-    """Closed loop of the LQR baseline."""
+    """Closed loop of the LQR baseline.
+
+    Parameters
+    ----------
+    scenario : Cart3LqrScenario
+        The scenario.
+    """
     model = cart_model(scenario)
     return _setup(scenario, lambda: LqrController(model, scenario.rate, scenario.lqr_q, scenario.lqr_r,
                                                   bem_gains=(scenario.gains.kp1, scenario.gains.kd1)), model)
@@ -254,7 +313,13 @@ def cart3_lqr_scenario() -> Cart3LqrScenario:
 
 
 def cart3_metrics(result) -> dict:
-    """Extra metrics: time to fall, largest link angle, a summary line."""
+    """Extra metrics: time to fall, largest link angle, a summary line.
+
+    Parameters
+    ----------
+    result : RunResult
+        A triple-cart run.
+    """
     arrays = result.arrays
     q = arrays["q_ctrl"]
     n = int(np.sum(arrays["actuated"]))
