@@ -88,7 +88,13 @@ def gain_vectors(gains, n: int, m: int) -> tuple:
 
 
 def error_matrix(kp, kd) -> np.ndarray:
-    """``A = [[0, I], [−diag(k_p), −diag(k_d)]]`` (paper eq. 24/32), size ``2N``."""
+    """``A = [[0, I], [−diag(k_p), −diag(k_d)]]`` (paper eq. 24/32), size ``2N``.
+
+    Parameters
+    ----------
+    kp, kd : (N,) array_like
+        Position and velocity gains per coordinate (:func:`gain_vectors`).
+    """
     kp = np.asarray(kp, float)
     kd = np.asarray(kd, float)
     N = kp.size
@@ -144,7 +150,13 @@ def lyapunov_matrix(A0: np.ndarray, Q: Optional[np.ndarray] = None) -> np.ndarra
 # ----------------------------------------------------------------------------- signals
 
 def coordinate_matrix(arrays: dict) -> np.ndarray:
-    """``T`` with ``q_ctrl = T q`` recovered from a log (exact least squares, checked)."""
+    """``T`` with ``q_ctrl = T q`` recovered from a log (exact least squares, checked).
+
+    Parameters
+    ----------
+    arrays : dict
+        A run's ``log.npz`` content (``q`` and ``q_ctrl``).
+    """
     q = np.asarray(arrays["q"], float)
     qc = np.asarray(arrays["q_ctrl"], float)
     ok = np.all(np.isfinite(q), axis=1) & np.all(np.isfinite(qc), axis=1)
@@ -206,6 +218,13 @@ def adapted_gains(arrays: dict, n: int, m: int) -> tuple:
 
     Raises :class:`ModelError` when the controller logged no ``kp1_hat[…]`` … ``kd2_hat[…]``
     (not an EIC/NEIC/PEIC controller).
+
+    Parameters
+    ----------
+    arrays : dict
+        A run's ``log.npz`` content (``diagnostics``, ``diagnostics_names``, ``coordinate_names``).
+    n, m : int
+        Actuated and unactuated coordinates.
     """
     names = [str(x) for x in arrays.get("diagnostics_names", [])]
     diag = np.asarray(arrays.get("diagnostics", np.zeros((0, 0))), float)
@@ -228,7 +247,13 @@ def adapted_gains(arrays: dict, n: int, m: int) -> tuple:
 # ----------------------------------------------------------------------------- fit
 
 def upper_hull(x, y) -> tuple:
-    """Vertices ``(hx, hy)`` of the upper convex hull of points ``(x_k, y_k)`` (monotone chain)."""
+    """Vertices ``(hx, hy)`` of the upper convex hull of points ``(x_k, y_k)`` (monotone chain).
+
+    Parameters
+    ----------
+    x, y : (K,) array_like
+        The points.
+    """
     order = np.lexsort((-np.asarray(y), np.asarray(x)))
     px, py = np.asarray(x, float)[order], np.asarray(y, float)[order]
     hx, hy = [], []
@@ -361,6 +386,8 @@ class LyapunovReport:
         Eigenvalues in ``γ`` and ``r`` (``λmax(Q_Σ)``: the largest over the run).
     d1, d2 : float
         ``‖O‖ ≤ d1 + d2‖e‖``; ``fit`` says how they were fitted.
+    fit : dict
+        The fit's report (:func:`fit_perturbation_bound`: ``fit``, ``coverage``, ...).
     denominator : float
         ``λmin(Q) − λmax(Q_Σ) − 2 d2 λmax(P)``.
     gamma, r, V_r : float or None
@@ -614,6 +641,14 @@ def report_from_result(result, **options) -> LyapunovReport:
     Uses ``scenario.gains``, the controller's coordinate change, the scenario's
     ``steady_window`` as ``converged_after`` and its disturbance time unless ``options``
     say otherwise.
+
+    Parameters
+    ----------
+    result : RunResult
+        A finished run.
+    **options
+        Keyword arguments of :func:`theorem1_bound` (``T``, ``Q``, ``fit``, ``quantile``,
+        ``converged_after``, ``states``, ``disturbance_time``).
     """
     scenario = result.scenario
     gains = getattr(scenario, "gains", None)
@@ -629,7 +664,13 @@ def report_from_result(result, **options) -> LyapunovReport:
 # ----------------------------------------------------------------------------- hooks
 
 def lyapunov_metrics(result) -> dict:
-    """Metrics hook: ``{"lyapunov": summary}``; never raises (an unavailable bound says why)."""
+    """Metrics hook: ``{"lyapunov": summary}``; never raises (an unavailable bound says why).
+
+    Parameters
+    ----------
+    result : RunResult
+        A finished run (:func:`~eic_drake.experiment.run_experiment`).
+    """
     try:
         report = report_from_result(result)
     except EicError as exc:
@@ -640,7 +681,15 @@ def lyapunov_metrics(result) -> dict:
 
 
 def section(result, report: LyapunovReport) -> dict:
-    """The ``lyapunov`` metrics section of a run from its report (kept for the plots)."""
+    """The ``lyapunov`` metrics section of a run from its report (kept for the plots).
+
+    Parameters
+    ----------
+    result : RunResult
+        A finished run (:func:`~eic_drake.experiment.run_experiment`).
+    report : LyapunovReport
+        Its Theorem 1 report.
+    """
     object.__setattr__(result, "_lyapunov_report", report)
     summary = report.summary()
     status = result.metrics.get("status") if isinstance(result.metrics, dict) else None
@@ -650,7 +699,15 @@ def section(result, report: LyapunovReport) -> dict:
 
 
 def plot_lyapunov(result, out_dir) -> list:
-    """Plot hook: ``lyapunov.png`` (V(t), envelope; Fig. 3e) and ``error_phase.png`` (Fig. 3f)."""
+    """Plot hook: ``lyapunov.png`` (V(t), envelope; Fig. 3e) and ``error_phase.png`` (Fig. 3f).
+
+    Parameters
+    ----------
+    result : RunResult
+        A finished run (:func:`~eic_drake.experiment.run_experiment`).
+    out_dir : str or pathlib.Path
+        Existing output folder.
+    """
     report = getattr(result, "_lyapunov_report", None)
     if report is None:
         try:
@@ -661,7 +718,17 @@ def plot_lyapunov(result, out_dir) -> list:
 
 
 def plot_report(report: LyapunovReport, out_dir, title: str = "") -> list:
-    """Write the two Theorem 1 plots of a report; return their paths."""
+    """Write the two Theorem 1 plots of a report; return their paths.
+
+    Parameters
+    ----------
+    report : LyapunovReport
+        The report.
+    out_dir : str or pathlib.Path
+        Existing output folder.
+    title : str
+        Prefix of the plot titles (the experiment name).
+    """
     from ..plotting import _finish, plt
 
     out_dir = Path(out_dir)
