@@ -67,12 +67,29 @@ def register_variation(name: str, fn: Callable):
 
     ``fn`` must be a module-level function (the study draws variations in the calling
     process; only its overrides go to the workers).
+
+    Parameters
+    ----------
+    name : str
+        Experiment name.
+    fn : callable
+        The variation (as :func:`default_variation`).
     """
     _VARIATIONS[name] = fn
 
 
 def box_half_widths(box, joints: list, actuated: list) -> dict:
-    """Joint -> half-width of the initial-state box from ``box`` (see module docstring)."""
+    """Joint -> half-width of the initial-state box from ``box`` (see module docstring).
+
+    Parameters
+    ----------
+    box : dict or None
+        ``actuated`` / ``unactuated`` half-widths and per-joint ones (default :data:`DEFAULT_BOX`).
+    joints : list of str
+        The robot's joints (plant order).
+    actuated : list of bool
+        Whether each joint is actuated.
+    """
     box = dict(DEFAULT_BOX if box is None else box)
     unknown = [k for k in box if k not in ("actuated", "unactuated") and k not in joints]
     if unknown:
@@ -131,7 +148,25 @@ def _merge(base: dict, extra: dict) -> dict:
 
 def plan_runs(name: str, runs: int, *, overrides: Optional[dict] = None, duration: Optional[float] = None,
               base_seed: int = 0, box=None, variation: Optional[Callable] = None) -> list:
-    """The study's tasks (plain data): ``[{name, index, seed, overrides, variation}, …]``."""
+    """The study's tasks (plain data): ``[{name, index, seed, overrides, variation}, …]``.
+
+    Parameters
+    ----------
+    name : str
+        Experiment name.
+    runs : int
+        Number of runs.
+    overrides : dict, optional
+        Scenario overrides common to all runs.
+    duration : float, optional
+        Simulated seconds per run.
+    base_seed : int
+        Run ``i`` uses seed ``base_seed + i``.
+    box : dict, optional
+        Initial-state box (:func:`box_half_widths`).
+    variation : callable, optional
+        Replaces the experiment's variation.
+    """
     from ..experiment import make_scenario
     from ..robots import make_plant, partition_of
 
@@ -178,6 +213,11 @@ def run_one(task: dict) -> dict:
 
     The function an executor runs: it takes and returns only plain data, builds the
     diagram in the worker, and catches every exception into a ``failed`` record.
+
+    Parameters
+    ----------
+    task : dict
+        One task of :func:`plan_runs`.
     """
     start = time.perf_counter()
     record = {"index": int(task["index"]), "seed": int(task["seed"]), "variation": _plain(task["variation"])}
@@ -217,13 +257,29 @@ def _failed_record(task: dict, exc: BaseException) -> dict:
 
 
 def held(record: dict) -> bool:
-    """Whether ``‖e‖ ≤ r`` held at every sample after convergence in a completed run."""
+    """Whether ``‖e‖ ≤ r`` held at every sample after convergence in a completed run.
+
+    Parameters
+    ----------
+    record : dict
+        A run's record (:func:`run_one`).
+    """
     lyap = record.get("lyapunov") or {}
     return bool(record.get("balanced")) and lyap.get("held_after_convergence") is True
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -> tuple:
-    """95 % (default ``z``) Wilson score interval of a binomial proportion; ``(nan, nan)`` for 0 trials."""
+    """95 % (default ``z``) Wilson score interval of a binomial proportion; ``(nan, nan)`` for 0 trials.
+
+    Parameters
+    ----------
+    successes : int
+        Successes k.
+    trials : int
+        Trials n.
+    z : float
+        Normal quantile of the confidence level.
+    """
     if trials <= 0:
         return (float("nan"), float("nan"))
     p = successes / trials
@@ -243,7 +299,13 @@ def _stats(values) -> dict:
 
 
 def summarize(records: list) -> dict:
-    """Balanced fraction, mean-|e| distributions and η (with Wilson intervals) of records."""
+    """Balanced fraction, mean-|e| distributions and η (with Wilson intervals) of records.
+
+    Parameters
+    ----------
+    records : list of dict
+        Records of :func:`run_one`.
+    """
     done = [r for r in records if r["status"] != "failed"]
     failed = [r for r in records if r["status"] == "failed"]
     balanced = [r for r in done if r["balanced"]]
@@ -347,6 +409,8 @@ def run_monte_carlo(name: str, runs: int, executor: Optional[Executor] = None, w
         Replaces the experiment's variation (:func:`register_variation`).
     progress : bool
         Print a progress line to ``progress_stream`` (stderr) as runs finish.
+    progress_stream : file, optional
+        Where progress lines go (default ``sys.stderr``).
     start_method : str
         ``multiprocessing`` start method of the default executor (``spawn``: workers
         import Drake afresh).
@@ -400,7 +464,15 @@ def run_monte_carlo(name: str, runs: int, executor: Optional[Executor] = None, w
 
 
 def write_outputs(result: MonteCarloResult, out_dir) -> list:
-    """Write ``montecarlo.json`` (options, summary, records) and ``montecarlo.png``."""
+    """Write ``montecarlo.json`` (options, summary, records) and ``montecarlo.png``.
+
+    Parameters
+    ----------
+    result : MonteCarloResult
+        The study.
+    out_dir : str or pathlib.Path
+        Output folder (created).
+    """
     import json
 
     from ..experiment import _json_default, check_output_dir
@@ -412,7 +484,15 @@ def write_outputs(result: MonteCarloResult, out_dir) -> list:
 
 
 def plot_monte_carlo(result: MonteCarloResult, out_dir) -> Path:
-    """Histograms of mean ``|e|`` per coordinate and per-run ``max ‖e‖`` vs ``r``."""
+    """Histograms of mean ``|e|`` per coordinate and per-run ``max ‖e‖`` vs ``r``.
+
+    Parameters
+    ----------
+    result : MonteCarloResult
+        The study.
+    out_dir : str or pathlib.Path
+        Existing output folder (``montecarlo.png`` is written there).
+    """
     from ..plotting import _finish, plt
 
     s = result.summary
