@@ -115,6 +115,24 @@ def gp_extra(gp: GpResidual, wire_variance: bool = True, log_acceleration: bool 
     fed to the gains, clipped at ``variance_limit``), ``gp_variance_raw``, ``gp_far`` (the
     ``far_from_data`` flags; counted in ``metrics.json`` as ``gp_far_samples``) and
     ``a_est``.
+
+    Parameters
+    ----------
+    gp : GpResidual
+        The trained model.
+    wire_variance : bool
+        Feed the variance to the controller's ``variance`` input (variance-adaptive gains).
+    log_acceleration : bool
+        Also log the estimator's acceleration as ``a_est``.
+    variance_limit : (N,) array_like, optional
+        Clip of the ``variance`` output (see :class:`GpEstimator`).
+    include_noise : bool
+        Variance of a new measurement instead of the latent function's.
+
+    Returns
+    -------
+    callable
+        ``extra(builder, handles) -> {"log_ports": ..., "gp_estimator": block}``.
     """
 
     def extra(builder, handles):
@@ -139,5 +157,13 @@ def gp_extra(gp: GpResidual, wire_variance: bool = True, log_acceleration: bool 
 
 
 def acceleration_extra(builder, handles):
-    """``extra`` callback logging the state estimator's acceleration as ``a_est``."""
+    """``extra`` callback logging the state estimator's acceleration as ``a_est``.
+
+    Parameters
+    ----------
+    builder : DiagramBuilder
+        The closed loop's builder.
+    handles : dict
+        Blocks of the loop (``estimator`` is used).
+    """
     return {"log_ports": {"a_est": handles["estimator"].GetOutputPort("estimated_acceleration")}}
