@@ -27,7 +27,15 @@ def register(sub):
 
 
 def q_matrix(text, size=None):
-    """``Q`` from ``--q`` text (None: identity)."""
+    """``Q`` from ``--q`` text (None: identity).
+
+    Parameters
+    ----------
+    text : str or None
+        One value or comma-separated diagonal entries.
+    size : int, optional
+        Size of the error state (2N); one value is repeated to it.
+    """
     if text is None:
         return None
     try:
@@ -44,7 +52,13 @@ def q_matrix(text, size=None):
 
 
 def report_rows(s: dict):
-    """Table rows of a ``lyapunov`` summary."""
+    """Table rows of a ``lyapunov`` summary.
+
+    Parameters
+    ----------
+    s : dict
+        The ``lyapunov`` section of a run's metrics (:meth:`LyapunovReport.summary`).
+    """
     def yes(flag):
         return "-" if flag is None else ("yes" if flag else "NO")
 

@@ -35,7 +35,15 @@ TRAINING_VERSION = 1
 
 @dataclasses.dataclass
 class TrainResult:
-    """A trained model and its report."""
+    """A trained model and its report.
+
+    Attributes
+    ----------
+    model : GpResidual
+        The fitted residual model.
+    report : dict
+        Held-out errors per channel, timings, hyperparameters, settings (:func:`train`).
+    """
 
     model: GpResidual
     report: dict
@@ -55,7 +63,15 @@ def cache_dir() -> Path:
 
 
 def model_key(settings: DataSettings, points: int) -> str:
-    """Hash of everything a trained model depends on."""
+    """Hash of everything a trained model depends on.
+
+    Parameters
+    ----------
+    settings : DataSettings
+        The data run.
+    points : int
+        Training points.
+    """
     text = json.dumps({"settings": dataclasses.asdict(settings), "points": int(points),
                        "training_version": TRAINING_VERSION, "format_version": FORMAT_VERSION}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
@@ -120,7 +136,23 @@ def train(settings: DataSettings, points: int = 500, held_out: int = 2000, progr
 
 def cached_model(settings: DataSettings, points: int = 500, progress: bool = False,
                  refresh: bool = False) -> GpResidual:
-    """The trained model for ``settings`` from the cache, training (and caching) it if needed."""
+    """The trained model for ``settings`` from the cache, training (and caching) it if needed.
+
+    Parameters
+    ----------
+    settings : DataSettings
+        The data run (:func:`~eic_drake.gp.data.default_settings`).
+    points : int
+        Training points.
+    progress : bool
+        Progress lines on stderr.
+    refresh : bool
+        Retrain even if a cached model exists.
+
+    Returns
+    -------
+    GpResidual
+    """
     settings.validate()
     key = model_key(settings, points)
     path = cache_dir() / f"{settings.robot}-{settings.nominal}-N{points}-{key}.npz"
