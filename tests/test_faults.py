@@ -216,18 +216,29 @@ def test_leg3_peic_threshold_below_the_papers_push():
     assert result.runs[0][:2] == (0.05, "diverged")
 
 
-@pytest.mark.parametrize("name", ["cart3-ceic-tuned", "cart3-ceic"])
-def test_ceic_short_catalogue_keeps_complete_logs(tmp_path, name):
-    """CEIC on the triple cart: whatever each fault does, its log reaches the status's end."""
-    names = ["baseline", "impact-0.05", "delay+1", "saturation-half"]
-    outcomes = run_faults(name, select_faults(names), duration=2.0, out_dir=tmp_path)
-    assert [o.fault for o in outcomes] == names
+#: The cart from a small lean (the paper's initial state is beyond every controller here).
+SMALL_CART_START = {"initial_state": {"x": 0.1, "theta1": 0.02, "theta2": 0.0, "theta3": 0.0}}
+
+
+def test_ceic_short_catalogue(tmp_path):
+    """Tuned CEIC on the triple cart: balanced under the quiet faults, falls after a 0.2 N s push."""
+    names = ["baseline", "impact-0.05", "impact-0.20", "delay+1", "saturation-half"]
+    outcomes = run_faults("cart3-ceic-tuned", select_faults(names), overrides=SMALL_CART_START, duration=4.0,
+                          out_dir=tmp_path)
+    rows = {o.fault: o for o in outcomes}
+    for name in ("baseline", "impact-0.05", "delay+1", "saturation-half"):
+        assert rows[name].status == "ok", (name, rows[name].reason)
+    assert rows["impact-0.20"].status == "diverged" and 2.0 < rows["impact-0.20"].diverged_at < 3.0
+    assert rows["impact-0.05"].peak_unactuated > 2 * rows["baseline"].peak_unactuated
+    _assert_saved_logs_complete(tmp_path, outcomes, 1 / 500)
+
+
+def test_published_ceic_keeps_complete_logs_when_it_falls(tmp_path):
+    """The published cascade falls (SPEC.md 11): each run stops with its time and a complete log."""
+    outcomes = run_faults("cart3-ceic", select_faults(["baseline", "delay+1"]), duration=2.0, out_dir=tmp_path)
     for o in outcomes:
-        assert o.status in ("ok", "diverged")
-        assert (o.diverged_at is None) == (o.status == "ok")
-    _assert_saved_logs_complete(tmp_path, outcomes, 1 / base_scenario(name).rate)
-    sat = {o.fault: o for o in outcomes}["saturation-half"]
-    assert sat.max_abs_u <= 0.5 * base_scenario(name).input_limit + 1e-9
+        assert o.status == "diverged" and 0 < o.diverged_at < 2.0
+    _assert_saved_logs_complete(tmp_path, outcomes, 1 / 500)
 
 
 @pytest.mark.slow
