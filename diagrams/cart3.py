@@ -5,9 +5,12 @@ in *absolute* link angles (``coordinates: absolute``: ``theta1``, ``theta2_abs =
 ``theta3_abs = θ1 + θ2 + θ3``, the paper's coordinates, SPEC.md 5/11); the scenario's
 ``initial_state`` is in the URDF's *relative* joint coordinates. Reference
 ``x^d = 2 sin 0.8t``. Default initial state: the paper's ``x = 2``, absolute
-``θ = (−0.1, 0.1, 0.35)``, i.e. relative ``(−0.1, 0.2, 0.25)``; a small one is
-:data:`SMALL_INITIAL_STATE` (``--set initial_state="{x: 0.0, theta1: 0.02, theta2: 0.0,
-theta3: 0.0}"``). Reality gap ``mild``.
+``θ = (−0.1, 0.1, 0.35)``, i.e. relative ``(−0.1, 0.2, 0.25)``, for ``cart3-ceic`` and
+``cart3-eic`` (the paper's runs); the small :data:`SMALL_INITIAL_STATE` (``--set
+initial_state="{x: 0.1, theta1: 0.02, theta2: 0.0, theta3: 0.0}"``) for ``cart3-ceic-tuned``
+and ``cart3-lqr``: no controller tried recovers from the paper's state (a 0.25 rad kink
+between links 2 and 3 and a 2 m cart error), not even LQR with an unlimited force. Reality
+gap ``mild``.
 
 Control rate 500 Hz: the published law's unstable pair is at ≈ 20 rad/s and the estimator
 bandwidth is 100 rad/s, so at 200 Hz (ω T = 0.5) the sample-and-hold and the observer lag
@@ -55,11 +58,19 @@ PAPER_B = (2.5, 3.5, 4.85, 15.0)
 PAPER_INITIAL_STATE = {"x": 2.0, "theta1": -0.1, "theta2": 0.2, "theta3": 0.25}
 #: A small initial offset (relative joints: every link leans 0.02 rad, cart at 0.1 m).
 SMALL_INITIAL_STATE = {"x": 0.1, "theta1": 0.02, "theta2": 0.0, "theta3": 0.0}
-#: Gains of ``cart3-ceic-tuned`` (flat cascade; issue note: per-level poles).
-TUNED_A = (0.8, 35.0, 38.0, 50.0)
-TUNED_B = (2.5, 3.5, 4.85, 15.0)
+#: Gains of ``cart3-ceic-tuned`` (flat cascade): level j is ``s² + b_j s + a_j`` with natural
+#: frequencies ω = (1.2, 5, 8, 11) rad/s and damping 0.7 (a_j = ω_j², b_j = 1.4 ω_j). Chosen for
+#: a spectral radius below 1 on the exact plant and five mild-gap draws (``eic-drake tune
+#: … --exact --seeds 0,1,2,3,4`` evaluates it; the paper's gains are unstable on draw 1),
+#: with a cart loop fast enough for the 0.8 rad/s reference and a force noise that stays low.
+TUNED_A = (1.44, 25.0, 64.0, 121.0)
+TUNED_B = (1.68, 7.0, 11.2, 15.4)
+#: Gains with which the *published* law is locally stable on the exact plant and on three mild-gap
+#: draws (``eic-drake tune cart3-ceic --exact --seeds 0,1,2 --spread 50 --maxiter 25 --popsize 6``,
+#: tune seed 0): (a0..a3), (b0..b3). Use with ``--set`` on ``cart3-ceic``.
+PUBLISHED_TUNED = ((0.890026, 703.873, 22.9219, 279.214), (0.747781, 13.2523, 0.201376, 20.4392))
 #: LQR weights (controller coordinates [x, θ1, θ2, θ3, ẋ, θ̇1, θ̇2, θ̇3]; input in N).
-LQR_Q = [10.0, 100.0, 100.0, 100.0, 1.0, 1.0, 1.0, 1.0]
+LQR_Q = [1000.0, 100.0, 100.0, 100.0, 10.0, 1.0, 1.0, 1.0]
 LQR_R = [0.01]
 
 
@@ -299,7 +310,7 @@ def cart3_ceic_tuned_scenario() -> CeicScenario:
     """Default of ``cart3-ceic-tuned``: our flat cascade and gains."""
     a, b = TUNED_A, TUNED_B
     return CeicScenario(variant="flat", a0=a[0], a1=a[1], a2=a[2], a3=a[3], b0=b[0], b1=b[1], b2=b[2], b3=b[3],
-                        gains=Gains(a[0], b[0], a[3], b[3]))
+                        gains=Gains(a[0], b[0], a[3], b[3]), initial_state=dict(SMALL_INITIAL_STATE))
 
 
 def cart3_eic_scenario() -> Cart3EicScenario:
@@ -308,8 +319,8 @@ def cart3_eic_scenario() -> Cart3EicScenario:
 
 
 def cart3_lqr_scenario() -> Cart3LqrScenario:
-    """Default of ``cart3-lqr``."""
-    return Cart3LqrScenario()
+    """Default of ``cart3-lqr`` (small initial offset, like ``cart3-ceic-tuned``)."""
+    return Cart3LqrScenario(initial_state=dict(SMALL_INITIAL_STATE))
 
 
 def cart3_metrics(result) -> dict:

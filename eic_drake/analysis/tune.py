@@ -92,8 +92,41 @@ def default_keys(scenario) -> list:
     return list(CEIC_KEYS) if all(hasattr(scenario, k) for k in CEIC_KEYS) else list(EIC_KEYS)
 
 
+class _Loop:
+    """One linearisable closed loop of an experiment (built once when gains are a parameter)."""
+
+    def __init__(self, experiment, name, keys, overrides, eps):
+        self.experiment, self.name, self.keys, self.eps = experiment, name, list(keys), eps
+        self.overrides = copy.deepcopy(overrides)
+        self.scenario = analysis_scenario(name, self.overrides)
+        setup = experiment.build(self.scenario)
+        ctrl = setup.loop.controller
+        self.fast = hasattr(ctrl, "set_gains") and set(self.keys) <= set(CEIC_KEYS) \
+            and hasattr(self.scenario, "cascade_gains")
+        if self.fast:
+            N = len(setup.loop.partition.joint_names)
+            self.pm = PeriodMap(setup.loop, np.zeros(N), np.zeros(N))
+            self.ctrl = ctrl
+            self.x_star = self.pm.settle(6)
+
+    def report(self, values):
+        if self.fast:
+            scenario = copy.deepcopy(self.scenario)
+            for k, v in zip(self.keys, values):
+                setattr(scenario, k, float(v))
+            pm = self.pm
+            self.ctrl.set_gains(self.ctrl.GetMyMutableContextFromRoot(pm.context), scenario.cascade_gains())
+            return eigen_report(linearize(pm, self.x_star, self.eps), pm.period)
+        from .linearize import analyze_setup
+
+        over = self.overrides
+        for k, v in zip(self.keys, values):
+            over = _merge(over, _nested(k, v))
+        return analyze_setup(self.experiment.build(analysis_scenario(self.name, over)), self.eps)
+
+
 class SpectralRadius:
-    """``ρ`` of an experiment's sampled loop as a function of scenario keys.
+    """``ρ`` of an experiment's sampled loop as a function of scenario keys (worst case over loops).
 
     Parameters
     ----------
@@ -105,9 +138,14 @@ class SpectralRadius:
         Fixed scenario overrides.
     eps : float
         Finite-difference step of the linearisation.
+    seeds : sequence of int, optional
+        Reality-gap draws to take the worst case over (default: the scenario's seed only).
+    exact : bool
+        Also include the loop without parameter errors (``gap: none``).
     """
 
-    def __init__(self, name: str, keys: Sequence[str], overrides: Optional[dict] = None, eps: float = 1e-6):
+    def __init__(self, name: str, keys: Sequence[str], overrides: Optional[dict] = None, eps: float = 1e-6,
+                 seeds: Optional[Sequence[int]] = None, exact: bool = False):
         from ..experiment import get_experiment
 
         self.name = name
@@ -115,43 +153,24 @@ class SpectralRadius:
         self.overrides = copy.deepcopy(overrides) if overrides else {}
         self.eps = eps
         self.experiment = get_experiment(name)
-        self.scenario = analysis_scenario(name, self.overrides)
+        variants = [self.overrides] if not seeds else [_merge(self.overrides, {"seed": int(s)}) for s in seeds]
+        if exact:
+            variants.append(_merge(self.overrides, {"gap": "none"}))
+        self.loops = [_Loop(self.experiment, name, self.keys, over, eps) for over in variants]
+        self.scenario = self.loops[0].scenario
         self.start = [_get(self.scenario, k) for k in self.keys]
         self.evaluations = 0
-        setup = self.experiment.build(self.scenario)
-        ctrl = setup.loop.controller
-        self._fast = hasattr(ctrl, "set_gains") and set(self.keys) <= set(CEIC_KEYS) \
-            and hasattr(self.scenario, "cascade_gains")
-        if self._fast:
-            N = len(setup.loop.partition.joint_names)
-            self._pm = PeriodMap(setup.loop, np.zeros(N), np.zeros(N))
-            self._ctrl = ctrl
-            self._x_star = self._pm.settle(6)
-            self._x0_state = self._pm.state().copy()
-
-    def scenario_with(self, values: Sequence[float]):
-        """The analysis scenario with ``keys = values``."""
-        over = self.overrides
-        for k, v in zip(self.keys, values):
-            over = _merge(over, _nested(k, v))
-        return analysis_scenario(self.name, over)
 
     def report(self, values: Sequence[float]) -> dict:
-        """Eigen report of the loop with ``keys = values``."""
+        """Eigen report of the worst loop with ``keys = values`` (``worst_loop`` names its index)."""
         self.evaluations += 1
-        if self._fast:
-            scenario = copy.deepcopy(self.scenario)
-            for k, v in zip(self.keys, values):
-                setattr(scenario, k, float(v))
-            gains = scenario.cascade_gains()
-            pm = self._pm
-            self._ctrl.set_gains(self._ctrl.GetMyMutableContextFromRoot(pm.context), gains)
-            A = linearize(pm, self._x_star, self.eps)
-            return eigen_report(A, pm.period)
-        from .linearize import analyze_setup
-
-        setup = self.experiment.build(self.scenario_with(values))
-        return analyze_setup(setup, self.eps)
+        worst = None
+        for i, loop in enumerate(self.loops):
+            rep = loop.report(values)
+            rep["worst_loop"] = i
+            if worst is None or rep["spectral_radius"] > worst["spectral_radius"]:
+                worst = rep
+        return worst
 
     def __call__(self, values: Sequence[float]) -> float:
         try:
@@ -162,7 +181,8 @@ class SpectralRadius:
 
 def tune(name: str, keys: Optional[Sequence[str]] = None, bounds: Optional[Sequence[tuple]] = None,
          overrides: Optional[dict] = None, seed: int = 0, maxiter: int = 20, popsize: int = 6,
-         spread: float = 20.0, eps: float = 1e-6, progress: Optional[Callable] = None) -> TuneResult:
+         spread: float = 20.0, eps: float = 1e-6, progress: Optional[Callable] = None,
+         seeds: Optional[Sequence[int]] = None, exact: bool = False) -> TuneResult:
     """Minimise the sampled loop's spectral radius over scenario keys.
 
     Parameters
@@ -185,6 +205,10 @@ def tune(name: str, keys: Optional[Sequence[str]] = None, bounds: Optional[Seque
         Linearisation step.
     progress : callable, optional
         ``progress(generation, best_rho)``.
+    seeds, exact : optional
+        Take the worst case over these reality-gap draws (and the exact plant), see
+        :class:`SpectralRadius`: a spectral radius below 1 at a single draw can rest on
+        that draw's parameter errors.
 
     Returns
     -------
@@ -200,7 +224,7 @@ def tune(name: str, keys: Optional[Sequence[str]] = None, bounds: Optional[Seque
 
     base = make_scenario(name, overrides)
     keys = default_keys(base) if not keys else list(keys)
-    f = SpectralRadius(name, keys, overrides, eps)
+    f = SpectralRadius(name, keys, overrides, eps, seeds, exact)
     if bounds is None:
         bounds = [(v / spread, v * spread) for v in f.start]
     bounds = [(float(lo), float(hi)) for lo, hi in bounds]

@@ -20,6 +20,9 @@ def register(sub):
     p.add_argument("--popsize", type=int, default=6, help="differential-evolution population factor")
     p.add_argument("--tune-seed", type=int, default=0, help="seed of the search")
     p.add_argument("--eps", type=float, default=1e-6, help="finite-difference step of the linearisation")
+    p.add_argument("--seeds", default=None,
+                   help="comma-separated reality-gap seeds: minimise the worst spectral radius over these draws")
+    p.add_argument("--exact", action="store_true", help="also include the plant without parameter errors (gap none)")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_tune)
@@ -41,6 +44,15 @@ def _bounds(text, keys):
     return out
 
 
+def _seeds(text):
+    if not text:
+        return None
+    try:
+        return [int(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        raise ConfigurationError(f"--seeds must be comma-separated integers, got '{text}'") from None
+
+
 def cmd_tune(args):
     from ..analysis.tune import default_keys, tune
     from ..experiment import make_scenario
@@ -53,7 +65,8 @@ def cmd_tune(args):
     progress = None if (args.quiet or args.json) else \
         (lambda g, rho: print(f"  generation {g}: best spectral radius {rho:.6f}", file=sys.stderr, flush=True))
     result = tune(args.name, keys, _bounds(args.bounds, keys), overrides, seed=args.tune_seed,
-                  maxiter=args.maxiter, popsize=args.popsize, spread=args.spread, eps=args.eps, progress=progress)
+                  maxiter=args.maxiter, popsize=args.popsize, spread=args.spread, eps=args.eps, progress=progress,
+                  seeds=_seeds(args.seeds), exact=args.exact)
     if args.json:
         report = {k: v for k, v in result.report.items() if not k.startswith("_") and k != "A"}
         print(dump_json({"experiment": result.experiment, "values": result.values, "bounds": result.bounds,

@@ -572,6 +572,8 @@ class CascadeLaw:
             for key, size in (("prev", sz), ("prev2", sz), ("jac", sz * sz)):
                 self.mem[(key, i)] = slice(off, off + size)
                 off += size
+        self._mem_offsets = [(self.mem[("prev", i)].start, self.mem[("prev2", i)].start, self.mem[("jac", i)].start)
+                             for i in range(1, self.L)]
         self.mem["ref_acc"] = slice(off, off + n)
         self.mem["ref_jerk"] = slice(off + n, off + 2 * n)
         off += 2 * n
@@ -709,10 +711,21 @@ class CascadeLaw:
                 E = E[2:] + b[j] * E[1:-1] + a[j] * E[:-2]   # e_{j+1} = ë_j + b_j ė_j + a_j e_j
                 v_des[j] = psi[j + 1] - E[0]                # = ψ_{j+1}^e, the next level's BEM
         # Deepest level: Π_j (D² + b_j D + a_j) e_0 = 0  ⇔  ψ̈_m = −Σ_r p_r e_0^(r).
-        v_des[m] = -float(self._poly_tail(a, b) @ E0)
-        lv = eliminate(D, H, self.B, self.bounds)
-        X = back_substitute(lv, self.bounds, lambda i, lev: np.column_stack([lev.Ba, lev.Ha]))
+        p = self._poly_tail(a, b)
+        v_des[m] = -sum(p[r] * E0[r] for r in range(R))
+        # D⁻¹ [b, H] by the same scalar elimination and back-substitution (one factorisation).
+        A = self._eliminate_n1(D, H, m)
+        xb = [0.0] * N
+        xh = [0.0] * N
+        for i in range(m, -1, -1):
+            r = A[i]
+            cb = sum(r[k] * xb[k] for k in range(i + 1, N))
+            ch = sum(r[k] * xh[k] for k in range(i + 1, N))
+            xb[i] = (r[N + 1] - cb) / r[i]
+            xh[i] = (r[N] - ch) / r[i]
+        X = np.array([xb, xh]).T
         gB, gH = float(C[m] @ X[:, 0]), float(C[m] @ X[:, 1])
+        lv = A
         tol = self.singular_tolerance * abs(self.flat_gain0)
         damped = abs(gB) < tol
         denom = gB if not damped else math.copysign(tol, gB if gB != 0 else 1.0)
@@ -723,10 +736,16 @@ class CascadeLaw:
 
     def _poly_tail(self, a, b):
         """Coefficients ``p_r`` (r = 0 … 2m+1) of ``Π_j (s² + b_j s + a_j)`` below the leading one."""
-        p = np.array([1.0])
+        p = [1.0]  # ascending powers
         for j in range(self.m + 1):
-            p = np.polymul(p, [1.0, b[j], a[j]])
-        return p[::-1][:-1]
+            aj, bj = float(a[j]), float(b[j])
+            q = [0.0] * (len(p) + 2)
+            for r, c in enumerate(p):
+                q[r] += aj * c
+                q[r + 1] += bj * c
+                q[r + 2] += c
+            p = q
+        return p[:-1]
 
     # -- one step --------------------------------------------------------------------------
     def step(self, q, v, ref, gains: np.ndarray, memory: np.ndarray, acc=None) -> dict:
@@ -763,7 +782,8 @@ class CascadeLaw:
             D, H = self.dynamics(qc, vc, acc_c)
             tau, bem, e, edot, v_des, v_int, lv, damped, gB = self._flat_step(qc, vc, ref, gains, memory, D, H)
             memory[0] = 2.0 if samples >= 1 else 1.0
-            conds = [rank_report(lev.Daa, lev.Ba) for lev in lv]
+            conds = [(float(abs(r[i]) > 1e-12), 1.0, float(abs(r[self.N + 1]) > 1e-12), abs(r[self.N + 1]))
+                     for i, r in enumerate(lv)]
             conds[-1] = conds[-1][:3] + (gB,)
             return dict(tau=tau, bem=bem, e=e, edot=edot, v_des=v_des, v_int=v_int,
                         levels=[(0.0, True, 0)] * (L - 1), conds=conds, backward_residual=0.0,
@@ -889,46 +909,49 @@ class CascadeLaw:
 
     def _step_n1(self, qc, vc, ref, gains, memory, acc_c):
         N, m = self.N, self.m
-        a, b = gains[:N], gains[N:]
-        samples = memory[0]
-        M = self.mem
+        gl = gains.tolist()
+        a, b = gl[:N], gl[N:]
+        mem = memory.tolist()
+        samples = mem[0]
         tol = self.bem_step_tolerance
-        e = np.empty(N)
-        edot = np.empty(N)
-        v_des = np.empty(N)
-        bem = np.empty(m)
-        e[0] = qc[0] - ref[0]
-        edot[0] = vc[0] - ref[1]
-        v_des[0] = ref[2] - a[0] * e[0] - b[0] * edot[0]
+        ql, vl = qc.tolist(), vc.tolist()
+        r0, r1, r2 = float(ref[0]), float(ref[1]), float(ref[2])
+        e = [0.0] * N
+        edot = [0.0] * N
+        v_des = [0.0] * N
+        bem = [0.0] * m
+        e[0] = ql[0] - r0
+        edot[0] = vl[0] - r1
+        v_des[0] = r2 - a[0] * e[0] - b[0] * edot[0]
         qq = qc.copy()
         vv = vc.copy()
         if self.bem_use_reference:
-            vv[0] = ref[1]
+            vv[0] = r1
         level_info = []
         converged_all = True
         dyn = self.dynamics
+        gamma = self._gamma_n1
+        designed = self.designed_acceleration
         for i in range(m):
             j = i + 1
-            o_prev, o_prev2, o_jac = M[("prev", j)].start, M[("prev2", j)].start, M[("jac", j)].start
-            prev = memory[o_prev]
+            o_prev, o_prev2, o_jac = self._mem_offsets[i]
+            prev = mem[o_prev]
             if samples <= 0:
-                x = qc[j] if samples == 0 else prev
+                x = ql[j] if samples == 0 else prev
                 slope = None
             elif samples == 1:
-                x, slope = prev, memory[o_jac]
+                x, slope = prev, mem[o_jac]
             else:
-                x, slope = 2.0 * prev - memory[o_prev2], memory[o_jac]
+                x, slope = 2.0 * prev - mem[o_prev2], mem[o_jac]
             v_i = v_des[i]
-            acc = None
             vv_j = vv[j]
             vv[j] = 0.0
-            ka, kb, qm, vm = a[j], b[j], qc[j], vc[j]
+            ka, kb, qm, vm = a[j], b[j], ql[j], vl[j]
 
             def G(p):
                 qq[j] = p
                 D, H = dyn(qq, vv)
-                ac = (-ka * (qm - p) - kb * vm) if self.designed_acceleration else None
-                return self._gamma_n1(D, H, i, v_i, ac)
+                return gamma(D, H, i, v_i, (-ka * (qm - p) - kb * vm) if designed else None)
 
             x0 = x
             g = G(x)
@@ -955,9 +978,9 @@ class CascadeLaw:
                 converged_all = False
                 x = prev if samples > 0 else x0
             if math.isfinite(slope):
-                memory[o_jac] = slope
-            memory[o_prev2] = prev if samples > 0 else x
-            memory[o_prev] = x
+                mem[o_jac] = slope
+            mem[o_prev2] = prev if samples > 0 else x
+            mem[o_prev] = x
             level_info.append((abs(g) if math.isfinite(g) else math.inf, ok, iters))
             bem[i] = x
             e[j] = qm - x
@@ -968,6 +991,7 @@ class CascadeLaw:
             else:
                 qq[j] = qm
                 vv[j] = vv_j
+        memory[:] = mem
 
         # Deepest level at the measured state, then the backward pass (back-substitution).
         D, H = dyn(qc, vc, acc_c)
@@ -991,7 +1015,8 @@ class CascadeLaw:
             conds[i] = (float(abs(r[i]) > 1e-12), 1.0, float(abs(r[N + 1]) > 1e-12), abs(r[N + 1]))
         v_int = np.array(vi)
         memory[0] = 2.0 if samples >= 1 else 1.0
-        return dict(tau=np.array([tau]), bem=bem, e=e, edot=edot, v_des=v_des, v_int=v_int, levels=level_info,
+        return dict(tau=np.array([tau]), bem=np.array(bem), e=np.array(e), edot=np.array(edot),
+                    v_des=np.array(v_des), v_int=v_int, levels=level_info,
                     conds=conds, backward_residual=back, converged=converged_all, damped=damped)
 
 
