@@ -612,7 +612,7 @@ def table_rows(outcomes: Sequence[FaultOutcome]) -> tuple:
 
 
 def format_markdown(name: str, base: Scenario, outcomes: Sequence[FaultOutcome],
-                    threshold: Optional[ImpactThreshold] = None) -> str:
+                    threshold: Optional[ImpactThreshold] = None, command: Optional[str] = None) -> str:
     """The fault table as Markdown (with the command that regenerates it).
 
     Parameters
@@ -625,24 +625,32 @@ def format_markdown(name: str, base: Scenario, outcomes: Sequence[FaultOutcome],
         The rows.
     threshold : ImpactThreshold, optional
         Adds the impact-threshold line.
+    command : str, optional
+        The command that regenerates the table (default: ``eic-drake faults NAME`` with
+        the duration and seed).
     """
     headers, rows = table_rows(outcomes)
+    command = command or f"eic-drake faults {name} --duration {base.duration:g} --seed {base.seed}"
+
+    def cells(values):
+        return "| " + " | ".join(str(v).replace("|", "\\|") for v in values) + " |"
+
     lines = [f"# Fault table: {name}", "",
              f"{base.duration:g} s runs, seed {base.seed}, gap `{base.gap}`, robot `{robot_name(base.robot)}`. "
-             f"Regenerate: `eic-drake faults {name} --duration {base.duration:g} --seed {base.seed}`.", "",
-             "| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
+             f"Regenerate: `{command}`.", "",
+             cells(headers), "|" + "|".join("---" for _ in headers) + "|"]
+    lines += [cells(r) for r in rows]
     if threshold is not None:
         lines += ["", f"Impact threshold: {threshold.summary()}."]
     lines += ["", "Status `ok`: balanced to the end; `diverged`: stopped at the time given "
-                  "(balance lost or non-finite state). Errors: mean |e| after the steady window "
+                  "(balance lost or non-finite state). Errors: mean \\|e\\| after the steady window "
                   f"({base.steady_window:g} s), actuated against the reference, unactuated against the BEM. "
-                  f"Settle: time after the impact until |q_u - q_u^e| stays below {SETTLE_THRESHOLD} rad."]
+                  f"Settle: time after the impact until \\|q_u − q_u^e\\| stays below {SETTLE_THRESHOLD} rad."]
     return "\n".join(lines) + "\n"
 
 
 def write_report(name: str, base: Scenario, outcomes: Sequence[FaultOutcome], out_dir,
-                 threshold: Optional[ImpactThreshold] = None) -> list:
+                 threshold: Optional[ImpactThreshold] = None, command: Optional[str] = None) -> list:
     """Write ``faults.md`` and ``faults.json`` into ``out_dir``; return the paths.
 
     Parameters
@@ -657,14 +665,16 @@ def write_report(name: str, base: Scenario, outcomes: Sequence[FaultOutcome], ou
         Output folder (created).
     threshold : ImpactThreshold, optional
         Included in both files.
+    command : str, optional
+        The regenerating command (see :func:`format_markdown`).
     """
     from .experiment import _json_default, check_output_dir
     from .scenario import to_dict
 
     path = check_output_dir(out_dir)
     md = path / "faults.md"
-    md.write_text(format_markdown(name, base, outcomes, threshold))
-    data = {"experiment": name, "duration": base.duration, "seed": base.seed,
+    md.write_text(format_markdown(name, base, outcomes, threshold, command))
+    data = {"experiment": name, "duration": base.duration, "seed": base.seed, "command": command,
             "scenario": to_dict(base), "faults": [o.as_dict() for o in outcomes],
             "impact_threshold": threshold.as_dict() if threshold is not None else None}
     js = path / "faults.json"

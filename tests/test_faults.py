@@ -177,7 +177,10 @@ def test_faults_command(tmp_path, capsys):
     assert len(lines) == 2 and " ok " in lines[0] and "diverged" in lines[1]
     data = json.loads((out / "faults.json").read_text())
     assert [r["status"] for r in data["faults"]] == ["ok", "diverged"]
-    assert (out / "faults.md").is_file() and (out / "impact-0.20" / "log.npz").is_file()
+    assert (out / "impact-0.20" / "log.npz").is_file()
+    md = (out / "faults.md").read_text()
+    assert "`eic-drake faults furuta-eic --duration 3 --seed 0 --only baseline,impact-0.20`" in md
+    assert data["command"] in md and "mean \\|e\\| theta2" in md  # pipes escaped inside table cells
 
 
 @pytest.mark.parametrize("argv,message", [

@@ -33,6 +33,22 @@ def _floats(text: str, option: str) -> list:
     return values
 
 
+def _command(args, base) -> str:
+    """The command line that regenerates this table."""
+    import shlex
+
+    parts = ["eic-drake", "faults", args.name, "--duration", f"{base.duration:g}", "--seed", str(base.seed)]
+    for pair in args.overrides:
+        parts += ["--set", pair]
+    if args.only:
+        parts += ["--only", args.only]
+    if args.impulses:
+        parts += ["--impulses", args.impulses]
+    if args.threshold:
+        parts.append("--threshold")
+    return " ".join(shlex.quote(p) for p in parts)
+
+
 def cmd_faults(args):
     from ..experiment import check_output_dir
     from ..faults import (CATALOGUE_IMPULSES, base_scenario, impact_threshold, run_faults, select_faults,
@@ -56,7 +72,7 @@ def cmd_faults(args):
     threshold = None
     if args.threshold:
         threshold = impact_threshold(args.name, overrides=overrides, duration=args.duration, seed=args.seed)
-        write_report(args.name, base, outcomes, out, threshold)
+    write_report(args.name, base, outcomes, out, threshold, command=_command(args, base))
     headers, rows = table_rows(outcomes)
     print(f"{args.name}: fault catalogue, {base.duration:g} s runs, seed {base.seed}")
     print(format_table(rows, headers))
