@@ -16,8 +16,10 @@ with a :class:`~eic_drake.gp.estimator.GpEstimator` feeding the variance-adaptiv
 Keys added to the EIC-family scenario: ``nominal``, ``points`` (training points), ``kn``
 (``[k_n1, k_n2, k_n3, k_n4]``), ``variance_limit`` (``[Σ_a max, Σ_u max]``, raw units; the
 gain bounds of paper section 4.1: ``Σ`` is clipped there before it scales the gains),
-``gp_inputs`` (:data:`eic_drake.gp.data.INPUT_SETS`) and ``data_duration`` (seconds of the
-data run). The leg runs in absolute link-3 coordinates like ``leg3-peic`` (SPEC.md 11); the
+``gp_inputs`` (:data:`eic_drake.gp.data.INPUT_SETS`), ``data_duration`` (seconds per data
+run) and ``select_channels`` (keep a channel's correction only when it beats the nominal
+model on held-out data, :class:`eic_drake.gp.data.DataSettings`). ``nominal=physical`` puts
+the GP on top of the URDF's own model (it then learns the reality gap alone). The leg runs in absolute link-3 coordinates like ``leg3-peic`` (SPEC.md 11); the
 nominal model (relative angles) gets the same coordinate change.
 """
 
@@ -30,10 +32,9 @@ from eic_drake.dynamics import CorrectedDynamics
 from eic_drake.eic_setup import EicScenario, NeicScenario, PeicScenario, build_eic_setup
 from eic_drake.errors import ConfigurationError
 from eic_drake.experiment import Experiment, register
-from eic_drake.gp.data import INPUT_SETS, default_settings, nominal_for
+from eic_drake.gp.data import INPUT_SETS, NOMINAL_MODELS, default_settings, nominal_for
 from eic_drake.gp.estimator import gp_extra
 from eic_drake.gp.training import cached_model
-from eic_drake.nominal import NOMINAL_MODELS
 from eic_drake.scenario import robot_name
 
 from .furuta import furuta_eic_scenario
@@ -41,9 +42,10 @@ from .leg3 import leg3_neic_scenario, leg3_peic_scenario
 
 
 def _validate_gp(scenario):
-    if scenario.nominal not in NOMINAL_MODELS:
-        raise ConfigurationError(f"unknown nominal model '{scenario.nominal}': use one of {', '.join(NOMINAL_MODELS)}")
-    platform = NOMINAL_MODELS[scenario.nominal][0]
+    if scenario.nominal not in NOMINAL_MODELS and scenario.nominal != "physical":
+        raise ConfigurationError(f"unknown nominal model '{scenario.nominal}': use one of "
+                                 f"{', '.join(NOMINAL_MODELS)} or physical")
+    platform = NOMINAL_MODELS[scenario.nominal][0] if scenario.nominal != "physical" else robot_name(scenario.robot)
     if platform != robot_name(scenario.robot):
         raise ConfigurationError(f"nominal model '{scenario.nominal}' is for '{platform}', not '{scenario.robot}'")
     if not (isinstance(scenario.points, int) and scenario.points >= 5):
@@ -69,6 +71,7 @@ class GpEicScenario(EicScenario):
     variance_limit: list[float] = dataclasses.field(default_factory=lambda: [0.1, 1.0])
     gp_inputs: str = "q,v,a_a"
     data_duration: float = 60.0
+    select_channels: bool = True
 
     def validate(self):
         super().validate()
@@ -85,7 +88,8 @@ class GpPeicScenario(PeicScenario):
     kn: list[float] = dataclasses.field(default_factory=lambda: [20.0, 10.0, 20.0, 10.0])
     variance_limit: list[float] = dataclasses.field(default_factory=lambda: [0.5, 5.0])
     gp_inputs: str = "q,v,a_a"
-    data_duration: float = 60.0
+    data_duration: float = 15.0
+    select_channels: bool = True
 
     def validate(self):
         super().validate()
@@ -102,7 +106,8 @@ class GpNeicScenario(NeicScenario):
     kn: list[float] = dataclasses.field(default_factory=lambda: [20.0, 10.0, 20.0, 10.0])
     variance_limit: list[float] = dataclasses.field(default_factory=lambda: [0.5, 5.0])
     gp_inputs: str = "q,v,a_a"
-    data_duration: float = 60.0
+    data_duration: float = 15.0
+    select_channels: bool = True
 
     def validate(self):
         super().validate()
@@ -116,7 +121,7 @@ def data_settings(scenario):
         scenario.robot, nominal=scenario.nominal, gap=scenario.gap, gap_options=dict(scenario.gap_options),
         seed=scenario.seed, rate=scenario.rate, estimator_bandwidth=scenario.estimator_bandwidth,
         input_limit=scenario.input_limit, motor=scenario.motor, coordinates=scenario.coordinates,
-        inputs=scenario.gp_inputs, duration=scenario.data_duration)
+        inputs=scenario.gp_inputs, duration=scenario.data_duration, select_channels=scenario.select_channels)
 
 
 def gp_model(scenario, progress: bool = False):

@@ -23,6 +23,8 @@ COMMAND_MODULES = [
     "eic_drake.commands.faults",
     "eic_drake.commands.diagram",
     "eic_drake.commands.ceic",
+    "eic_drake.commands.gp",
+    "eic_drake.commands.roa",
 ]
 
 

@@ -26,12 +26,18 @@ the controller sees: the state estimator's ``q̂, q̂̇, q̂̈`` (log keys ``q_e
     H^e = B ũ − D̄(q̂) q̂̈ − H̄(q̂, q̂̇)                                  (paper eq. 12–13)
 
 for the chosen nominal model, in plant coordinates, where ``ũ`` is the applied input passed
-through the *same* filter that turns true accelerations into ``q̂̈`` (the estimator's
+through the *same* filter ``F`` that turns true accelerations into ``q̂̈`` (the estimator's
 α-β-γ filter run on the input's double integral, :func:`filter_like_acceleration`).
 Without it the targets compare a 400 Hz input with a 150 rad/s-filtered acceleration; on
 the Furuta log (``hardware`` gap) the spread of ``u − (D q̂̈ + H)`` under the exact physical
 model drops from 1.79 V to 0.48 V with it (measured; no shift of the filtered input fits
-better).
+better). For the same reason the training inputs ``q̂, q̂̇`` go through ``F`` too
+(``filter_inputs``): then ``(F q̂, F q̂̇, q̂̈)`` are a position, its velocity and its
+acceleration with one common lag (``q̂̈ = d²/dt² F q``), and the relation
+``F u ≈ D q̂̈ + H(F q̂, F q̂̇)`` the GP learns is the robot's; with unfiltered ``q̂`` the
+acceleration lags the position by the filter's delay (≈ 20 ms at 150 rad/s) and, on the
+Furuta, the learned gravity slope of the unactuated row nearly cancels the nominal one.
+At run time the GP is evaluated at the controller's (unfiltered) estimates.
 
 Inputs of the GP (:data:`INPUT_SETS`). ``"q,v,a_a"`` (the default) is ``[q; q̇; q̈_a]``:
 the unactuated accelerations are left out. With them (``"q,v,a"``, the paper's literal
@@ -48,6 +54,7 @@ Points: ``points`` (default 500) samples drawn at random (seeded) from the log a
 
 import dataclasses
 import hashlib
+import sys
 import json
 import math
 import time
@@ -66,17 +73,57 @@ from ..errors import ConfigurationError
 from ..estimator import observer_matrices
 from ..gap import gap_preset
 from ..motor import DcMotorParameters
-from ..nominal import NOMINAL_MODELS, nominal_model
+from ..dynamics import ActuatorMap, NominalDynamics
+from ..nominal import NOMINAL_MODELS as PAPER_NOMINAL_MODELS
 from ..robots import make_plant, partition_of
 from ..scenario import robot_name
 from ..simulation import simulate
 from ..trajectory import SumOfSinusoids
 from .estimator import acceleration_extra
 
+def leg3_riser_D(q):
+    """``D̄`` for the shipped ``leg3`` (riser) URDF, built by paper 000's recipe (section 3.2).
+
+    Constants on the diagonal, trigonometric couplings times inertia constants, each
+    within about 30 % of the URDF's values at the upright, signs of the URDF's joint
+    conventions (relative angles): ``[[0.05, −0.005 c2, −0.0025 c23],
+    [−0.005 c2, 0.07, 0.015 c3], [−0.0025 c23, 0.015 c3, 0.008]]``.
+    """
+    c2, c3, c23 = np.cos(q[1]), np.cos(q[2]), np.cos(q[1] + q[2])
+    return np.array([[0.05, -0.005 * c2, -0.0025 * c23],
+                     [-0.005 * c2, 0.07, 0.015 * c3],
+                     [-0.0025 * c23, 0.015 * c3, 0.008]])
+
+
+def leg3_riser_H(q, v):
+    """``H̄ = [0; 2 c2; −0.35 s23]`` (gravity of links 2–3 and of link 3, rounded)."""
+    return np.array([0.0, 2.0 * np.cos(q[1]), -0.35 * np.sin(q[1] + q[2])])
+
+
+#: Nominal models the GP experiments accept: name -> (platform, D̄, H̄, unit). The papers'
+#: (:data:`eic_drake.nominal.NOMINAL_MODELS`) plus ``leg3_riser``. The paper's 3-link model
+#: ``leg3`` was written for the authors' robot and its joint conventions: on the shipped
+#: URDF its couplings ``D̄_ua / D̄_uu`` have the opposite signs (``[0.25, −0.5]`` against the
+#: URDF's ``[−0.32, 0.98]`` at the upright, absolute link-3 coordinates) and its gravity term
+#: ``0.1 s3`` that of a hanging link; ``leg3_riser`` is the same recipe applied to the URDF.
+NOMINAL_MODELS = dict(PAPER_NOMINAL_MODELS)
+NOMINAL_MODELS["leg3_riser"] = ("leg3", leg3_riser_D, leg3_riser_H, "N m")
+
+
+def nominal_model(name: str, partition, coordinate_change=None, coordinate_names=None) -> NominalDynamics:
+    """A nominal model of :data:`NOMINAL_MODELS` (checked against C1–C2)."""
+    if name not in NOMINAL_MODELS:
+        raise ConfigurationError(f"unknown nominal model '{name}': use one of {', '.join(NOMINAL_MODELS)}")
+    _, D_fn, H_fn, unit = NOMINAL_MODELS[name]
+    return NominalDynamics(partition, D_fn, H_fn, coordinate_change, coordinate_names,
+                           actuator=ActuatorMap.identity(partition.n, unit), name=f"nominal {name}")
+
+
 #: GP input sets: name -> description.
 INPUT_SETS = {
     "q,v,a_a": "[q; q̇; q̈_a] (unactuated accelerations left out: non-degenerate BEM)",
     "q,v,a": "[q; q̇; q̈] (the paper's literal input: degenerate BEM, see module docstring)",
+    "q,v": "[q; q̇] (no accelerations: no feedback of the measured acceleration through μ)",
 }
 
 
@@ -89,7 +136,7 @@ class DataSettings:
     robot : str
         Shipped robot (``furuta``, ``leg3``).
     nominal : str
-        Nominal model (:data:`eic_drake.nominal.NOMINAL_MODELS`).
+        Nominal model (:data:`NOMINAL_MODELS`: the papers' and ``leg3_riser``).
     gap : str
         Reality-gap preset of the simulated robot.
     gap_options : dict
@@ -114,10 +161,23 @@ class DataSettings:
         Terms per unactuated coordinate (``q_u^t``).
     dither : list
         Input dither terms per input (controller units).
+    runs : list
+        One data run per entry ``[amplitude factor, frequency factor, phase offset]`` of
+        the reference (each ``duration`` seconds; the logs are concatenated).
     lqr_q, lqr_r : list
         Diagonal LQR weights (``[q; q̇]`` controller coordinates; inputs).
     inputs : str
         GP input set (:data:`INPUT_SETS`).
+    filter_inputs : bool
+        Pass the training inputs ``q̂, q̂̇`` through the same filter as ``ũ`` (see the
+        module docstring).
+    select_channels : bool
+        Keep a channel's correction only if it lowers the held-out RMSE by at least
+        :data:`eic_drake.gp.training.SELECTION_MARGIN` (else that channel predicts 0 and
+        the nominal row is kept; validation-based model selection, not in the paper). On
+        the Furuta with ``S^n1`` the unactuated channel's GP is no better than zero on
+        held-out data and, with the paper's unfiltered inputs, its mean loses balance in
+        the first second.
     """
 
     robot: str = "furuta"
@@ -136,17 +196,21 @@ class DataSettings:
     reference: list = dataclasses.field(default_factory=list)
     unactuated_target: list = dataclasses.field(default_factory=list)
     dither: list = dataclasses.field(default_factory=list)
+    runs: list = dataclasses.field(default_factory=lambda: [[1.0, 1.0, 0.0]])
     lqr_q: list = dataclasses.field(default_factory=list)
     lqr_r: list = dataclasses.field(default_factory=list)
     inputs: str = "q,v,a_a"
+    filter_inputs: bool = True
+    select_channels: bool = True
 
     def validate(self):
         if robot_name(self.robot) not in DEFAULTS:
             raise ConfigurationError(f"GP data collection is set up for {', '.join(DEFAULTS)}, "
                                      f"not '{self.robot}'")
-        if self.nominal not in NOMINAL_MODELS:
-            raise ConfigurationError(f"unknown nominal model '{self.nominal}': use one of {', '.join(NOMINAL_MODELS)}")
-        platform = NOMINAL_MODELS[self.nominal][0]
+        if self.nominal not in NOMINAL_MODELS and self.nominal != "physical":
+            raise ConfigurationError(f"unknown nominal model '{self.nominal}': use one of "
+                                     f"{', '.join(NOMINAL_MODELS)} or physical")
+        platform = NOMINAL_MODELS[self.nominal][0] if self.nominal != "physical" else robot_name(self.robot)
         if platform != robot_name(self.robot):
             raise ConfigurationError(f"nominal model '{self.nominal}' is for platform '{platform}', "
                                      f"not '{self.robot}'")
@@ -195,6 +259,8 @@ DEFAULTS = {
         reference=[[[0.5, 1.5, 0.0]], [[0.4, 3.0, 0.0]]],
         unactuated_target=[],
         dither=[[[0.02, 9.0, 0.0]], [[0.05, 7.0, 0.0], [0.03, 13.0, 1.0]]],
+        duration=15.0, skip=0.5,
+        runs=[[1.0, 1.0, 0.0], [0.85, 0.9, 0.7], [0.7, 1.1, 2.8], [0.9, 0.8, 4.0], [1.0, 0.9, 5.0], [0.6, 1.2, 1.2]],
         lqr_q=[], lqr_r=[]),
 }
 
@@ -226,17 +292,27 @@ def coordinate_change_of(settings: DataSettings, partition):
     return J, [f"{nm}_abs" if nm in chains else nm for nm in partition.joint_names]
 
 
-def nominal_for(settings_or_robot, nominal: Optional[str] = None, coordinates: str = "joint"):
-    """The nominal model (in the controller coordinates of the experiments)."""
+def nominal_for(settings_or_robot, nominal: Optional[str] = None, coordinates: str = "joint",
+                motor: bool = False, input_limit: float = 10.0):
+    """The nominal model (in the controller coordinates of the experiments).
+
+    ``physical`` is the URDF's own model (:class:`~eic_drake.dynamics.MultibodyDynamics`,
+    behind the DC motor's map when ``motor``): the GP then learns the reality gap alone.
+    """
     if isinstance(settings_or_robot, DataSettings):
-        robot, nominal, coordinates = settings_or_robot.robot, settings_or_robot.nominal, settings_or_robot.coordinates
+        st = settings_or_robot
+        robot, nominal, coordinates, motor, input_limit = st.robot, st.nominal, st.coordinates, st.motor, st.input_limit
     else:
         robot = settings_or_robot
     plant = make_plant(robot)
     partition = partition_of(plant)
     J, names = (None, None)
     if coordinates == "absolute":
-        J, names = coordinate_change_of(DataSettings(robot=robot, nominal=nominal, coordinates="absolute"), partition)
+        J, names = coordinate_change_of(DataSettings(robot=robot, nominal="physical", coordinates="absolute"),
+                                        partition)
+    if nominal == "physical":
+        actuator = DcMotorParameters(voltage_limit=input_limit).actuator_map() if motor else None
+        return MultibodyDynamics(plant, J, names, actuator=actuator, name="physical (nominal)")
     return nominal_model(nominal, partition, coordinate_change=J, coordinate_names=names)
 
 
@@ -251,6 +327,8 @@ def input_dims(partition, inputs: str) -> list:
     N = len(partition.joint_names)
     if inputs == "q,v,a":
         return list(range(3 * N))
+    if inputs == "q,v":
+        return list(range(2 * N))
     if inputs == "q,v,a_a":
         return list(range(2 * N)) + [2 * N + i for i, a in enumerate(partition.actuated) if a]
     raise ConfigurationError(f"unknown GP input set '{inputs}': use one of {', '.join(INPUT_SETS)}")
@@ -401,7 +479,9 @@ def filter_like_acceleration(u: np.ndarray, period: float, bandwidth: float) -> 
 
 @dataclasses.dataclass
 class DataLog:
-    """A data run: times, estimated ``q, q̇, q̈`` (plant order), applied and filtered ``u``."""
+    """A data run: times, the GP's training inputs ``q, q̇`` (the estimates, passed through the
+    acceleration filter when ``settings.filter_inputs``) and ``q̈`` (the estimate), the
+    applied and the filtered ``u`` (plant order)."""
 
     settings: DataSettings
     t: np.ndarray
@@ -421,13 +501,29 @@ class DataLog:
         return np.hstack([self.q, self.v, self.a])
 
 
+def varied_reference(reference: list, variation) -> list:
+    """Reference terms with amplitudes × ``a``, frequencies × ``w`` and the phases of actuated
+    coordinate ``j`` shifted by ``j φ`` (``variation = [a, w, φ]``: the shape of a
+    multi-joint reference changes, not only its size and speed)."""
+    a, w, phi = (list(variation) + [1.0, 1.0, 0.0][len(variation):])[:3]
+    out = []
+    for j, terms in enumerate(reference):
+        out.append([[float(t[0]) * a, float(t[1]) * w, (float(t[2]) if len(t) > 2 else 0.0) + j * phi]
+                    for t in terms])
+    return out
+
+
 def collect(settings: DataSettings, progress: bool = False) -> DataLog:
-    """Run the robot with the reality gap under :class:`ExcitationController` and log it.
+    """Run the robot with the reality gap under the data controller and log it.
+
+    One run of ``duration`` seconds per entry of ``settings.runs`` (the reference with
+    amplitudes, frequencies and phases varied, the paper's "we changed the frequency of
+    sinusoidal waves"); the logs are concatenated (``t`` is the time within each run).
 
     Raises
     ------
     ConfigurationError
-        If the data run loses balance (the settings do not stabilise the robot: the log
+        If a data run loses balance (the settings do not stabilise the robot: the log
         would end in a fall).
     """
     settings.validate()
@@ -445,32 +541,52 @@ def collect(settings: DataSettings, progress: bool = False) -> DataLog:
                                           q_au=["theta2"], bem_velocity="reference")
         return DitheredController(base, settings.dither, 1.0 / settings.rate)
 
-    loop = build_closed_loop(settings.robot, factory, rate=settings.rate, gap=settings.reality_gap(),
-                             seed=settings.seed, reference_terms=settings.reference, input_limit=settings.input_limit,
-                             estimator_bandwidth=settings.estimator_bandwidth, motor=motor, extra=acceleration_extra)
-    ref = SumOfSinusoids(settings.reference)
     N = len(partition.joint_names)
-    q0 = np.zeros(N)
-    v0 = np.zeros(N)
-    _, qd_dot, _ = ref.evaluate(0.0)
-    for k, joint in enumerate(partition.actuated_names):
-        v0[partition.joint_names.index(joint)] = qd_dot[k]
-    log = simulate(loop, settings.duration, q0, v0, progress=progress, label="data")
-    if log.status != "ok":
-        raise ConfigurationError(f"the data run on {settings.robot} lost balance at {log.diverged_at:.2f} s "
-                                 f"({log.reason}): change the excitation or LQR weights")
-    u_f = filter_like_acceleration(log.u, 1.0 / settings.rate, settings.estimator_bandwidth)
-    return DataLog(settings, log.t, log.estimate[:, :N], log.estimate[:, N:], log.extra["a_est"], log.u, u_f,
-                   log.state[:, :N], log.status, log.wall_s, partition)
+    parts = []
+    wall = 0.0
+    for r, variation in enumerate(settings.runs or [[1.0, 1.0, 0.0]]):
+        terms = varied_reference(settings.reference, variation)
+        loop = build_closed_loop(settings.robot, factory, rate=settings.rate, gap=settings.reality_gap(),
+                                 seed=settings.seed, reference_terms=terms, input_limit=settings.input_limit,
+                                 estimator_bandwidth=settings.estimator_bandwidth, motor=motor,
+                                 extra=acceleration_extra)
+        # Start on the reference with the unactuated links upright (controller coordinates).
+        qd, qd_dot, _ = SumOfSinusoids(terms).evaluate(0.0)
+        q0 = model.coordinates.to_plant(np.concatenate([qd, np.zeros(partition.m)]))
+        v0 = model.coordinates.to_plant(np.concatenate([qd_dot, np.zeros(partition.m)]))
+        if progress:
+            print(f"  data run {r + 1}/{len(settings.runs or [0])}: reference × {variation}", file=sys.stderr, flush=True)
+        log = simulate(loop, settings.duration, q0, v0, label="data")
+        if log.status != "ok":
+            raise ConfigurationError(f"data run {r + 1} on {settings.robot} (reference variation {variation}) lost "
+                                     f"balance at {log.diverged_at:.2f} s ({log.reason}): change the excitation")
+        T, bw = 1.0 / settings.rate, settings.estimator_bandwidth
+        u_f = filter_like_acceleration(log.u, T, bw)
+        q, v = log.estimate[:, :N], log.estimate[:, N:]
+        if settings.filter_inputs:
+            q, v = filter_like_acceleration(q, T, bw), filter_like_acceleration(v, T, bw)
+        parts.append((log.t, q, v, log.extra["a_est"], log.u, u_f, log.state[:, :N]))
+        wall += log.wall_s
+    cat = [np.concatenate([p[k] for p in parts]) for k in range(7)]
+    return DataLog(settings, *cat[:6], cat[6], "ok", wall, partition)
 
 
 def residual_targets(data: DataLog, nominal: DynamicsModel) -> np.ndarray:
-    """``H^e = B ũ − D̄(q̂) q̂̈ − H̄(q̂, q̂̇)`` (T × N, plant coordinates)."""
+    """``H^e = B τ(ũ) − D̄(q̂) q̂̈ − H̄(q̂, q̂̇)`` (T × N, plant coordinates).
+
+    ``τ(ũ)`` is the nominal model's input map (the identity for the papers' nominal
+    models, in their units; the motor's ``a ũ − c q̂̇_a`` for ``physical`` on the Furuta).
+    """
     B = data.partition.actuation_matrix()
+    order = nominal.coordinates.input_order
+    if not np.allclose(order, np.eye(order.shape[0])):
+        raise ConfigurationError("residual targets need the actuation input in partition order")
+    act = [data.partition.joint_names.index(nm) for nm in data.partition.actuator_joint_order]
     out = np.empty_like(data.q)
     for k in range(len(data.t)):
         D, H = nominal.plant_dynamics(data.q[k], data.v[k])
-        out[k] = B @ data.u_filtered[k] - D @ data.a[k] - H
+        tau = nominal.actuator.force(data.u_filtered[k], data.v[k, act])
+        out[k] = B @ tau - D @ data.a[k] - H
     return out
 
 

@@ -34,8 +34,8 @@ rounding, whatever the order of calls.
 Files. :meth:`GpResidual.save` writes an ``.npz`` of plain arrays (training inputs and
 targets, scalings, hyperparameters, ``α``) and a JSON metadata string (platform, nominal
 model, input and output names, seed, N, ...); no pickles. :meth:`GpResidual.load`
-recomputes ``K``, ``L`` and ``α`` from the hyperparameters, checks them against the stored
-``α`` and the metadata, and raises :class:`~eic_drake.errors.ModelFileError` naming the
+recomputes ``K`` and ``L`` from the hyperparameters, checks the stored ``α`` against them
+(the backward error of ``K α = y``) and the metadata, and raises :class:`~eic_drake.errors.ModelFileError` naming the
 problem for a missing, corrupted or foreign file.
 """
 
@@ -92,7 +92,7 @@ class GpResidual:
         Free-form description (platform, nominal model, names, seed, ...), saved as JSON.
     factor : tuple, optional
         ``(L, alpha)`` (``(C, N, N)``, ``(C, N)``) to use instead of recomputing them
-        (the fitter passes scikit-learn's).
+        (the fitter passes scikit-learn's); ``(None, alpha)`` recomputes only ``L``.
     input_dims : (d,) array_like of int, optional
         Which entries of a query ``x`` (size ``input_size``) the GP uses (default all).
     input_size : int, optional
@@ -155,12 +155,16 @@ class GpResidual:
         self._offset = xm[None, :] * self._inv_scale        # (C, d)
         if factor is None:
             L, alpha = self._factor()
+        elif factor[0] is None:
+            L, _ = self._factor(solve=False)
+            alpha = np.asarray(factor[1], float).reshape(C, N)
         else:
             L = np.asarray(factor[0], float).reshape(C, N, N)
             alpha = np.asarray(factor[1], float).reshape(C, N)
         self._L = [np.asfortranarray(L[c]) for c in range(C)]
         self.alpha = np.ascontiguousarray(alpha)
-        self._alpha_scaled = self.alpha * (sf2 * ys)[:, None]  # so that μ = ȳ + exp(−½d²)·α̃
+        self._alpha_raw = self.alpha * (sf2 * ys)[:, None]  # so that μ = ȳ + exp(−½d²)·α̃
+        self.set_active(self.metadata.get("active_channels", [True] * C))
         self._prior_var = sf2 + sn2
         self._sf4 = sf2 * sf2
         self._cache_z = None
@@ -177,7 +181,7 @@ class GpResidual:
         K[np.diag_indices_from(K)] += self.noise_variance[c] + JITTER
         return K
 
-    def _factor(self):
+    def _factor(self, solve: bool = True):
         Ys = (self.Y - self.y_mean) / self.y_scale
         L = np.empty((self.C, self.N, self.N))
         alpha = np.empty((self.C, self.N))
@@ -186,8 +190,38 @@ class GpResidual:
                 L[c] = np.linalg.cholesky(self.kernel_matrix(c))
             except np.linalg.LinAlgError:
                 raise ModelError(f"GP channel {c}: kernel matrix is not positive definite") from None
-            alpha[c] = cho_solve((L[c], True), Ys[:, c])
+            if solve:
+                alpha[c] = cho_solve((L[c], True), Ys[:, c])
         return L, alpha
+
+    def weight_residual(self) -> float:
+        """Largest relative backward error ``‖K α − y‖ / (‖K‖ ‖α‖ + ‖y‖)`` over channels.
+
+        About 1e-16–1e-12 for a consistent model even when ``K`` is ill-conditioned; a
+        corrupted array (``X``, ``Y``, a hyperparameter or ``α``) makes it large.
+        """
+        Ys = (self.Y - self.y_mean) / self.y_scale
+        worst = 0.0
+        for c in range(self.C):
+            K = self.kernel_matrix(c)
+            r = K @ self.alpha[c] - Ys[:, c]
+            scale = np.linalg.norm(K, 2) * np.linalg.norm(self.alpha[c]) + np.linalg.norm(Ys[:, c])
+            worst = max(worst, float(np.linalg.norm(r) / scale))
+        return worst
+
+    def set_active(self, active):
+        """Use the mean of the channels where ``active`` is true; the others predict 0.
+
+        An inactive channel keeps its variance (the uncertainty of that residual is still
+        what the GP says). Stored in ``metadata["active_channels"]``.
+        """
+        mask = np.asarray(active, bool).reshape(-1)
+        if mask.shape != (self.C,):
+            raise ModelError(f"active needs {self.C} flags, got {mask.tolist()}")
+        self.active = mask
+        self.metadata["active_channels"] = [bool(a) for a in mask]
+        self._alpha_scaled = self._alpha_raw * mask[:, None]
+        self._y_mean_active = self.y_mean * mask
 
     # ----------------------------------------------------------------- names
     @property
@@ -246,7 +280,7 @@ class GpResidual:
     def mean(self, x) -> np.ndarray:
         """Predicted residual ``μ(x)`` (C,), raw units; ``x = [q; q̇; q̈]`` plant coordinates."""
         E = self._exp_terms(self._used(x))
-        return self.y_mean + np.einsum("cn,cn->c", E, self._alpha_scaled)
+        return self._y_mean_active + np.einsum("cn,cn->c", E, self._alpha_scaled)
 
     def mean_and_variance(self, x, include_noise: bool = False):
         """``(μ(x), Σ(x))`` (each (C,)), raw units.
@@ -256,7 +290,7 @@ class GpResidual:
         with ``include_noise``.
         """
         E = self._exp_terms(self._used(x))
-        mu = self.y_mean + np.einsum("cn,cn->c", E, self._alpha_scaled)
+        mu = self._y_mean_active + np.einsum("cn,cn->c", E, self._alpha_scaled)
         var = self._prior_var - self._sf4 * np.array([_sumsq(dtrsv(L, e, lower=1)) for L, e in zip(self._L, E)])
         if not include_noise:
             var -= self.noise_variance
@@ -288,7 +322,7 @@ class GpResidual:
         base = np.einsum("cnk,cnk->cn", diff, diff)
         Zf = np.ascontiguousarray(self._Zl[:, :, free_used])
         inv, off = self._inv_scale[:, free_used], self._offset[:, free_used]
-        a, ym = self._alpha_scaled, self.y_mean
+        a, ym = self._alpha_scaled, self._y_mean_active
         keep = np.asarray(keep, int)
 
         def evaluate(values):
@@ -299,8 +333,10 @@ class GpResidual:
 
         return evaluate
 
-    def predict_batch(self, X, return_variance: bool = False, include_noise: bool = False):
-        """Means (and variances) at many queries ``X`` (M, input_size), vectorised, raw units."""
+    def predict_batch(self, X, return_variance: bool = False, include_noise: bool = False, all_channels: bool = False):
+        """Means (and variances) at many queries ``X`` (M, input_size), vectorised, raw units.
+
+        Inactive channels predict 0 unless ``all_channels``."""
         X = np.asarray(X, float)
         if X.ndim != 2 or X.shape[1] != self.input_size:
             raise ModelError(f"GP inputs must be (M, {self.input_size}), got {X.shape}")
@@ -314,6 +350,8 @@ class GpResidual:
                   - 2.0 * zl @ self._Zl[c].T)
             Ks = self.signal_variance[c] * np.exp(-0.5 * np.maximum(sq, 0.0))
             mu[:, c] = self.y_mean[c] + self.y_scale[c] * (Ks @ self.alpha[c])
+            if not (all_channels or self.active[c]):
+                mu[:, c] = 0.0
             if return_variance:
                 from scipy.linalg import solve_triangular
 
@@ -400,13 +438,13 @@ class GpResidual:
         alpha = arrays.pop("alpha")
         try:
             arrays["input_size"] = int(arrays["input_size"])
-            model = cls(**arrays, metadata=meta)
-        except (ModelError, ValueError) as exc:
+            model = cls(**arrays, metadata=meta, factor=(None, alpha))
+        except (ModelError, ValueError, TypeError) as exc:
             raise ModelFileError(f"GP model file '{path}' is corrupted: {exc}") from None
-        if alpha.shape != model.alpha.shape or not np.allclose(alpha, model.alpha, rtol=1e-6,
-                                                               atol=1e-9 * max(1.0, np.abs(alpha).max())):
-            raise ModelFileError(f"GP model file '{path}' is corrupted: its arrays do not reproduce the "
-                                 f"stored weights alpha")
+        residual = model.weight_residual()
+        if not residual < 1e-8:
+            raise ModelFileError(f"GP model file '{path}' is corrupted: its weights alpha do not solve "
+                                 f"K alpha = y (relative residual {residual:.1e})")
         return model
 
     # ----------------------------------------------------------------- description

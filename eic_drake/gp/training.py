@@ -30,7 +30,7 @@ from .data import DataSettings, collect, draw, input_dims, input_names, nominal_
 from .regression import FORMAT_VERSION, GpResidual, fit_gp
 
 #: Bump when the training pipeline changes what a model is (invalidates cached models).
-TRAINING_VERSION = 1
+TRAINING_VERSION = 2
 
 
 @dataclasses.dataclass
@@ -77,6 +77,11 @@ def model_key(settings: DataSettings, points: int) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+#: A channel's GP mean is used only when its held-out RMSE is below (1 − margin) × the
+#: nominal model's (validation-based model selection; ``select_channels``).
+SELECTION_MARGIN = 0.1
+
+
 def train(settings: DataSettings, points: int = 500, held_out: int = 2000, progress: bool = False) -> TrainResult:
     """Collect data, fit the GP and measure its held-out error.
 
@@ -118,7 +123,7 @@ def train(settings: DataSettings, points: int = 500, held_out: int = 2000, progr
         print(f"  fitting {len(outputs)} GPs on {points} points ...", file=sys.stderr, flush=True)
     model = fit_gp(X[train_idx], Y[train_idx], metadata=meta, seed=settings.seed,
                    input_dims=input_dims(data.partition, settings.inputs))
-    mu = model.predict_batch(X[test_idx])
+    mu = model.predict_batch(X[test_idx], all_channels=True)
     err = Y[test_idx] - mu
     held = [{"channel": outputs[c], "gp_rmse": float(np.sqrt(np.mean(err[:, c] ** 2))),
              "nominal_rmse": float(np.sqrt(np.mean(Y[test_idx, c] ** 2))),
@@ -130,6 +135,11 @@ def train(settings: DataSettings, points: int = 500, held_out: int = 2000, progr
               "data_wall_s": float(data.wall_s), "total_s": float(time.perf_counter() - start),
               "data_status": data.status, "unit": nominal.actuator.unit,
               "hyperparameters": model.hyperparameters(), "settings": dataclasses.asdict(settings)}
+    select_channels = settings.select_channels
+    active = [not select_channels or ch["gp_rmse"] < (1.0 - SELECTION_MARGIN) * ch["nominal_rmse"] for ch in held]
+    model.set_active(active)
+    report["active_channels"] = active
+    report["selection_margin"] = SELECTION_MARGIN if select_channels else None
     model.metadata["held_out"] = held
     return TrainResult(model, report)
 
