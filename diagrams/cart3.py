@@ -349,3 +349,202 @@ register(Experiment("cart3-eic", "triple cart, plain EIC (least-squares inverse 
                     cart3_eic_scenario, build_eic, cart3_metrics))
 register(Experiment("cart3-lqr", "triple cart, discrete LQR on the linearised plant (baseline)",
                     cart3_lqr_scenario, build_lqr, cart3_metrics))
+
+
+# ----------------------------------------------------------------------------- GP-CEIC (part 5)
+#
+# The GP helper's data pipeline (eic_drake.gp.data.collect) is set up for the Furuta and the
+# leg; the cart's data run is assembled here from its pieces: the robot with the reality gap
+# under the physical-model flat CEIC (which balances it) plus an input dither, on a few
+# variations of the reference; targets H^e = B ũ − D(q̂) q̂̈ − H(q̂, q̂̇) for the *physical*
+# model (the URDF without the gap), with ũ and the inputs q̂, q̂̇ passed through the
+# estimator's acceleration filter (eic_drake.gp.data.filter_like_acceleration, the GP
+# helper's recipe); the GP inputs are [q; q̇; q̈_a] ("q,v,a_a"). The controller then runs on
+# CorrectedDynamics(physical, gp): H = H_phys + μ.
+
+try:  # the GP package is optional for the rest of this module
+    from eic_drake.gp.data import DitheredController, filter_like_acceleration, input_dims
+    from eic_drake.gp.estimator import acceleration_extra, gp_extra
+    from eic_drake.gp.regression import GpResidual, fit_gp
+    from eic_drake.gp.training import TRAINING_VERSION, cache_dir
+    _HAVE_GP = True
+except ImportError:  # pragma: no cover - registered only when the GP package is there
+    _HAVE_GP = False
+
+
+@dataclasses.dataclass
+class CeicGpScenario(CeicScenario):
+    """The flat CEIC on a GP-corrected physical model: ``points`` training points drawn from
+    ``data_runs`` data runs of ``data_duration`` s (reference × ``[amplitude, frequency]``)
+    with an input ``dither`` (``[amplitude N, frequency rad/s]`` terms)."""
+
+    points: int = 500
+    data_duration: float = 20.0
+    data_runs: list[list[float]] = dataclasses.field(
+        default_factory=lambda: [[1.0, 1.0], [0.6, 1.4], [1.25, 0.7]])
+    dither: list[list[float]] = dataclasses.field(default_factory=lambda: [[2.0, 5.0], [1.5, 11.0]])
+    #: GP inputs (``eic_drake.gp.data.INPUT_SETS``): ``q,v`` keeps the noisy measured
+    #: accelerations out of the control (see the issue note).
+    gp_inputs: str = "q,v"
+
+    def validate(self):
+        super().validate()
+        if self.gp_inputs not in ("q,v", "q,v,a_a", "q,v,a"):
+            raise ConfigurationError(f"gp_inputs must be 'q,v', 'q,v,a_a' or 'q,v,a', got '{self.gp_inputs}'")
+        if not (isinstance(self.points, int) and self.points >= 5):
+            raise ConfigurationError(f"points must be an integer >= 5, got {self.points}")
+        if not (self.data_duration > 1.0):
+            raise ConfigurationError(f"data_duration must be > 1 s, got {self.data_duration}")
+        if not self.data_runs or any(len(r) != 2 or not (r[0] > 0 and r[1] > 0) for r in self.data_runs):
+            raise ConfigurationError(f"data_runs needs [amplitude factor, frequency factor] pairs, got {self.data_runs}")
+        return self
+
+
+def _data_key(scenario: CeicGpScenario) -> dict:
+    return {"robot": scenario.robot, "gap": scenario.gap, "gap_options": scenario.gap_options, "seed": scenario.seed,
+            "rate": scenario.rate, "estimator_bandwidth": scenario.estimator_bandwidth,
+            "input_limit": scenario.input_limit, "reference": _data_reference(scenario), "gains": [TUNED_A, TUNED_B],
+            "data_duration": scenario.data_duration, "data_runs": scenario.data_runs, "dither": scenario.dither,
+            "cart3_data_version": 1}
+
+
+def _data_reference(scenario) -> list:
+    """The reference of the data runs (the default one when the scenario has none, as in ``analyze``)."""
+    return scenario.reference.get("x") or [[2.0, 0.8]]
+
+
+def _hash(obj) -> str:
+    import hashlib
+    import json
+
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def collect_cart_data(scenario: CeicGpScenario):
+    """Data runs of the cart (module comment above); returns ``(X, Y, t)`` in plant coordinates."""
+    physical = cart_model(scenario)
+    N = physical.n + physical.m
+    T, bw = 1.0 / scenario.rate, scenario.estimator_bandwidth
+    base_scenario = dataclasses.replace(scenario, variant="flat")
+    Xs, Ys, ts = [], [], []
+    for amp, freq in scenario.data_runs:
+        terms = [[[float(t[0]) * amp, float(t[1]) * freq] for t in _data_reference(scenario)]]
+
+        def factory():
+            ctrl = CeicController(physical, CascadeGains(list(TUNED_A), list(TUNED_B)), scenario.rate,
+                                  variant="flat")
+            return DitheredController(ctrl, [scenario.dither], T)
+
+        loop = build_closed_loop(scenario.robot, lambda partition: factory(), rate=scenario.rate,
+                                 gap=base_scenario.reality_gap(), seed=scenario.seed, reference_terms=terms,
+                                 input_limit=scenario.input_limit, estimator_bandwidth=bw, extra=acceleration_extra)
+        q0, v0 = initial_conditions(dataclasses.replace(base_scenario, initial_state=dict(SMALL_INITIAL_STATE)),
+                                    loop.partition, SumOfSinusoids(terms))
+        from eic_drake.simulation import simulate
+
+        log = simulate(loop, scenario.data_duration, q0, v0, label="cart data")
+        if log.status != "ok":
+            raise ConfigurationError(f"cart data run (reference × [{amp}, {freq}]) lost balance at "
+                                     f"{log.diverged_at:.2f} s: reduce the dither or the reference")
+        u_f = filter_like_acceleration(log.u, T, bw)
+        q = filter_like_acceleration(log.estimate[:, :N], T, bw)
+        v = filter_like_acceleration(log.estimate[:, N:], T, bw)
+        a = log.extra["a_est"]
+        B = loop.partition.actuation_matrix()
+        Y = np.empty_like(q)
+        for k in range(len(log.t)):
+            D, H = physical.plant_dynamics(q[k], v[k])
+            Y[k] = B @ u_f[k] - D @ a[k] - H
+        keep = log.t >= 1.0
+        Xs.append(np.hstack([q, v, a])[keep])
+        Ys.append(Y[keep])
+        ts.append(log.t[keep])
+    return np.vstack(Xs), np.vstack(Ys), np.concatenate(ts)
+
+
+def cart_gp_model(scenario: CeicGpScenario, progress: bool = False) -> GpResidual:
+    """The cart's GP residual, from the cache (``eic_drake.gp.training.cache_dir``) or trained.
+
+    The data runs are cached too (``triple_cart-data-<key>.npz``), so models with other
+    ``points`` or ``gp_inputs`` reuse them.
+    """
+    import sys
+
+    data_key = _hash(_data_key(scenario))
+    key = _hash({"data": data_key, "points": scenario.points, "inputs": scenario.gp_inputs,
+                 "training_version": TRAINING_VERSION})
+    path = cache_dir() / f"triple_cart-physical-N{scenario.points}-{key}.npz"
+    if path.is_file():
+        try:
+            model = GpResidual.load(path, platform="triple_cart", nominal="physical")
+            if model.metadata.get("key") == key:
+                return model
+        except Exception:  # noqa: BLE001 - a corrupted cache file is retrained
+            pass
+    data_path = cache_dir() / f"triple_cart-data-{data_key}.npz"
+    X = Y = None
+    if data_path.is_file():
+        try:
+            with np.load(data_path) as f:
+                X, Y = f["X"], f["Y"]
+        except Exception:  # noqa: BLE001
+            X = Y = None
+    if X is None:
+        if progress:
+            print("  collecting cart data for the GP ...", file=sys.stderr, flush=True)
+        X, Y, _ = collect_cart_data(scenario)
+        try:
+            data_path.parent.mkdir(parents=True, exist_ok=True)
+            np.savez_compressed(data_path, X=X, Y=Y)
+        except OSError:
+            pass
+    rng = np.random.default_rng([int(scenario.seed), 31337])
+    order = rng.permutation(len(X))
+    train, test = order[:scenario.points], order[scenario.points:scenario.points + 2000]
+    partition = partition_of(make_plant(scenario.robot))
+    names = list(partition.joint_names)
+    meta = {"platform": "triple_cart", "nominal": "physical", "key": key, "seed": int(scenario.seed),
+            "N": int(scenario.points), "inputs": scenario.gp_inputs,
+            "input_names": [f"{p}[{nm}]" for p in ("q", "v", "a") for nm in names],
+            "output_names": [f"H^e[{nm}]" for nm in names], "unit": "N",
+            "coordinates": "plant joint coordinates (relative angles)"}
+    model = fit_gp(X[train], Y[train], metadata=meta, seed=scenario.seed,
+                   input_dims=input_dims(partition, scenario.gp_inputs))
+    err = Y[test] - model.predict_batch(X[test])
+    model.metadata["held_out"] = [{"channel": meta["output_names"][c],
+                                   "gp_rmse": float(np.sqrt(np.mean(err[:, c] ** 2))),
+                                   "physical_rmse": float(np.sqrt(np.mean(Y[test, c] ** 2)))}
+                                  for c in range(Y.shape[1])]
+    try:
+        model.save(path)
+    except Exception:  # noqa: BLE001 - an unwritable cache must not stop the experiment
+        pass
+    return model
+
+
+def build_ceic_gp(scenario: CeicGpScenario) -> Setup:
+    """Closed loop of the flat CEIC on ``CorrectedDynamics(physical, gp)``."""
+    from eic_drake.dynamics import CorrectedDynamics
+
+    gp = cart_gp_model(scenario, progress=True)
+    model = CorrectedDynamics(cart_model(scenario), gp)
+    return build_ceic(scenario, model, extra=gp_extra(gp, wire_variance=False))
+
+
+def cart3_ceic_gp_scenario() -> CeicGpScenario:
+    """Default of ``cart3-ceic-gp``: ``cart3-ceic-tuned`` on the GP-corrected model."""
+    base = cart3_ceic_tuned_scenario()
+    return CeicGpScenario(**{f.name: getattr(base, f.name) for f in dataclasses.fields(CeicScenario)})
+
+
+def cart3_gp_metrics(result) -> dict:
+    out = cart3_metrics(result)
+    gp = getattr(getattr(result.setup.loop.controller, "model", None), "residual", None)
+    if gp is not None and "held_out" in gp.metadata:
+        out["gp_held_out"] = gp.metadata["held_out"]
+    return out
+
+
+if _HAVE_GP:
+    register(Experiment("cart3-ceic-gp", "triple cart, our flat cascade on the GP-corrected physical model",
+                        cart3_ceic_gp_scenario, build_ceic_gp, cart3_gp_metrics))

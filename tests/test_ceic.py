@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from diagrams.cart3 import PAPER_A, PAPER_B, SMALL_INITIAL_STATE, cart_model, CeicScenario
+from diagrams.cart3 import PAPER_A, PAPER_B, PUBLISHED_TUNED, SMALL_INITIAL_STATE, CeicScenario, cart_model
 from eic_drake.analysis.linearize import analyze_experiment
 from eic_drake.analysis.tune import SpectralRadius
 from eic_drake.controllers.ceic import CascadeGains, CascadeLaw, CeicController, cascade_sizes
@@ -130,6 +130,14 @@ def test_published_law_is_unstable_at_the_upright_with_the_paper_gains():
     slow = [s for s in ev if 0 < s.real < 1.0]
     assert fast and all(15 < abs(s.imag) < 25 for s in fast)
     assert slow
+
+
+def test_published_law_is_stable_only_in_a_stiff_corner_of_the_gains():
+    """The tuner's gains (a1 ≈ 700, b2 ≈ 0.2) stabilise the published law, with a lightly damped fast pair."""
+    ev = _continuous_closed_loop(CascadeLaw(_model()), CascadeGains(*map(list, PUBLISHED_TUNED)).vector([1] * 4))
+    assert np.max(ev.real) < -0.1
+    fast = [s for s in ev if abs(s.imag) > 40]
+    assert fast and all(-0.15 * abs(s.imag) < s.real for s in fast)  # damping ratio below 0.15
 
 
 def test_published_ceic_falls_and_its_sampled_loop_is_unstable():

@@ -49,40 +49,43 @@ Rank conditions (paper §IV.B): ``D_aa^(i)`` and ``B_a^(i)`` must be full rank; 
 reports their rank and conditioning, and near a rank loss the inverse of ``B_a^(i)`` /
 ``B^(k+1)`` is damped so that the input is never NaN.
 
-Ours: the flat cascade (``variant="flat"``, n = 1)
---------------------------------------------------
-Why the published law cannot work (linearised at the upright, SPEC.md 11): the true
-acceleration of level ``i`` is ``q̈_i = v_i + β_i e_{i+1} + Σ_{j>i} γ_ij q̈_j``. The BEM sets
-the deeper accelerations to zero and ``ė_{i+1} = q̇^(i+1)`` ignores the motion of the BEM,
-so the terms ``γ_ij q̈_j`` and ``q̈_{i+1}^e`` are not the vanishing perturbations ``O_i`` of
-the paper's error system (eq. 20): they are as large as the signals, and the channel from
-each level to the one above has a right-half-plane zero. Moreover the BEMs are relative
-(``q^(i+1),e ≈ Σ_j α_ij q^(j) + c_i v_i``, ``Σ_j α_ij = 1``: a link balances on its pivot), so
-a uniform lean of all links is restored only through ``Π a_i c_i`` (``≈ 0.07`` with the
-paper's gains) — the near-neutral mode through which the loop falls.
+Why the published law fails on the triple cart, and ours (``variant="flat"``, n = 1)
+------------------------------------------------------------------------------------
+Linearised at the upright the true acceleration of level ``i`` is
+``q̈_i = v_i + β_i e_{i+1} + Σ_{j>i} γ_ij q̈_j``. The BEM sets the deeper accelerations to
+zero and ``ė_{i+1} = q̇^(i+1)`` ignores the motion of the BEM, so ``γ_ij q̈_j`` and
+``q̈^e_{i+1}`` are not the vanishing perturbations ``O_i`` of the paper's error system
+(eq. 20): they are as large as the signals (each level-to-level channel has a
+right-half-plane zero). And the BEMs are *relative* (``q^(i+1),e ≈ Σ_j α_ij q^(j) + c_i v_i``,
+``Σ_j α_ij = 1``: a link balances on its pivot), so a uniform lean ``δ`` of all links is
+nearly its own BEM: with the paper's gains ``q^(3),e = 0.979 δ`` and the deepest level pulls
+back only ``2 %`` of the lean — the slow mode through which the loop falls (eigenvalues
+``+0.11 ± 0.44j`` and ``+6.2 ± 20.4j``, exact plant). Gains can rescue the structure only in a
+stiff corner (found by ``eic-drake tune``: ``a_1 ≈ 700``, about 5.5× link 1's gravity
+stiffness, and ``b_2 ≈ 0.2``), where the level-2 reference reverses (``−1.18 δ``) and 25 % of
+the lean is pulled back, at the price of a lightly damped 50 rad/s pair.
 
-The fix takes as the cascade's levels the coordinates in which (20) is exact: with the
-model linearised at the upright, ``q̈ ≈ A q + b u`` (``A = D0⁻¹ G0``, ``b = D0⁻¹ B``), let
-``c`` solve ``cᵀ A^j b = 0`` (``j = 0 … m−1``, normalised ``c_x = 1``; the linearised flat
-output) and ``ψ_j = cᵀ A^j q`` (``j = 0 … m``). Then ``ψ̈_j = ψ_{j+1}`` for ``j < m``: each level
-is driven by the next *through its position only* (``γ = 0``, ``β = 1``), the BEM of level
-``j+1`` is exactly ``ψ_{j+1}^e = v_j``, and its derivatives ``ψ̇^e_{j+1} = v̇_j``,
-``ψ̈^e_{j+1} = v̈_j`` are functions of the measured state (``ψ_j^(2r) = ψ_{j+r}``), so they are
-fed forward exactly. With ``v_j = ψ̈_j^e − a_j e_j − b_j ė_j``, ``e_j = ψ_j − ψ_j^e``::
+Ours takes as the cascade's levels the coordinates in which (20) is exact. With the model
+linearised at the upright, ``q̈ ≈ A q + b u`` (``A = D0⁻¹ G0``, ``b = D0⁻¹ B``), let ``c``
+solve ``cᵀ A^j b = 0`` (``j = 0 … m−1``, normalised ``c_x = 1``: the linearised flat output)
+and ``ψ_j = cᵀ A^j q`` (``j = 0 … m``). Then ``ψ̈_j = ψ_{j+1}`` for ``j < m``: each level is driven
+by the next *through its position only* (``γ = 0``, ``β = 1``), the BEM of level ``j+1`` is
+exactly ``ψ_{j+1}^e = v_j``, and its derivatives ``ψ̇^e_{j+1} = v̇_j``, ``ψ̈^e_{j+1} = v̈_j`` are
+functions of the measured state (``ψ_j^(2r) = ψ_{j+r}``), so they are fed forward exactly.
+With ``v_j = ψ̈_j^e − a_j e_j − b_j ė_j``, ``e_j = ψ_j − ψ_j^e``::
 
-    e_{j+1} = ë_j + b_j ė_j + a_j e_j,   and the deepest level  ë_m + b_m ė_m + a_m e_m = 0,
+    e_{j+1} = ë_j + b_j ė_j + a_j e_j,   and at the deepest level  ë_m + b_m ė_m + a_m e_m = 0,
 
-which is the paper's block-triangular error system (20) with ``O_j = e_{j+1}``: the
-linearised closed-loop poles are the roots of ``Π_j (s² + b_j s + a_j)`` for *every*
-positive gain set (with the paper's gains all are stable). The deepest level keeps
-CEIC's exact nonlinear feedback linearisation, of ``ψ_m`` instead of the last joint:
-``u`` solves ``c_m D(q)⁻¹ (B u − H(q, q̇)) = v_m`` with the full model, through the same
-factorisation of ``D``. The cart reference enters as ``ψ_0^d = x^d − t_1 ẍ^d`` (``x =
-Σ_r t_r ψ_r`` in the linearisation) and reference derivatives of order 3 and 4 are taken
-by backward differences of the (noise-free) reference input. The joint-space BEM
-reported for the unactuated coordinates is the configuration with ``ψ_j = ψ_j^e``
-(``j = 1 … m``) at the measured actuated position. The elimination ``order`` has no
-effect on this variant (the chain ``ψ`` is unique).
+the paper's block-triangular error system (20) with ``O_j = e_{j+1}``: the linearised
+closed-loop poles are the roots of ``Π_j (s² + b_j s + a_j)`` for *every* positive gain set.
+The deepest level keeps CEIC's exact nonlinear feedback linearisation, of ``ψ_m`` instead of
+the last joint: ``u`` solves ``c_m D(q)⁻¹ (B u − H(q, q̇)) = v_m`` with the full model, through
+the same factorisation of ``D``. The cart reference enters as ``ψ_0^d = x^d − t_1 ẍ^d``
+(``x = Σ_r t_r ψ_r`` in the linearisation), with the reference's third and fourth
+derivatives taken by backward differences of the (noise-free) reference input. The
+joint-space BEM reported for the unactuated coordinates is the configuration with
+``ψ_j = ψ_j^e`` (``j = 1 … m``) at the measured actuated position. The elimination
+``order`` has no effect on this variant (the chain ``ψ`` is unique).
 
 Ports
 -----
