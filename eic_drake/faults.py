@@ -308,7 +308,11 @@ def _setting(fault: Fault, base: Scenario, scenario: Scenario, unit: str) -> str
         return f"gap {scenario.gap}"
     gap, gap0 = scenario.reality_gap(), base.reality_gap()
     changed = [f.name for f in dataclasses.fields(gap) if getattr(gap, f.name) != getattr(gap0, f.name)]
-    return ", ".join(f"{k} {getattr(gap0, k):g}→{getattr(gap, k):g}" for k in changed) or "-"
+    if not changed:  # e.g. params-20pct on the hardware preset, which already has ±20 %
+        over = fault.overrides(base).get("gap_options", {})
+        keys = [k for k in over if k not in base.gap_options] or list(over)
+        return "unchanged: " + ", ".join(f"{k} {getattr(gap, k):g}" for k in keys)
+    return ", ".join(f"{k} {getattr(gap0, k):g}→{getattr(gap, k):g}" for k in changed)
 
 
 def settle_time(arrays: dict, n: int, t_impact: float, threshold: float = SETTLE_THRESHOLD) -> Optional[float]:
