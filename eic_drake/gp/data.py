@@ -88,6 +88,11 @@ def leg3_riser_D(q):
     within about 30 % of the URDF's values at the upright, signs of the URDF's joint
     conventions (relative angles): ``[[0.05, −0.005 c2, −0.0025 c23],
     [−0.005 c2, 0.07, 0.015 c3], [−0.0025 c23, 0.015 c3, 0.008]]``.
+
+    Parameters
+    ----------
+    q : (3,) array_like
+        Plant joint positions (relative angles, rad).
     """
     c2, c3, c23 = np.cos(q[1]), np.cos(q[2]), np.cos(q[1] + q[2])
     return np.array([[0.05, -0.005 * c2, -0.0025 * c23],
@@ -96,7 +101,15 @@ def leg3_riser_D(q):
 
 
 def leg3_riser_H(q, v):
-    """``H̄ = [0; 2 c2; −0.35 s23]`` (gravity of links 2–3 and of link 3, rounded)."""
+    """``H̄ = [0; 2 c2; −0.35 s23]`` (gravity of links 2–3 and of link 3, rounded).
+
+    Parameters
+    ----------
+    q : (3,) array_like
+        Plant joint positions (rad).
+    v : (3,) array_like
+        Plant joint velocities (rad/s; unused).
+    """
     return np.array([0.0, 2.0 * np.cos(q[1]), -0.35 * np.sin(q[1] + q[2])])
 
 
@@ -111,7 +124,19 @@ NOMINAL_MODELS["leg3_riser"] = ("leg3", leg3_riser_D, leg3_riser_H, "N m")
 
 
 def nominal_model(name: str, partition, coordinate_change=None, coordinate_names=None) -> NominalDynamics:
-    """A nominal model of :data:`NOMINAL_MODELS` (checked against C1–C2)."""
+    """A nominal model of :data:`NOMINAL_MODELS` (checked against C1–C2).
+
+    Parameters
+    ----------
+    name : str
+        Key of :data:`NOMINAL_MODELS`.
+    partition : Partition
+        The robot's partition.
+    coordinate_change : (N, N) array_like, optional
+        ``J`` in ``q_p = J q'``.
+    coordinate_names : sequence of str, optional
+        Names of the primed coordinates.
+    """
     if name not in NOMINAL_MODELS:
         raise ConfigurationError(f"unknown nominal model '{name}': use one of {', '.join(NOMINAL_MODELS)}")
     _, D_fn, H_fn, unit = NOMINAL_MODELS[name]
@@ -266,7 +291,15 @@ DEFAULTS = {
 
 
 def default_settings(robot: str, **overrides) -> DataSettings:
-    """The data settings of a platform, with ``overrides`` (``DataSettings`` fields)."""
+    """The data settings of a platform, with ``overrides`` (``DataSettings`` fields).
+
+    Parameters
+    ----------
+    robot : str
+        ``furuta`` or ``leg3`` (the platforms with data defaults).
+    **overrides
+        :class:`DataSettings` fields; ``None`` values keep the default.
+    """
     name = robot_name(robot)
     if name not in DEFAULTS:
         raise ConfigurationError(f"GP data collection is set up for {', '.join(DEFAULTS)}, not '{robot}'")
@@ -282,7 +315,15 @@ def default_settings(robot: str, **overrides) -> DataSettings:
 # ----------------------------------------------------------------------------- models
 
 def coordinate_change_of(settings: DataSettings, partition):
-    """``(J, names)`` of the settings' coordinates (as :func:`eic_drake.eic_setup.coordinate_change`)."""
+    """``(J, names)`` of the settings' coordinates (as :func:`eic_drake.eic_setup.coordinate_change`).
+
+    Parameters
+    ----------
+    settings : DataSettings
+        Its ``coordinates`` and ``robot``.
+    partition : Partition
+        The robot's partition.
+    """
     from ..dynamics import absolute_angle_change
 
     if settings.coordinates == "joint":
@@ -298,6 +339,20 @@ def nominal_for(settings_or_robot, nominal: Optional[str] = None, coordinates: s
 
     ``physical`` is the URDF's own model (:class:`~eic_drake.dynamics.MultibodyDynamics`,
     behind the DC motor's map when ``motor``): the GP then learns the reality gap alone.
+
+    Parameters
+    ----------
+    settings_or_robot : DataSettings or str
+        Data settings (their robot, nominal model, coordinates, motor and limit are used)
+        or a robot name.
+    nominal : str, optional
+        Nominal model name (with a robot name).
+    coordinates : str
+        ``joint`` or ``absolute`` (with a robot name).
+    motor : bool
+        ``physical`` behind the DC motor's voltage map (with a robot name).
+    input_limit : float
+        The motor's voltage limit (with a robot name).
     """
     if isinstance(settings_or_robot, DataSettings):
         st = settings_or_robot
@@ -317,13 +372,27 @@ def nominal_for(settings_or_robot, nominal: Optional[str] = None, coordinates: s
 
 
 def input_names(partition) -> list:
-    """Names of the query ``x = [q; q̇; q̈]`` (plant order)."""
+    """Names of the query ``x = [q; q̇; q̈]`` (plant order).
+
+    Parameters
+    ----------
+    partition : Partition
+        The robot's partition.
+    """
     j = list(partition.joint_names)
     return [f"q[{nm}]" for nm in j] + [f"v[{nm}]" for nm in j] + [f"a[{nm}]" for nm in j]
 
 
 def input_dims(partition, inputs: str) -> list:
-    """Indices of ``x`` used by the GP for an input set."""
+    """Indices of ``x`` used by the GP for an input set.
+
+    Parameters
+    ----------
+    partition : Partition
+        The robot's partition.
+    inputs : str
+        An input set of :data:`INPUT_SETS`.
+    """
     N = len(partition.joint_names)
     if inputs == "q,v,a":
         return list(range(3 * N))
@@ -455,6 +524,15 @@ def filter_like_acceleration(u: np.ndarray, period: float, bandwidth: float) -> 
     to sampled "positions" ``s_k`` and fed to the same α-β-γ filter as the state estimator
     (:func:`eic_drake.estimator.observer_matrices`); the filter's acceleration output is
     returned. For ``u = D q̈ + H`` with slowly varying ``D, H``, ``ũ ≈ D q̂̈ + H``.
+
+    Parameters
+    ----------
+    u : (T, k) ndarray
+        The sampled signal.
+    period : float
+        Sampling period (s).
+    bandwidth : float
+        The estimator's bandwidth (rad/s).
     """
     u = np.asarray(u, float)
     if u.ndim == 1:
@@ -481,7 +559,29 @@ def filter_like_acceleration(u: np.ndarray, period: float, bandwidth: float) -> 
 class DataLog:
     """A data run: times, the GP's training inputs ``q, q̇`` (the estimates, passed through the
     acceleration filter when ``settings.filter_inputs``) and ``q̈`` (the estimate), the
-    applied and the filtered ``u`` (plant order)."""
+    applied and the filtered ``u`` (plant order).
+
+    Attributes
+    ----------
+    settings : DataSettings
+        How the data were collected.
+    t : (T,) ndarray
+        Sample times (s, within each run).
+    q, v, a : (T, N) ndarray
+        The GP's inputs: positions, velocities, accelerations (plant order).
+    u : (T, n) ndarray
+        Applied input (controller units).
+    u_filtered : (T, n) ndarray
+        ``u`` through the acceleration filter (:func:`filter_like_acceleration`).
+    q_true : (T, N) ndarray
+        True plant positions.
+    status : str
+        ``ok`` (a data run that falls raises instead).
+    wall_s : float
+        Wall-clock seconds of the runs.
+    partition : Partition
+        The robot's partition.
+    """
 
     settings: DataSettings
     t: np.ndarray
@@ -504,7 +604,15 @@ class DataLog:
 def varied_reference(reference: list, variation) -> list:
     """Reference terms with amplitudes × ``a``, frequencies × ``w`` and the phases of actuated
     coordinate ``j`` shifted by ``j φ`` (``variation = [a, w, φ]``: the shape of a
-    multi-joint reference changes, not only its size and speed)."""
+    multi-joint reference changes, not only its size and speed).
+
+    Parameters
+    ----------
+    reference : list
+        Sum-of-sinusoid terms per actuated coordinate.
+    variation : sequence of float
+        ``[a, w, φ]``.
+    """
     a, w, phi = (list(variation) + [1.0, 1.0, 0.0][len(variation):])[:3]
     out = []
     for j, terms in enumerate(reference):
@@ -519,6 +627,17 @@ def collect(settings: DataSettings, progress: bool = False) -> DataLog:
     One run of ``duration`` seconds per entry of ``settings.runs`` (the reference with
     amplitudes, frequencies and phases varied, the paper's "we changed the frequency of
     sinusoidal waves"); the logs are concatenated (``t`` is the time within each run).
+
+    Parameters
+    ----------
+    settings : DataSettings
+        The data runs.
+    progress : bool
+        Progress lines on stderr.
+
+    Returns
+    -------
+    DataLog
 
     Raises
     ------
@@ -576,6 +695,13 @@ def residual_targets(data: DataLog, nominal: DynamicsModel) -> np.ndarray:
 
     ``τ(ũ)`` is the nominal model's input map (the identity for the papers' nominal
     models, in their units; the motor's ``a ũ − c q̂̇_a`` for ``physical`` on the Furuta).
+
+    Parameters
+    ----------
+    data : DataLog
+        The data runs.
+    nominal : DynamicsModel
+        The nominal model (:func:`nominal_for`).
     """
     B = data.partition.actuation_matrix()
     order = nominal.coordinates.input_order
@@ -591,7 +717,19 @@ def residual_targets(data: DataLog, nominal: DynamicsModel) -> np.ndarray:
 
 
 def draw(data: DataLog, points: int, seed: int, held_out: int = 2000):
-    """Seeded random draw of ``points`` training and up to ``held_out`` disjoint test indices."""
+    """Seeded random draw of ``points`` training and up to ``held_out`` disjoint test indices.
+
+    Parameters
+    ----------
+    data : DataLog
+        The data (samples after ``settings.skip`` are usable).
+    points : int
+        Training points.
+    seed : int
+        Seed of the draw.
+    held_out : int
+        Test points at most.
+    """
     usable = np.flatnonzero(data.t >= data.settings.skip)
     if points < 5:
         raise ConfigurationError(f"points must be at least 5, got {points}")
