@@ -63,7 +63,25 @@ def _validate_gp(scenario):
 
 @dataclasses.dataclass
 class GpEicScenario(EicScenario):
-    """EIC on a GP-corrected nominal model."""
+    """EIC on a GP-corrected nominal model.
+
+    Attributes
+    ----------
+    nominal : str
+        Nominal model under the GP (:data:`eic_drake.gp.data.NOMINAL_MODELS`, or ``physical``).
+    points : int
+        Training points.
+    kn : list of float
+        ``[k_n1, k_n2, k_n3, k_n4]`` of the variance-adaptive gains.
+    variance_limit : list of float
+        ``[Σ_a max, Σ_u max]`` (raw units): ``Σ`` is clipped there before it scales the gains.
+    gp_inputs : str
+        GP input set (:data:`eic_drake.gp.data.INPUT_SETS`).
+    data_duration : float
+        Seconds per data run.
+    select_channels : bool
+        Keep a channel's correction only when it beats the nominal model on held-out data.
+    """
 
     nominal: str = "n1"
     points: int = 500
@@ -81,7 +99,25 @@ class GpEicScenario(EicScenario):
 
 @dataclasses.dataclass
 class GpPeicScenario(PeicScenario):
-    """PEIC on a GP-corrected nominal model."""
+    """PEIC on a GP-corrected nominal model.
+
+    Attributes
+    ----------
+    nominal : str
+        Nominal model under the GP (:data:`eic_drake.gp.data.NOMINAL_MODELS`, or ``physical``).
+    points : int
+        Training points.
+    kn : list of float
+        ``[k_n1, k_n2, k_n3, k_n4]`` of the variance-adaptive gains.
+    variance_limit : list of float
+        ``[Σ_a max, Σ_u max]`` (raw units): ``Σ`` is clipped there before it scales the gains.
+    gp_inputs : str
+        GP input set (:data:`eic_drake.gp.data.INPUT_SETS`).
+    data_duration : float
+        Seconds per data run.
+    select_channels : bool
+        Keep a channel's correction only when it beats the nominal model on held-out data.
+    """
 
     nominal: str = "leg3"
     points: int = 500
@@ -99,7 +135,25 @@ class GpPeicScenario(PeicScenario):
 
 @dataclasses.dataclass
 class GpNeicScenario(NeicScenario):
-    """NEIC on a GP-corrected nominal model."""
+    """NEIC on a GP-corrected nominal model.
+
+    Attributes
+    ----------
+    nominal : str
+        Nominal model under the GP (:data:`eic_drake.gp.data.NOMINAL_MODELS`, or ``physical``).
+    points : int
+        Training points.
+    kn : list of float
+        ``[k_n1, k_n2, k_n3, k_n4]`` of the variance-adaptive gains.
+    variance_limit : list of float
+        ``[Σ_a max, Σ_u max]`` (raw units): ``Σ`` is clipped there before it scales the gains.
+    gp_inputs : str
+        GP input set (:data:`eic_drake.gp.data.INPUT_SETS`).
+    data_duration : float
+        Seconds per data run.
+    select_channels : bool
+        Keep a channel's correction only when it beats the nominal model on held-out data.
+    """
 
     nominal: str = "leg3"
     points: int = 500
@@ -116,7 +170,17 @@ class GpNeicScenario(NeicScenario):
 
 
 def data_settings(scenario):
-    """The data run that trains the scenario's model (same robot, gap, seed, sensing)."""
+    """The data run that trains the scenario's model (same robot, gap, seed, sensing).
+
+    Parameters
+    ----------
+    scenario : GpEicScenario, GpPeicScenario or GpNeicScenario
+        The GP scenario.
+
+    Returns
+    -------
+    DataSettings
+    """
     return default_settings(
         scenario.robot, nominal=scenario.nominal, gap=scenario.gap, gap_options=dict(scenario.gap_options),
         seed=scenario.seed, rate=scenario.rate, estimator_bandwidth=scenario.estimator_bandwidth,
@@ -125,14 +189,32 @@ def data_settings(scenario):
 
 
 def gp_model(scenario, progress: bool = False):
-    """``(CorrectedDynamics, GpResidual)`` of a GP scenario (trained or cached)."""
+    """``(CorrectedDynamics, GpResidual)`` of a GP scenario (trained or cached).
+
+    Parameters
+    ----------
+    scenario : GpEicScenario, GpPeicScenario or GpNeicScenario
+        The GP scenario.
+    progress : bool
+        Progress lines on stderr while training.
+    """
     settings = data_settings(scenario)
     gp = cached_model(settings, scenario.points, progress=progress)
     return CorrectedDynamics(nominal_for(settings), gp, name=f"gp {scenario.nominal}"), gp
 
 
 def build_gp_setup(scenario):
-    """Closed loop of an EIC-family controller on the GP-corrected nominal model."""
+    """Closed loop of an EIC-family controller on the GP-corrected nominal model.
+
+    Parameters
+    ----------
+    scenario : GpEicScenario, GpPeicScenario or GpNeicScenario
+        The GP scenario.
+
+    Returns
+    -------
+    Setup
+    """
     model, gp = gp_model(scenario)
     N = gp.C
     n = model.n

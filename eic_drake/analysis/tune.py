@@ -32,7 +32,31 @@ EIC_KEYS = ("gains.kp1", "gains.kd1", "gains.kp2", "gains.kd2")
 
 @dataclasses.dataclass
 class TuneResult:
-    """Outcome of a tuning run."""
+    """Outcome of a tuning run.
+
+    Attributes
+    ----------
+    experiment : str
+        Experiment name.
+    keys : list of str
+        Scenario keys tuned.
+    bounds : list of tuple
+        ``(low, high)`` per key.
+    values : dict
+        Key -> best value found.
+    spectral_radius : float
+        ``ρ`` at the best values (worst loop over the seeds).
+    max_real_part : float
+        Largest ``Re s`` at the best values (1/s).
+    initial_spectral_radius : float
+        ``ρ`` at the scenario's own gains.
+    evaluations : int
+        Objective evaluations.
+    wall_s : float
+        Wall-clock seconds.
+    report : dict
+        :func:`~eic_drake.analysis.linearize.eigen_report` at the best values.
+    """
 
     experiment: str
     keys: list
@@ -88,7 +112,13 @@ def _merge(a: dict, b: dict) -> dict:
 
 
 def default_keys(scenario) -> list:
-    """The cascade gains for a CEIC scenario, else the four EIC gains."""
+    """The cascade gains for a CEIC scenario, else the four EIC gains.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The experiment's scenario.
+    """
     return list(CEIC_KEYS) if all(hasattr(scenario, k) for k in CEIC_KEYS) else list(EIC_KEYS)
 
 
@@ -162,7 +192,13 @@ class SpectralRadius:
         self.evaluations = 0
 
     def report(self, values: Sequence[float]) -> dict:
-        """Eigen report of the worst loop with ``keys = values`` (``worst_loop`` names its index)."""
+        """Eigen report of the worst loop with ``keys = values`` (``worst_loop`` names its index).
+
+        Parameters
+        ----------
+        values : sequence of float
+            One value per tuned key.
+        """
         self.evaluations += 1
         worst = None
         for i, loop in enumerate(self.loops):
