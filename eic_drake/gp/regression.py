@@ -27,7 +27,9 @@ Speed. The BEM evaluates the mean at two or three candidate ``q_u`` per control 
 all other inputs fixed. :meth:`GpResidual.mean` keeps the per-input squared distances of
 its last query (``(C, d, N)``) and recomputes only the input columns that changed, so a
 candidate costs one column instead of ``d`` (a full recompute is forced every 8
-incremental updates to bound rounding drift). :meth:`GpResidual.partial` exposes the same
+incremental updates to bound rounding drift); it also remembers the kernel vector of the
+last fully computed query (the measured state, which the GpEstimator and the controller's
+final model evaluation both ask for). :meth:`GpResidual.partial` exposes the same
 split explicitly. The cache only memoises: every result equals the full computation to
 rounding, whatever the order of calls.
 
@@ -172,6 +174,8 @@ class GpResidual:
         self._cache_S = None
         self._cache_E = None
         self._cache_updates = 0
+        self._full_z = None
+        self._full_E = None
 
     # ----------------------------------------------------------------- construction
     def kernel_matrix(self, c: int) -> np.ndarray:
@@ -255,6 +259,10 @@ class GpResidual:
             changed = np.flatnonzero(zl[0] != z0[0])
             if changed.size == 0:
                 return self._cache_E
+            # The controller's model and the GpEstimator query the same measured x once
+            # per step, with the BEM's candidates in between: remember the last full query.
+            if self._full_z is not None and np.array_equal(zl[0], self._full_z):
+                return self._full_E
             if changed.size <= 2 and self._cache_updates < _FULL_EVERY:
                 P, S = self._cache_P, self._cache_S
                 for j in changed:
@@ -270,11 +278,12 @@ class GpResidual:
         diff = self._ZlT - zl[:, :, None]
         diff *= diff
         S = diff.sum(axis=1)
-        self._cache_P, self._cache_S = diff, S
+        self._cache_P, self._cache_S = diff, S.copy()
         self._cache_updates = 0
         self._cache_z = zl
         E = np.exp(-0.5 * S)
         self._cache_E = E
+        self._full_z, self._full_E = zl[0].copy(), E
         return E
 
     def mean(self, x) -> np.ndarray:

@@ -68,8 +68,12 @@ def table_rows(table: str):
                 ("PEIC (model)", "leg3-peic", dict(hw)),
                 ("NEIC (model, α = 1)", "leg3-neic", dict(hw, alpha=1.0)),
                 ("extra: PEIC (GP on the physical model)", "leg3-peic-gp", dict(hw, nominal="physical")),
-                ("extra: NEIC (GP on the physical model, α = 1)", "leg3-neic-gp", dict(hw, nominal="physical",
-                                                                                       alpha=1.0))]
+                ("extra: NEIC (GP on the physical model, α = 0.5)", "leg3-neic-gp",
+                 dict(hw, nominal="physical", alpha=0.5)),
+                ("extra: NEIC (GP on the physical model, α = 1)", "leg3-neic-gp",
+                 dict(hw, nominal="physical", alpha=1.0)),
+                ("extra: NEIC (GP on the physical model, α = 1.5)", "leg3-neic-gp",
+                 dict(hw, nominal="physical", alpha=1.5))]
     from ..errors import ConfigurationError
 
     raise ConfigurationError(f"unknown table '{table}': use table1 or table2")
