@@ -53,7 +53,13 @@ PAPER_TABLE2 = {
 
 
 def table_rows(table: str):
-    """``[(label, experiment, overrides)]`` of a table."""
+    """``[(label, experiment, overrides)]`` of a table.
+
+    Parameters
+    ----------
+    table : {"table1", "table2"}
+        Paper 000's Table 1 (Furuta) or Table 2 (3-link).
+    """
     hw = {"gap": "hardware"}
     if table == "table1":
         return [("S^n1 (GP)", "furuta-eic-gp", dict(hw, nominal="n1")),
@@ -84,7 +90,19 @@ def _coords(table: str):
 
 
 def row_summary(label: str, experiment: str, overrides: dict, result) -> dict:
-    """The JSON record of one row."""
+    """The JSON record of one row.
+
+    Parameters
+    ----------
+    label : str
+        Row label (as in the paper).
+    experiment : str
+        Experiment name.
+    overrides : dict
+        The row's scenario overrides.
+    result : RunResult
+        The row's run.
+    """
     m = result.metrics
     out = {"row": label, "experiment": experiment, "overrides": overrides, "status": m["status"],
            "diverged_at": m["diverged_at"], "reason": m.get("reason", ""),
@@ -117,7 +135,19 @@ def _fmt(stats, scale=1.0):
 
 
 def markdown(table: str, rows: list, duration: float, seed: int) -> str:
-    """The table as Markdown (ours beside the paper's)."""
+    """The table as Markdown (ours beside the paper's).
+
+    Parameters
+    ----------
+    table : {"table1", "table2"}
+        Paper 000's Table 1 (Furuta) or Table 2 (3-link).
+    rows : list of dict
+        Row records (:func:`row_summary`).
+    duration : float
+        Simulated seconds per row.
+    seed : int
+        Seed of every row.
+    """
     coords = _coords(table)
     lines = []
     if table == "table1":
@@ -160,6 +190,19 @@ def _status(r):
 
 def reproduce(table: str, out_dir, duration: float = 30.0, seed: int = 0, progress: bool = True) -> dict:
     """Run every row of a table, write ``table.md``, ``table.json``, the figure and row logs.
+
+    Parameters
+    ----------
+    table : {"table1", "table2"}
+        Paper 000's Table 1 (Furuta) or Table 2 (3-link).
+    out_dir : str or pathlib.Path
+        Output folder (created).
+    duration : float
+        Simulated seconds per row.
+    seed : int
+        Seed of every row (the same simulated robot).
+    progress : bool
+        Progress lines on stderr.
 
     Returns
     -------
@@ -210,7 +253,17 @@ def _json_default(obj):
 
 
 def figure(table: str, results: list, out: Path) -> Path:
-    """``fig3.png`` (Table 1) or ``fig4.png`` (Table 2), after the paper's figures."""
+    """``fig3.png`` (Table 1) or ``fig4.png`` (Table 2), after the paper's figures.
+
+    Parameters
+    ----------
+    table : {"table1", "table2"}
+        Paper 000's Table 1 (Furuta) or Table 2 (3-link).
+    results : list of (str, RunResult)
+        ``(label, result)`` of each row, in row order.
+    out : pathlib.Path
+        Output folder.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
