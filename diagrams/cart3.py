@@ -361,6 +361,14 @@ register(Experiment("cart3-lqr", "triple cart, discrete LQR on the linearised pl
 # estimator's acceleration filter (eic_drake.gp.data.filter_like_acceleration, the GP
 # helper's recipe); the GP inputs are [q; q̇; q̈_a] ("q,v,a_a"). The controller then runs on
 # CorrectedDynamics(physical, gp): H = H_phys + μ.
+#
+# Measured (issue note): under the mild and the hardware gap the targets are dominated by the
+# noise of the estimated accelerations (held-out RMSE of H^e itself 6.5 N / 3.1 N m on the x / θ1
+# rows, mild). With gp_inputs "q,v" the GP learns nothing beyond that noise (held-out RMSE equal
+# to the physical model's) and the loop balances as with the physical model; with "q,v,a_a" it
+# fits the x row through the measured cart acceleration (12.5 → 5.9 N, hardware) and the
+# correction feeds that noisy acceleration back into the input: the cart falls (1.8 s hardware,
+# 0.9 s mild). Default "q,v".
 
 try:  # the GP package is optional for the rest of this module
     from eic_drake.gp.data import DitheredController, filter_like_acceleration, input_dims
