@@ -169,6 +169,7 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
     simulator = Simulator(loop.diagram, context)
     integrator = simulator.get_mutable_integrator()
     integrator.set_maximum_step_size(loop.period)
+    integrator.request_initial_step_size_target(loop.period / 2)
     if fixed_step:
         integrator.set_fixed_step_mode(True)
 

@@ -134,6 +134,8 @@ class PeriodMap:
         self.simulator = Simulator(loop.diagram, self.context)
         integ = self.simulator.get_mutable_integrator()
         integ.set_maximum_step_size(self.period / 4)
+        # The first step must not exceed the maximum step at high control rates.
+        integ.request_initial_step_size_target(self.period / 8)
         integ.set_target_accuracy(1e-10)
         self.simulator.Initialize()
 
