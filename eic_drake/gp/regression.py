@@ -179,7 +179,13 @@ class GpResidual:
 
     # ----------------------------------------------------------------- construction
     def kernel_matrix(self, c: int) -> np.ndarray:
-        """``K_c`` on the training inputs (with noise and jitter), standardised units."""
+        """``K_c`` on the training inputs (with noise and jitter), standardised units.
+
+        Parameters
+        ----------
+        c : int
+            Output channel.
+        """
         D = self._Zl[c][:, None, :] - self._Zl[c][None, :, :]
         K = self.signal_variance[c] * np.exp(-0.5 * np.einsum("ijk,ijk->ij", D, D))
         K[np.diag_indices_from(K)] += self.noise_variance[c] + JITTER
@@ -218,6 +224,11 @@ class GpResidual:
 
         An inactive channel keeps its variance (the uncertainty of that residual is still
         what the GP says). Stored in ``metadata["active_channels"]``.
+
+        Parameters
+        ----------
+        active : (C,) array_like of bool
+            One flag per output channel.
         """
         mask = np.asarray(active, bool).reshape(-1)
         if mask.shape != (self.C,):
@@ -287,7 +298,13 @@ class GpResidual:
         return E
 
     def mean(self, x) -> np.ndarray:
-        """Predicted residual ``μ(x)`` (C,), raw units; ``x = [q; q̇; q̈]`` plant coordinates."""
+        """Predicted residual ``μ(x)`` (C,), raw units; ``x = [q; q̇; q̈]`` plant coordinates.
+
+        Parameters
+        ----------
+        x : (input_size,) array_like
+            Query ``[q; q̇; q̈]`` (plant coordinates, raw units).
+        """
         E = self._exp_terms(self._used(x))
         return self._y_mean_active + np.einsum("cn,cn->c", E, self._alpha_scaled)
 
@@ -297,6 +314,13 @@ class GpResidual:
         ``Σ`` is the variance of the latent function (``σ_f² − kᵀK⁻¹k``) by default, or of
         a new measurement (``+ ϑ²``, scikit-learn's ``predict`` with a ``WhiteKernel``)
         with ``include_noise``.
+
+        Parameters
+        ----------
+        x : (input_size,) array_like
+            Query ``[q; q̇; q̈]`` (plant coordinates, raw units).
+        include_noise : bool
+            Variance of a new measurement (``+ ϑ²``) instead of the latent function's.
         """
         E = self._exp_terms(self._used(x))
         mu = self._y_mean_active + np.einsum("cn,cn->c", E, self._alpha_scaled)
@@ -306,7 +330,15 @@ class GpResidual:
         return mu, np.maximum(var, 0.0) * self.y_scale ** 2
 
     def variance(self, x, include_noise: bool = False) -> np.ndarray:
-        """``Σ(x)`` (C,), raw units (see :meth:`mean_and_variance`)."""
+        """``Σ(x)`` (C,), raw units (see :meth:`mean_and_variance`).
+
+        Parameters
+        ----------
+        x : (input_size,) array_like
+            Query ``[q; q̇; q̈]`` (plant coordinates, raw units).
+        include_noise : bool
+            Variance of a new measurement (``+ ϑ²``) instead of the latent function's.
+        """
         return self.mean_and_variance(x, include_noise)[1]
 
     def partial(self, x, free_dims: Sequence[int]):
@@ -315,6 +347,13 @@ class GpResidual:
         Returns a function ``f(values) -> μ`` where ``values`` replaces ``x[free_dims]``;
         the squared distances over the fixed inputs are summed once here. Entries the GP
         does not use are accepted and ignored.
+
+        Parameters
+        ----------
+        x : (input_size,) array_like
+            Query ``[q; q̇; q̈]`` (plant coordinates, raw units).
+        free_dims : sequence of int
+            Entries of ``x`` that ``f`` varies.
         """
         x = np.asarray(x, float).copy()
         self._used(x)
@@ -345,7 +384,25 @@ class GpResidual:
     def predict_batch(self, X, return_variance: bool = False, include_noise: bool = False, all_channels: bool = False):
         """Means (and variances) at many queries ``X`` (M, input_size), vectorised, raw units.
 
-        Inactive channels predict 0 unless ``all_channels``."""
+        Inactive channels predict 0 unless ``all_channels``.
+
+        Parameters
+        ----------
+        X : (M, input_size) array_like
+            Queries.
+        return_variance : bool
+            Also return the variances.
+        include_noise : bool
+            Variance of a new measurement (``+ ϑ²``) instead of the latent function's.
+        all_channels : bool
+            Predict the inactive channels' means too.
+
+        Returns
+        -------
+        mu : (M, C) ndarray
+        var : (M, C) ndarray
+            Only with ``return_variance``.
+        """
         X = np.asarray(X, float)
         if X.ndim != 2 or X.shape[1] != self.input_size:
             raise ModelError(f"GP inputs must be (M, {self.input_size}), got {X.shape}")
@@ -371,12 +428,24 @@ class GpResidual:
 
     def variance_bound(self, include_noise: bool = False) -> np.ndarray:
         """``σ_f²`` (``+ ϑ²`` with ``include_noise``) per channel, raw units: the largest
-        variance the GP can predict (paper eq. 19)."""
+        variance the GP can predict (paper eq. 19).
+
+        Parameters
+        ----------
+        include_noise : bool
+            Variance of a new measurement (``+ ϑ²``) instead of the latent function's.
+        """
         return (self._prior_var if include_noise else self.signal_variance) * self.y_scale ** 2
 
     # ----------------------------------------------------------------- files
     def save(self, path) -> Path:
-        """Write the model as ``.npz`` (arrays and JSON metadata; no pickles)."""
+        """Write the model as ``.npz`` (arrays and JSON metadata; no pickles).
+
+        Parameters
+        ----------
+        path : str or pathlib.Path
+            Output file (its folder is created).
+        """
         path = Path(path)
         if path.suffix != ".npz":
             path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
@@ -484,6 +553,17 @@ def log_marginal_likelihood(theta, Z, y, jitter: float = JITTER):
     but with the ARD gradient in O(N² d) by matrix products,
     ``Σ_ij M_ij (z_ik − z_jk)² = 2 (z_k²)ᵀ M 1 − 2 z_kᵀ M z_k`` with ``M = (ααᵀ − K⁻¹) ⊙ K_f``
     (scikit-learn forms an (N, N, d) gradient tensor: ~20× slower at N = 500).
+
+    Parameters
+    ----------
+    theta : (d + 2,) array_like
+        ``log [σ_f², ℓ_1..ℓ_d, ϑ²]``.
+    Z : (N, d) ndarray
+        Standardised training inputs.
+    y : (N,) ndarray
+        Standardised targets of one channel.
+    jitter : float
+        Added to the diagonal of ``K``.
 
     Returns
     -------
