@@ -384,7 +384,19 @@ except ImportError:  # pragma: no cover - registered only when the GP package is
 class CeicGpScenario(CeicScenario):
     """The flat CEIC on a GP-corrected physical model: ``points`` training points drawn from
     ``data_runs`` data runs of ``data_duration`` s (reference × ``[amplitude, frequency]``)
-    with an input ``dither`` (``[amplitude N, frequency rad/s]`` terms)."""
+    with an input ``dither`` (``[amplitude N, frequency rad/s]`` terms).
+
+    Attributes
+    ----------
+    points : int
+        GP training points.
+    data_duration : float
+        Seconds per data run.
+    data_runs : list of [float, float]
+        Per data run, the reference's ``[amplitude factor, frequency factor]``.
+    dither : list of [float, float]
+        Input dither terms ``[amplitude (N), frequency (rad/s)]``.
+    """
 
     points: int = 500
     data_duration: float = 20.0
@@ -429,7 +441,13 @@ def _hash(obj) -> str:
 
 
 def collect_cart_data(scenario: CeicGpScenario):
-    """Data runs of the cart (module comment above); returns ``(X, Y, t)`` in plant coordinates."""
+    """Data runs of the cart (module comment above); returns ``(X, Y, t)`` in plant coordinates.
+
+    Parameters
+    ----------
+    scenario : CeicGpScenario
+        The scenario.
+    """
     physical = cart_model(scenario)
     N = physical.n + physical.m
     T, bw = 1.0 / scenario.rate, scenario.estimator_bandwidth
@@ -475,6 +493,13 @@ def cart_gp_model(scenario: CeicGpScenario, progress: bool = False) -> GpResidua
 
     The data runs are cached too (``triple_cart-data-<key>.npz``), so models with other
     ``points`` or ``gp_inputs`` reuse them.
+
+    Parameters
+    ----------
+    scenario : CeicGpScenario
+        The scenario.
+    progress : bool
+        Progress lines on stderr.
     """
     import sys
 
@@ -531,7 +556,13 @@ def cart_gp_model(scenario: CeicGpScenario, progress: bool = False) -> GpResidua
 
 
 def build_ceic_gp(scenario: CeicGpScenario) -> Setup:
-    """Closed loop of the flat CEIC on ``CorrectedDynamics(physical, gp)``."""
+    """Closed loop of the flat CEIC on ``CorrectedDynamics(physical, gp)``.
+
+    Parameters
+    ----------
+    scenario : CeicGpScenario
+        The scenario.
+    """
     from eic_drake.dynamics import CorrectedDynamics
 
     gp = cart_gp_model(scenario, progress=True)
@@ -546,6 +577,13 @@ def cart3_ceic_gp_scenario() -> CeicGpScenario:
 
 
 def cart3_gp_metrics(result) -> dict:
+    """:func:`cart3_metrics` plus the GP's held-out error (``gp_held_out``).
+
+    Parameters
+    ----------
+    result : RunResult
+        A ``cart3-ceic-gp`` run.
+    """
     out = cart3_metrics(result)
     gp = getattr(getattr(result.setup.loop.controller, "model", None), "residual", None)
     if gp is not None and "held_out" in gp.metadata:
