@@ -313,16 +313,34 @@ class PolynomialLoop:
         self._bem = _compile(self.bem, v)
 
     def evaluate(self, X) -> np.ndarray:
-        """``f`` at states ``X`` (k × 4)."""
+        """``f`` at states ``X`` (k × 4).
+
+        Parameters
+        ----------
+        X : (k, 4) array_like
+            States ``(θ1, θ2, θ̇1, θ̇2)`` (controller coordinates).
+        """
         X = np.atleast_2d(np.asarray(X, float))
         return np.stack([_evaluate(c, X) for c in self._f], axis=1)
 
     def evaluate_input(self, X) -> np.ndarray:
-        """``u`` (V) at states ``X``."""
+        """``u`` (V) at states ``X``.
+
+        Parameters
+        ----------
+        X : (k, 4) array_like
+            States ``(θ1, θ2, θ̇1, θ̇2)`` (controller coordinates).
+        """
         return _evaluate(self._u, np.atleast_2d(np.asarray(X, float)))
 
     def evaluate_bem(self, X) -> np.ndarray:
-        """``q_u^e`` at states ``X``."""
+        """``q_u^e`` at states ``X``.
+
+        Parameters
+        ----------
+        X : (k, 4) array_like
+            States ``(θ1, θ2, θ̇1, θ̇2)`` (controller coordinates).
+        """
         return _evaluate(self._bem, np.atleast_2d(np.asarray(X, float)))
 
     def expressions(self) -> list:
@@ -464,7 +482,13 @@ class ExactLoop:
         self.coords = self.model.coordinates
 
     def input(self, x) -> tuple:
-        """``(u, diagnostics)`` of the controller at controller-coordinate state ``x``."""
+        """``(u, diagnostics)`` of the controller at controller-coordinate state ``x``.
+
+        Parameters
+        ----------
+        x : (4,) array_like
+            State (controller coordinates).
+        """
         c = self.coords
         x = np.asarray(x, float)
         xp = np.concatenate([c.to_plant(x[:2]), c.to_plant(x[2:])])
@@ -478,7 +502,13 @@ class ExactLoop:
         return u, dict(zip(self._names, diag))
 
     def vector_field(self, x) -> tuple:
-        """``(ẋ, u, diagnostics)`` at ``x`` (controller coordinates)."""
+        """``(ẋ, u, diagnostics)`` at ``x`` (controller coordinates).
+
+        Parameters
+        ----------
+        x : (4,) array_like
+            State (controller coordinates).
+        """
         c = self.coords
         x = np.asarray(x, float)
         u, diag = self.input(x)
@@ -541,7 +571,13 @@ class Certificate:
     bounds: np.ndarray = dataclasses.field(default_factory=lambda: np.full(4, np.inf))
 
     def V(self, X) -> np.ndarray:
-        """``xᵀ P x`` at states ``X`` (k × 4)."""
+        """``xᵀ P x`` at states ``X`` (k × 4).
+
+        Parameters
+        ----------
+        X : (k, 4) array_like
+            States ``(θ1, θ2, θ̇1, θ̇2)`` (controller coordinates).
+        """
         X = np.atleast_2d(np.asarray(X, float))
         return np.einsum("ki,ij,kj->k", X, self.P, X)
 
@@ -561,14 +597,30 @@ class Certificate:
         return float(np.sqrt(self.rho ** 4 / np.linalg.det(self.P)))
 
     def boundary_samples(self, count: int, seed: int = 0) -> np.ndarray:
-        """``count`` states with ``V = ρ``, uniform directions in balanced coordinates."""
+        """``count`` states with ``V = ρ``, uniform directions in balanced coordinates.
+
+        Parameters
+        ----------
+        count : int
+            Number of samples.
+        seed : int
+            Seed of the samples.
+        """
         rng = np.random.default_rng([seed, 4242])
         d = rng.normal(size=(count, 4))
         d /= np.linalg.norm(d, axis=1, keepdims=True)
         return self.from_balanced(d * math.sqrt(self.rho))
 
     def interior_samples(self, count: int, seed: int = 0) -> np.ndarray:
-        """``count`` states uniform in the ellipsoid ``V ≤ ρ``."""
+        """``count`` states uniform in the ellipsoid ``V ≤ ρ``.
+
+        Parameters
+        ----------
+        count : int
+            Number of samples.
+        seed : int
+            Seed of the samples.
+        """
         rng = np.random.default_rng([seed, 4343])
         d = rng.normal(size=(count, 4))
         d /= np.linalg.norm(d, axis=1, keepdims=True)
@@ -576,12 +628,24 @@ class Certificate:
         return self.from_balanced(d * r * math.sqrt(self.rho))
 
     def from_balanced(self, Z) -> np.ndarray:
-        """``x = L⁻ᵀ z`` (``P = L Lᵀ``)."""
+        """``x = L⁻ᵀ z`` (``P = L Lᵀ``).
+
+        Parameters
+        ----------
+        Z : (k, 4) array_like
+            States in balanced coordinates.
+        """
         L = np.linalg.cholesky(self.P)
         return np.linalg.solve(L.T, np.atleast_2d(Z).T).T
 
     def ray_point(self, direction) -> np.ndarray:
-        """The boundary point along a direction ``d`` of state space, ``d √(ρ / V(d))``."""
+        """The boundary point along a direction ``d`` of state space, ``d √(ρ / V(d))``.
+
+        Parameters
+        ----------
+        direction : (4,) array_like
+            A non-zero state direction.
+        """
         d = np.asarray(direction, float)
         return d * math.sqrt(self.rho / float(self.V(d)[0]))
 
@@ -894,7 +958,17 @@ def certify(loop: PolynomialLoop, *, solver: str = "clarabel", multiplier_degree
 # ----------------------------------------------------------------------------- checks
 
 def acceleration_error(loop: PolynomialLoop, exact: "ExactLoop", x) -> float:
-    """Relative error of the polynomial's accelerations, ``‖q̈_poly − q̈‖ / ‖q̈‖`` at ``x``."""
+    """Relative error of the polynomial's accelerations, ``‖q̈_poly − q̈‖ / ‖q̈‖`` at ``x``.
+
+    Parameters
+    ----------
+    loop : PolynomialLoop
+        The polynomial closed loop (:func:`polynomial_closed_loop`).
+    exact : ExactLoop
+        The true closed loop.
+    x : (4,) array_like
+        State (controller coordinates).
+    """
     xdot, _, _ = exact.vector_field(x)
     f = loop.evaluate(x)[0]
     return float(np.linalg.norm(f[2:] - xdot[2:]) / max(np.linalg.norm(xdot[2:]), 1e-12))
@@ -915,6 +989,17 @@ def validity_box(loop: PolynomialLoop, spec: LoopSpecification, tolerance: float
     ``|θ̇1| ≲ 2.5 rad/s``: the BEM's centrifugal denominator ``c + b θ̇1²`` puts a complex
     pole at ``|θ̇1| ≈ 6.7 rad/s``, the radius of convergence of its Taylor series, so no
     degree helps beyond it.
+
+    Parameters
+    ----------
+    loop : PolynomialLoop
+        The polynomial closed loop (:func:`polynomial_closed_loop`).
+    spec : LoopSpecification
+        The loop's specification (for the true loop).
+    tolerance : float
+        Largest relative acceleration error accepted.
+    points : int
+        Grid points per axis and sign.
 
     Returns
     -------
@@ -948,6 +1033,23 @@ def sampled_level_bound(loop: PolynomialLoop, P: np.ndarray, input_limit: Option
     ``level_range``; the smallest over the directions bounds every valid ``ρ`` from above
     (a certificate above it is wrong). Levels beyond the range count as ``inf``.
 
+    Parameters
+    ----------
+    loop : PolynomialLoop
+        The polynomial closed loop (:func:`polynomial_closed_loop`).
+    P : (4, 4) ndarray
+        The candidate ``V = xᵀPx``.
+    input_limit : float, optional
+        ``u_max`` (V); also bound the level where ``|u|`` reaches it.
+    count : int
+        Number of samples.
+    seed : int
+        Seed of the samples.
+    scales : int
+        Levels of the geometric grid.
+    level_range : tuple of float
+        ``(lowest, highest)`` level searched.
+
     Returns
     -------
     dict
@@ -977,6 +1079,17 @@ def sampled_level_bound(loop: PolynomialLoop, P: np.ndarray, input_limit: Option
 
 def a_posteriori_check(loop: PolynomialLoop, cert: Certificate, count: int = 20000, seed: int = 0) -> dict:
     """Sample the certified set: ``V̇ < 0`` and ``|u| ≤ u_max`` for the polynomial.
+
+    Parameters
+    ----------
+    loop : PolynomialLoop
+        The polynomial closed loop (:func:`polynomial_closed_loop`).
+    cert : Certificate
+        The certified set ``{xᵀPx ≤ ρ}``.
+    count : int
+        Number of samples.
+    seed : int
+        Seed of the samples.
 
     Returns
     -------
@@ -1012,6 +1125,19 @@ def approximation_report(loop: PolynomialLoop, exact: ExactLoop, cert: Certifica
     At ``count`` states (half on the boundary ``V = ρ``, half inside) compares ``f`` with
     the true ``ẋ`` (library controller + Drake forward dynamics), ``u`` with the
     controller's voltage, the BEM with the library's solver, and ``V̇`` of both.
+
+    Parameters
+    ----------
+    loop : PolynomialLoop
+        The polynomial closed loop (:func:`polynomial_closed_loop`).
+    exact : ExactLoop
+        The true closed loop.
+    cert : Certificate
+        The certified set ``{xᵀPx ≤ ρ}``.
+    count : int
+        Number of samples.
+    seed : int
+        Seed of the samples.
 
     Returns
     -------
@@ -1084,7 +1210,13 @@ class LoopSimulator:
         self.coords = spec.model.coordinates
 
     def run(self, x0) -> dict:
-        """Simulate from controller-coordinate state ``x0``; ``converged``, final state, max |u|."""
+        """Simulate from controller-coordinate state ``x0``; ``converged``, final state, max |u|.
+
+        Parameters
+        ----------
+        x0 : (4,) array_like
+            Initial state (controller coordinates).
+        """
         from ..simulation import simulate
 
         c = self.coords
@@ -1100,7 +1232,17 @@ class LoopSimulator:
                 "reason": log.reason}
 
     def converges(self, x0, cert: Certificate, tolerance: float = 1e-3) -> tuple:
-        """``(converged, run)``: status ok and ``V(x(T)) ≤ tolerance · ρ``."""
+        """``(converged, run)``: status ok and ``V(x(T)) ≤ tolerance · ρ``.
+
+        Parameters
+        ----------
+        x0 : (4,) array_like
+            Initial state (controller coordinates).
+        cert : Certificate
+            Defines ``V`` and ``ρ``.
+        tolerance : float
+            Final ``V`` must be below ``tolerance · ρ``.
+        """
         r = self.run(x0)
         ok = r["status"] == "ok" and float(cert.V(r["final_state"])[0]) <= tolerance * cert.rho
         return ok, r
@@ -1108,6 +1250,17 @@ class LoopSimulator:
 
 def boundary_check(sim: LoopSimulator, cert: Certificate, count: int = 16, seed: int = 0) -> dict:
     """Simulate the actual loop from ``count`` seeded states on ``V = ρ``: all must converge.
+
+    Parameters
+    ----------
+    sim : LoopSimulator
+        The actual sampled loop.
+    cert : Certificate
+        The certified set ``{xᵀPx ≤ ρ}``.
+    count : int
+        Number of samples.
+    seed : int
+        Seed of the samples.
 
     Returns
     -------
@@ -1131,7 +1284,17 @@ def boundary_check(sim: LoopSimulator, cert: Certificate, count: int = 16, seed:
 
 
 def default_rays(cert: Certificate, count: int = 4, seed: int = 0) -> list:
-    """Directions for :func:`ray_basin`: pure pendulum tilt, pure arm offset, then seeded random."""
+    """Directions for :func:`ray_basin`: pure pendulum tilt, pure arm offset, then seeded random.
+
+    Parameters
+    ----------
+    cert : Certificate
+        The certified set ``{xᵀPx ≤ ρ}``.
+    count : int
+        Number of directions.
+    seed : int
+        Seed of the random ones.
+    """
     names = cert.state_names
     rays = [("tilt " + names[1], np.eye(4)[1]), ("offset " + names[0], np.eye(4)[0])]
     rng = np.random.default_rng([seed, 6161])
@@ -1150,6 +1313,19 @@ def ray_basin(sim: LoopSimulator, cert: Certificate, direction, max_scale: float
     Along ``x = s · x_b`` (``x_b`` the boundary point in ``direction``), doubles ``s`` until
     a run fails (up to ``max_scale``), then bisects (``steps`` runs in all at most beyond
     the doubling). Returns ``scale`` (largest converging multiple found), ``point``.
+
+    Parameters
+    ----------
+    sim : LoopSimulator
+        The actual sampled loop.
+    cert : Certificate
+        The certified set ``{xᵀPx ≤ ρ}``.
+    direction : (4,) array_like
+        The ray's direction.
+    max_scale : float
+        Largest multiple of the boundary point tried.
+    steps : int
+        Bisection runs after the doubling.
     """
     xb = cert.ray_point(direction)
     lo, hi = 1.0, None
@@ -1181,7 +1357,21 @@ def ray_basin(sim: LoopSimulator, cert: Certificate, direction, max_scale: float
 
 def polynomial_ray_basin(loop: PolynomialLoop, cert: Certificate, direction, max_scale: float = 64.0,
                          duration: float = 10.0) -> float:
-    """The same ray search for the polynomial loop itself (``SymbolicVectorSystem``, Drake ``Simulator``)."""
+    """The same ray search for the polynomial loop itself (``SymbolicVectorSystem``, Drake ``Simulator``).
+
+    Parameters
+    ----------
+    loop : PolynomialLoop
+        The polynomial closed loop (:func:`polynomial_closed_loop`).
+    cert : Certificate
+        The certified set ``{xᵀPx ≤ ρ}``.
+    direction : (4,) array_like
+        The ray's direction.
+    max_scale : float
+        Largest multiple of the boundary point tried.
+    duration : float
+        Simulated seconds per run.
+    """
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.primitives import SymbolicVectorSystem
 
@@ -1233,6 +1423,15 @@ def drake_region_of_attraction(loop: PolynomialLoop, P: np.ndarray, solver: str 
     Drake searches the largest level of the given candidate with its own multiplier
     choice (``λ`` of degree ``deg V̇``). A failure inside Drake (a check can surface as
     ``SystemExit``, SPEC.md 9) is reported as :class:`ModelError`.
+
+    Parameters
+    ----------
+    loop : PolynomialLoop
+        The polynomial closed loop (:func:`polynomial_closed_loop`).
+    P : (4, 4) ndarray
+        The candidate ``V = xᵀPx``.
+    solver : str
+        SDP solver (``clarabel``, ``scs``, ``csdp``).
 
     Returns
     -------

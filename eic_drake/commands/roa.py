@@ -86,7 +86,13 @@ def _fmt_vec(values, names, units):
 
 
 def format_report(report: dict) -> str:
-    """The human-readable ``eic-drake roa`` output."""
+    """The human-readable ``eic-drake roa`` output.
+
+    Parameters
+    ----------
+    report : dict
+        :func:`~eic_drake.analysis.roa.analyze_roa`'s result.
+    """
     names = report["state_names"]
     units = ["rad", "rad", "rad/s", "rad/s"]
     cert = report["certificate"]
