@@ -14,7 +14,7 @@ leading underscore, defined in that module (not imported into it). Checked:
   ``Parameters`` or ``Attributes`` section, or by a ``#:`` comment on the line(s) above
   the field (the Sphinx convention this code base uses); a field redeclared with a new
   default may be documented by a base class;
-- every public function and class has a docstring.
+- every public module-level function and every public class has a docstring.
 
 Modelled on python-control's ``control/tests/docstrings_test.py``, stricter: a missing
 parameter fails instead of warning. :data:`CALLBACKS` lists the only exemptions.
