@@ -285,16 +285,21 @@ def figure(table: str, results: list, out: Path) -> Path:
         ax[1, 0].set_title("(c) tracking error θ1 − θ1^d (rad)")
         names = [str(x) for x in d0["diagnostics_names"]]
         if "kp2_hat[theta2]" in names:
-            kp2 = d0["diagnostics"][:, names.index("kp2_hat[theta2]")]
-            kd2 = d0["diagnostics"][:, names.index("kd2_hat[theta2]")]
+            t0 = d0["t"]
+            keep = t0 > 0  # the first logged sample precedes the first control update
             a = ax[1, 1]
-            a.plot(d0["t"], kp2, label="k̂_p2 (S^n1)")
-            a.set_ylabel("k̂_p2")
+            for key, style in (("kp1_hat[theta1]", "-"), ("kd1_hat[theta1]", "--")):
+                a.plot(t0[keep], d0["diagnostics"][keep, names.index(key)], style, lw=0.9, label=key.split("[")[0])
+            a.set_ylabel("k̂_p1, k̂_d1")
             b = a.twinx()
-            b.plot(d0["t"], kd2, color="tab:red", lw=0.8, label="k̂_d2 (S^n1)")
-            b.set_ylabel("k̂_d2", color="tab:red")
+            for key, style in (("kp2_hat[theta2]", "-"), ("kd2_hat[theta2]", "--")):
+                b.plot(t0[keep], d0["diagnostics"][keep, names.index(key)], style, color="tab:red", lw=0.8,
+                       label=key.split("[")[0])
+            b.set_ylabel("k̂_p2, k̂_d2", color="tab:red")
             a.axvline(17.0, color="gray", ls=":")
-            a.set_title("(d) variance-adapted balance gains, impact at 17 s")
+            a.legend(fontsize=7, loc="upper left")
+            b.legend(fontsize=7, loc="upper right")
+            a.set_title(f"(d) variance-adapted gains ({results[0][0]}), impact at 17 s")
         for a in (ax[0, 0], ax[0, 1], ax[1, 0]):
             a.axvline(17.0, color="gray", ls=":")
             a.legend(fontsize=7)
