@@ -13,12 +13,15 @@ from .errors import ConfigurationError
 
 
 def _terms(spec):
-    terms = np.asarray(spec, float).reshape(-1, np.shape(spec)[-1] if len(spec) else 2) if len(spec) else np.zeros((0, 3))
-    if terms.shape[1] == 2:
-        terms = np.hstack([terms, np.zeros((len(terms), 1))])
-    if terms.shape[1] != 3 or not np.all(np.isfinite(terms)):
-        raise ConfigurationError("each reference term must be [amplitude, frequency_rad_per_s] or [amplitude, frequency, phase]")
-    return terms
+    """``spec`` (list of ``[A, ω]`` or ``[A, ω, φ]``) as an array of ``[A, ω, φ]`` rows."""
+    rows = []
+    for term in spec:
+        values = np.atleast_1d(np.asarray(term, dtype=float)) if np.ndim(term) <= 1 else None
+        if values is None or values.size not in (2, 3) or not np.all(np.isfinite(values)):
+            raise ConfigurationError(
+                f"reference term {term!r} must be [amplitude, frequency_rad_per_s] or [amplitude, frequency, phase]")
+        rows.append(np.append(values, 0.0) if values.size == 2 else values)
+    return np.array(rows).reshape(-1, 3)
 
 
 class SumOfSinusoids(LeafSystem):
