@@ -31,9 +31,12 @@ expression), products are truncated at degree ``d``, and divisions use the serie
     φ ← φ − Γ0(φ) / ∂Γ0/∂q_u(0),   truncated at degree d, d times,
 
 gives the degree-``d`` Taylor polynomial of ``q_u^e(q_a, q̇_a)`` exactly (each pass fixes
-one more order; for the Furuta it reproduces ``tan θ2^e = −a v / (c + b θ̇1²)`` of
-SPEC.md 11 to that order). The products are exact Taylor coefficients, so the result is
-the degree-``d`` Taylor polynomial of the true closed loop. The fixed point is an exact
+one more order). The products are exact Taylor coefficients, so the result is the
+degree-``d`` Taylor polynomial of the true closed loop. Its validity is limited by the
+BEM: ``∂Γ0/∂q_u ≈ −(c + b θ̇1²)`` (gravity and centrifugal terms, SPEC.md 11) vanishes at
+``θ̇1 = ±6.7 i rad/s``, so the series in ``θ̇1`` converges only for ``|θ̇1| < 6.7 rad/s``
+whatever the degree (the acceleration error along ``θ̇1`` is 1 % at 2 rad/s, 5 % at 3,
+15 % at 4). The fixed point is an exact
 zero: constant terms are checked to vanish and dropped (SPEC.md 9).
 
 Certificate
@@ -46,20 +49,25 @@ S-procedure certificate (sums of squares, Putinar form)
 
 so ``V̇ < 0`` on ``{0 < V ≤ ρ}`` (the sublevel set is invariant and every solution in it
 converges to 0), and ``|u| ≤ u_max`` on it (the amplifier never saturates there, so the
-certificate also holds for the saturated loop). ``ρ`` is maximised by bisection for a
-fixed ``P`` (the *λ-step*); ``P`` is then improved with the multipliers fixed (the
-*V-step*: maximise the ball ``{zᵀz ≤ β}`` inside ``{V ≤ 1}`` in the previous balanced
-coordinates), alternating as in Tedrake's *Underactuated Robotics* (Lyapunov chapter).
-The first candidate is Drake's default: ``AᵀP + PA = −I`` on the linearisation.
+certificate also holds for the saturated loop). Optionally the set is kept inside a
+*validity box* ``|x_i| ≤ b_i`` where the polynomial matches the true loop
+(:func:`validity_box`; for fixed ``P``: ``ρ ≤ b_i² / (P⁻¹)_ii``). ``ρ`` is maximised by
+bisection for a fixed ``P`` (the *λ-step*; feasibility is monotone in ``ρ``); ``P`` is then
+improved with the multipliers fixed (the *V-step*, linear in ``P``: minimise ``tr P`` in
+the previous balanced coordinates, which grows the short axes first; the box enters as an
+LMI), alternating as in Tedrake's *Underactuated Robotics* (Lyapunov chapter). The first
+candidate is Drake's default: ``AᵀP + PA = −I`` on the linearisation.
 
 Every program is written in *balanced* coordinates ``z = Lᵀ x`` (``P = L Lᵀ``, so
 ``V = zᵀz``). Without balancing the problem is badly scaled (angles against rates,
-``k_p2 = 1000``): Drake's ``RegionOfAttraction`` on the raw coordinates took 60–350 s and
-returned levels ``ρ`` *above* the sampled upper bound (Clarabel 0.0204, CSDP 0.0223,
-SCS "solved inaccurate" 0.104, against ``min {V : V̇ ≥ 0} ≈ 0.018``): solver success is
-not enough, so every certificate here is checked a posteriori by sampling ``V̇`` on the
-set (:func:`sampled_level_bound`). :func:`drake_region_of_attraction` runs Drake's own
-``RegionOfAttraction`` on the balanced system as a cross-check.
+``k_p2 = 1000``): Drake's ``RegionOfAttraction`` on the raw coordinates, for the default
+candidate, took 60–350 s and returned levels *above* what is possible (Clarabel 0.0204,
+CSDP 0.0223, SCS "solved inaccurate" 0.104), while sampling finds states with
+``V = 0.0152`` and ``V̇ ≥ 0``; balanced, the same candidate certifies 0.0100. Solver
+success is not enough, so every certificate is checked a posteriori by sampling
+(:func:`a_posteriori_check`, :func:`sampled_level_bound`), and
+:func:`drake_region_of_attraction` runs Drake's own ``RegionOfAttraction`` on the
+balanced system as a cross-check (it agrees with the λ-step's Lyapunov level to 0.2 %).
 
 What the certificate does not cover: it is exact for the polynomial, not for the true
 closed loop (the Taylor remainder is measured by :func:`approximation_report`, not

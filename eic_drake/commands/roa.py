@@ -126,8 +126,8 @@ def format_report(report: dict) -> str:
     ap = report["a_posteriori"]
     lines.append(f"a posteriori ({ap['samples']} sampled states in the set): max V̇/V = {ap['max_vdot_ratio']:+.4g}, "
                  f"max |u| = {ap['max_abs_u']:.3g} V, sampled Lyapunov-level bound "
-                 f"{level(ap['sampled_lyapunov_bound'])}; rho is {ap['fraction_of_sampled_limit']:.0%} of the "
-                 f"sampled limit -> {'OK' if ap['ok'] else 'FAILED'}")
+                 f"{level(ap['sampled_lyapunov_bound'])}; rho is {ap['fraction_of_sampled_limit']:.0%} of "
+                 f"min(sampled bound, box level) -> {'OK' if ap['ok'] else 'FAILED'}")
     ax = report["approximation"]
     lines.append(f"approximation vs the true continuous loop ({ax['samples']} states in the set, half on the "
                  f"boundary): acceleration error median {ax['relative_error']['median']:.2%}, max "
