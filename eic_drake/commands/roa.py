@@ -62,6 +62,12 @@ def cmd_roa(args):
         (lambda msg: print(f"  [{time.perf_counter() - start:6.1f} s] {msg}", file=sys.stderr, flush=True))
     if args.tolerance is not None and not (np.isfinite(args.tolerance) and args.tolerance > 0):
         raise ConfigurationError(f"--tolerance must be positive, got {args.tolerance}")
+    if args.out:  # fail before the analysis, not after it
+        try:
+            with open(args.out, "a"):
+                pass
+        except OSError as exc:
+            raise ConfigurationError(f"cannot write '{args.out}': {exc.strerror or exc}") from None
     report = analyze_roa(
         args.name, overrides_of(args), degree=args.degree, solver=args.solver, iterations=args.iterations,
         multiplier_degree=args.multiplier_degree, input_limit=not args.no_input_limit,
