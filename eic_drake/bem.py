@@ -34,11 +34,12 @@ class BemResult:
     q_u : (m,) ndarray
         The BEM point ``q_u^e`` (controller coordinates), or the warm start on failure.
     residual : float
-        ``‖Γ0(q_u)‖`` at the returned point.
+        ``max |Γ0|`` at the last evaluated iterate: on convergence, the iterate before the
+        final (sub-tolerance) step, so an upper bound of the residual at ``q_u``.
     converged : bool
         Whether the step fell below the tolerance with finite values.
     iterations : int
-        Evaluations of ``Γ0`` used.
+        Iterations (steps) taken.
     jacobian : (m, m) ndarray
         The final Jacobian estimate.
     """
@@ -209,9 +210,9 @@ def solve_bem(model: DynamicsModel, q_a, qdot_a, v_ext, q_u0, jacobian0=None, ma
         if norm > max_step:
             step *= max_step / norm
         x_new = x + step
-        g_new = gamma(x_new)
         if norm < step_tolerance:
-            return BemResult(x_new, float(np.abs(g_new).max()), True, it, J)
+            return BemResult(x_new, float(np.abs(g).max()), True, it, J)
+        g_new = gamma(x_new)
         # Broyden (secant) update of the Jacobian along the step.
         if scalar:
             J = np.array([[(g_new[0] - g[0]) / step[0]]])
@@ -246,9 +247,11 @@ def _solve_scalar(gamma: _Gamma, x0: float, j: float, max_iterations: int, step_
         if norm > max_step:
             step = math.copysign(max_step, step)
         x_new = x + step
-        g_new = float(gamma(np.array([x_new]))[0])
         if norm < step_tolerance:
-            return BemResult(np.array([x_new]), abs(g_new), True, it, np.array([[j]]))
+            # Superlinear convergence: the step is the error estimate; accept it without a
+            # further evaluation (the residual reported is the one before this last step).
+            return BemResult(np.array([x_new]), abs(g), True, it, np.array([[j]]))
+        g_new = float(gamma(np.array([x_new]))[0])
         j = (g_new - g) / step
         x, g = x_new, g_new
     return BemResult(np.array([x0]), abs(g) if math.isfinite(g) else float("inf"), False, max_iterations,

@@ -46,6 +46,8 @@ class EncoderSensor(LeafSystem):
         self._step = np.asarray(quantization, float).reshape(num_positions)
         self._quantize = bool(np.any(self._step > 0))
         self._safe_step = np.where(self._step > 0, self._step, 1.0)
+        self._quantized = self._step > 0
+        self._all_quantized = bool(np.all(self._quantized))
         self._noise = (noise_std * np.random.default_rng([seed, 104729]).standard_normal((_TABLE_LENGTH, num_positions))
                        if noise_std > 0 else None)
         self._delay = int(delay_steps)
@@ -76,7 +78,8 @@ class EncoderSensor(LeafSystem):
         """
         y = np.asarray(q, float)
         if self._quantize:
-            y = np.where(self._step > 0, np.round(y / self._safe_step) * self._safe_step, y)
+            y = np.where(self._quantized, np.round(y / self._safe_step) * self._safe_step, y) \
+                if not self._all_quantized else np.round(y / self._safe_step) * self._safe_step
         if self._noise is not None:
             y = y + self._noise[int(round(t / self._period)) % _TABLE_LENGTH]
         return y

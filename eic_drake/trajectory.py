@@ -40,6 +40,17 @@ class SumOfSinusoids(LeafSystem):
         super().__init__()
         self._terms = [_terms(t) for t in terms]
         self._n = len(self._terms)
+        # All terms stacked, with a matrix summing each coordinate's terms: one vectorised
+        # evaluation per sample.
+        stacked = np.vstack([T for T in self._terms if len(T)]) if any(len(T) for T in self._terms) \
+            else np.zeros((0, 3))
+        self._A, self._w, self._phi = stacked[:, 0], stacked[:, 1], stacked[:, 2]
+        self._sum = np.zeros((self._n, len(stacked)))
+        k = 0
+        for j, T in enumerate(self._terms):
+            self._sum[j, k:k + len(T)] = 1.0
+            k += len(T)
+        self._gains = np.vstack([self._A, self._A * self._w, -self._A * self._w ** 2])
         self.DeclareVectorOutputPort("reference", 3 * self._n, self._calc,
                                      prerequisites_of_calc={self.time_ticket()})
 
@@ -56,15 +67,9 @@ class SumOfSinusoids(LeafSystem):
         (3, n) ndarray
             Rows ``q_d``, ``q̇_d``, ``q̈_d``.
         """
-        out = np.zeros((3, self._n))
-        for j, T in enumerate(self._terms):
-            if len(T):
-                A, w, phi = T[:, 0], T[:, 1], T[:, 2]
-                s, c = np.sin(w * t + phi), np.cos(w * t + phi)
-                out[0, j] = A @ s
-                out[1, j] = (A * w) @ c
-                out[2, j] = -(A * w * w) @ s
-        return out
+        arg = self._w * t + self._phi
+        s, c = np.sin(arg), np.cos(arg)
+        return (self._gains * np.vstack([s, c, s])) @ self._sum.T
 
     def _calc(self, context, output: BasicVector):
         output.SetFromVector(self.evaluate(context.get_time()).ravel())

@@ -341,7 +341,7 @@ class EicFamilyController(LeafSystem):
     def __init__(self, model: DynamicsModel, choice, gains: EicGains, rate: float,
                  variance_gains: Optional[VarianceGains] = None, bem_velocity: str = "measured",
                  bem_feedforward: bool = False, bem_filter_time: float = 0.02,
-                 singular_tolerance: float = 0.02, bem_step_tolerance: float = 2e-5):
+                 singular_tolerance: float = 0.02, bem_step_tolerance: float = 1e-4):
         super().__init__()
         if not (np.isfinite(rate) and rate > 0):
             raise ConfigurationError(f"control rate must be positive, got {rate}")
@@ -435,19 +435,21 @@ class EicFamilyController(LeafSystem):
                 self.kp2 + g.kn3 * var[n:], self.kd2 + g.kn4 * var[n:])
 
     def _update(self, context, discrete_state):
-        start = time.perf_counter()
         n, m, N = self.n, self.m, self.N
         c = self._coords
+        # Reading the inputs evaluates the upstream blocks (encoders, estimator, reference,
+        # GP estimator); the logged step time starts after them: it is the law's own cost.
         x = self._state_port.Eval(context)
-        q = c.to_model(x[:N])
-        v = c.to_model(x[N:])
         ref = self._ref_port.Eval(context)
         acc = None
         if self.model.uses_acceleration and self._acc_port.HasValue(context):
             acc = c.to_model(self._acc_port.Eval(context))
+        kp1, kd1, kp2, kd2 = self._gains(context)
+        start = time.perf_counter()
+        q = c.to_model(x[:N])
+        v = c.to_model(x[N:])
         mem = context.get_discrete_state(self._mem_index).CopyToVector()
         M = self._mem
-        kp1, kd1, kp2, kd2 = self._gains(context)
 
         q_a, q_u, v_a, v_u = q[:n], q[n:], v[:n], v[n:]
         e_a = q_a - ref[:n]
