@@ -158,28 +158,10 @@ def null_space_basis(A: np.ndarray) -> np.ndarray:
     return Vt[m:].T
 
 
-class EicChoice:
-    """EIC: minimum-norm solution of (U); no motion in ``ker D_ua`` is commanded (Lemma 1).
+class AccelerationChoice:
+    """How an EIC-family controller chooses ``q̈_a*`` so that (U) holds (SPEC.md 1)."""
 
-    Parameters
-    ----------
-    n, m : int
-        Actuated and unactuated coordinates.
-    allow_underactuated : bool
-        Accept ``n < m`` (least-squares inverse of the tall ``D_ua``, paper 001 eq. 4), only
-        to demonstrate that EIC fails there; otherwise ``n < m`` raises :class:`PartitionError`.
-    """
-
-    name = "eic"
-
-    def __init__(self, n: int, m: int, allow_underactuated: bool = False):
-        if n < m and not allow_underactuated:
-            raise PartitionError(
-                f"EIC-family controllers need n >= m (here n = {n}, m = {m}): use CEIC "
-                "(eic_drake.controllers.ceic.CeicController)")
-        #: n < m opt-in, only to demonstrate EIC's failure (paper 001 eq. 4): least-squares
-        #: (left) inverse of the tall D_ua; (U) then holds only in the range of D_ua.
-        self.underactuated = n < m
+    name = "choice"
 
     def choose(self, Dua, Duu, Hu, v_u, v_ext, Vn, tol):
         """``(q̈_a*, σ_min, damped)``: the actuated acceleration that satisfies (U).
@@ -209,6 +191,33 @@ class EicChoice:
         damped : bool
             Whether the damped inverse was used.
         """
+        raise NotImplementedError
+
+
+class EicChoice(AccelerationChoice):
+    """EIC: minimum-norm solution of (U); no motion in ``ker D_ua`` is commanded (Lemma 1).
+
+    Parameters
+    ----------
+    n, m : int
+        Actuated and unactuated coordinates.
+    allow_underactuated : bool
+        Accept ``n < m`` (least-squares inverse of the tall ``D_ua``, paper 001 eq. 4), only
+        to demonstrate that EIC fails there; otherwise ``n < m`` raises :class:`PartitionError`.
+    """
+
+    name = "eic"
+
+    def __init__(self, n: int, m: int, allow_underactuated: bool = False):
+        if n < m and not allow_underactuated:
+            raise PartitionError(
+                f"EIC-family controllers need n >= m (here n = {n}, m = {m}): use CEIC "
+                "(eic_drake.controllers.ceic.CeicController)")
+        #: n < m opt-in, only to demonstrate EIC's failure (paper 001 eq. 4): least-squares
+        #: (left) inverse of the tall D_ua; (U) then holds only in the range of D_ua.
+        self.underactuated = n < m
+
+    def choose(self, Dua, Duu, Hu, v_u, v_ext, Vn, tol):
         if self.underactuated:
             sol, _, rank, sv = np.linalg.lstsq(Dua, -(Hu + Duu @ v_u), rcond=None)
             return sol, float(sv[-1]), bool(rank < Dua.shape[1])
@@ -240,7 +249,7 @@ class NeicChoice(EicChoice):
         return qdd + self.alpha * (Vn @ (Vn.T @ v_ext)), sigma, damped
 
 
-class PeicChoice:
+class PeicChoice(AccelerationChoice):
     """PEIC: ``q_aa`` tracks, the m joints ``q_au`` solve (U).
 
     Parameters
@@ -269,33 +278,6 @@ class PeicChoice:
         self.aa = np.array([i for i in range(n) if i not in set(self.au.tolist())], dtype=int)
 
     def choose(self, Dua, Duu, Hu, v_u, v_ext, Vn, tol):
-        """``(q̈_a*, σ_min, damped)``: the actuated acceleration that satisfies (U).
-
-        Parameters
-        ----------
-        Dua : (m, n) ndarray
-            ``D_ua`` at the current state.
-        Duu : (m, m) ndarray
-            ``D_uu``.
-        Hu : (m,) ndarray
-            ``H_u``.
-        v_u : (m,) ndarray
-            Balance acceleration ``v_u^int``.
-        v_ext : (n,) ndarray
-            Tracking acceleration ``v_ext``.
-        Vn : (n, n − m) ndarray
-            Orthonormal basis of ``ker D_ua`` (used by NEIC).
-        tol : float
-            Absolute threshold on ``σ_min`` below which the inverse is damped.
-
-        Returns
-        -------
-        qdd_a : (n,) ndarray
-        sigma_min : float
-            Smallest singular value of the inverted block.
-        damped : bool
-            Whether the damped inverse was used.
-        """
         Du = Dua[:, self.au]
         qdd = v_ext.copy()
         rhs = Hu + Dua[:, self.aa] @ v_ext[self.aa] + Duu @ v_u
