@@ -62,8 +62,8 @@ def _validate_gp(scenario):
 
 
 @dataclasses.dataclass
-class GpEicScenario(EicScenario):
-    """EIC on a GP-corrected nominal model.
+class GpOptions:
+    """GP settings shared by the GP-enhanced experiments (mixed into their scenarios).
 
     Attributes
     ----------
@@ -82,91 +82,40 @@ class GpEicScenario(EicScenario):
     select_channels : bool
         Keep a channel's correction only when it beats the nominal model on held-out data.
     """
+
+    nominal: str = "leg3"
+    points: int = 500
+    kn: list[float] = dataclasses.field(default_factory=lambda: [20.0, 10.0, 20.0, 10.0])
+    variance_limit: list[float] = dataclasses.field(default_factory=lambda: [0.5, 5.0])
+    gp_inputs: str = "q,v,a_a"
+    data_duration: float = 15.0
+    select_channels: bool = True
+
+    def validate(self):
+        """The base scenario's checks, then the GP settings'."""
+        super().validate()
+        _validate_gp(self)
+        return self
+
+
+@dataclasses.dataclass
+class GpEicScenario(GpOptions, EicScenario):
+    """EIC on a GP-corrected nominal model (Furuta defaults: the paper's k_n, S^n1)."""
 
     nominal: str = "n1"
-    points: int = 500
     kn: list[float] = dataclasses.field(default_factory=lambda: [50.0, 10.0, 500.0, 200.0])
     variance_limit: list[float] = dataclasses.field(default_factory=lambda: [0.1, 1.0])
-    gp_inputs: str = "q,v,a_a"
     data_duration: float = 60.0
-    select_channels: bool = True
-
-    def validate(self):
-        super().validate()
-        _validate_gp(self)
-        return self
 
 
 @dataclasses.dataclass
-class GpPeicScenario(PeicScenario):
-    """PEIC on a GP-corrected nominal model.
-
-    Attributes
-    ----------
-    nominal : str
-        Nominal model under the GP (:data:`eic_drake.gp.data.NOMINAL_MODELS`, or ``physical``).
-    points : int
-        Training points.
-    kn : list of float
-        ``[k_n1, k_n2, k_n3, k_n4]`` of the variance-adaptive gains.
-    variance_limit : list of float
-        ``[Σ_a max, Σ_u max]`` (raw units): ``Σ`` is clipped there before it scales the gains.
-    gp_inputs : str
-        GP input set (:data:`eic_drake.gp.data.INPUT_SETS`).
-    data_duration : float
-        Seconds per data run.
-    select_channels : bool
-        Keep a channel's correction only when it beats the nominal model on held-out data.
-    """
-
-    nominal: str = "leg3"
-    points: int = 500
-    kn: list[float] = dataclasses.field(default_factory=lambda: [20.0, 10.0, 20.0, 10.0])
-    variance_limit: list[float] = dataclasses.field(default_factory=lambda: [0.5, 5.0])
-    gp_inputs: str = "q,v,a_a"
-    data_duration: float = 15.0
-    select_channels: bool = True
-
-    def validate(self):
-        super().validate()
-        _validate_gp(self)
-        return self
+class GpPeicScenario(GpOptions, PeicScenario):
+    """PEIC on a GP-corrected nominal model."""
 
 
 @dataclasses.dataclass
-class GpNeicScenario(NeicScenario):
-    """NEIC on a GP-corrected nominal model.
-
-    Attributes
-    ----------
-    nominal : str
-        Nominal model under the GP (:data:`eic_drake.gp.data.NOMINAL_MODELS`, or ``physical``).
-    points : int
-        Training points.
-    kn : list of float
-        ``[k_n1, k_n2, k_n3, k_n4]`` of the variance-adaptive gains.
-    variance_limit : list of float
-        ``[Σ_a max, Σ_u max]`` (raw units): ``Σ`` is clipped there before it scales the gains.
-    gp_inputs : str
-        GP input set (:data:`eic_drake.gp.data.INPUT_SETS`).
-    data_duration : float
-        Seconds per data run.
-    select_channels : bool
-        Keep a channel's correction only when it beats the nominal model on held-out data.
-    """
-
-    nominal: str = "leg3"
-    points: int = 500
-    kn: list[float] = dataclasses.field(default_factory=lambda: [20.0, 10.0, 20.0, 10.0])
-    variance_limit: list[float] = dataclasses.field(default_factory=lambda: [0.5, 5.0])
-    gp_inputs: str = "q,v,a_a"
-    data_duration: float = 15.0
-    select_channels: bool = True
-
-    def validate(self):
-        super().validate()
-        _validate_gp(self)
-        return self
+class GpNeicScenario(GpOptions, NeicScenario):
+    """NEIC on a GP-corrected nominal model."""
 
 
 def data_settings(scenario):
