@@ -45,9 +45,9 @@ from eic_drake.controllers.ceic import VARIANTS, CascadeGains, CeicController
 from eic_drake.controllers.eic import EicChoice, EicFamilyController, EicGains
 from eic_drake.controllers.lqr import LqrController
 from eic_drake.dynamics import DynamicsModel, MultibodyDynamics
-from eic_drake.eic_setup import coordinate_change
+from eic_drake.eic_setup import physical_model
 from eic_drake.errors import ConfigurationError
-from eic_drake.experiment import Experiment, Setup, impact_of, initial_conditions, reference_terms, register
+from eic_drake.experiment import Experiment, Setup, closed_loop_setup, initial_conditions, register
 from eic_drake.robots import make_plant, partition_of
 from eic_drake.scenario import Gains, Scenario
 from eic_drake.trajectory import SumOfSinusoids
@@ -223,21 +223,11 @@ def cart_model(scenario: Cart3Scenario) -> MultibodyDynamics:
     scenario : Cart3Scenario
         The scenario.
     """
-    plant = make_plant(scenario.robot)
-    J, names = coordinate_change(scenario, partition_of(plant))
-    return MultibodyDynamics(plant, J, names)
+    return physical_model(scenario)
 
 
 def _setup(scenario: Cart3Scenario, factory, model: DynamicsModel, extra=None) -> Setup:
-    terms = reference_terms(scenario, model.partition)
-    loop = build_closed_loop(scenario.robot, lambda partition: factory(), rate=scenario.rate,
-                             gap=scenario.reality_gap(), seed=scenario.seed, reference_terms=terms,
-                             input_limit=scenario.input_limit, estimator_bandwidth=scenario.estimator_bandwidth,
-                             extra=extra)
-    q0, v0 = initial_conditions(scenario, loop.partition, SumOfSinusoids(terms))
-    return Setup(loop=loop, q0=q0, v0=v0, impact=impact_of(scenario, scenario.robot),
-                 input_unit=model.actuator.unit if model.actuator.unit != "N m" else "N",
-                 unactuated_bound=scenario.unactuated_bound, actuated_bound=scenario.actuated_bound)
+    return closed_loop_setup(scenario, lambda partition: factory(), model, extra=extra)
 
 
 def make_ceic_controller(scenario: CeicScenario, model: Optional[DynamicsModel] = None) -> CeicController:

@@ -446,6 +446,11 @@ class MultibodyDynamics(DynamicsModel):
         if not plant.is_finalized():
             raise ModelError("the plant must be finalized")
         partition = partition_of(plant)
+        if actuator is None:
+            # generalized-force units of the actuated joints: N for prismatic, N m for revolute
+            kinds = {plant.GetJointByName(nm).type_name() for nm in partition.actuated_names}
+            unit = "N" if kinds == {"prismatic"} else "N m" if kinds == {"revolute"} else "N, N m"
+            actuator = ActuatorMap.identity(partition.n, unit)
         super().__init__(Coordinates(partition, coordinate_change, coordinate_names), actuator, name)
         self.plant = plant
         self.context = plant.CreateDefaultContext()

@@ -12,15 +12,13 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .closed_loop import build_closed_loop
 from .controllers.eic import EicGains, make_eic_family_controller
 from .dynamics import DynamicsModel, MultibodyDynamics, absolute_angle_change
 from .errors import ConfigurationError
-from .experiment import Setup, impact_of, initial_conditions, reference_terms
+from .experiment import Setup, closed_loop_setup
 from .motor import DcMotorParameters
 from .robots import make_plant, partition_of
 from .scenario import Scenario
-from .trajectory import SumOfSinusoids
 
 #: Chains of relative joints made absolute by ``coordinates: absolute`` (joint: parent).
 ABSOLUTE_CHAINS = {
@@ -178,12 +176,4 @@ def build_eic_setup(scenario: EicScenario, model: Optional[DynamicsModel] = None
             scenario.controller, model, gains, scenario.rate,
             alpha=getattr(scenario, "alpha", 1.0), q_au=getattr(scenario, "q_au", None), **kwargs)
 
-    partition = model.partition
-    terms = reference_terms(scenario, partition)
-    loop = build_closed_loop(scenario.robot, factory, rate=scenario.rate, gap=scenario.reality_gap(),
-                             seed=scenario.seed, reference_terms=terms, input_limit=scenario.input_limit,
-                             estimator_bandwidth=scenario.estimator_bandwidth, motor=motor, extra=extra)
-    q0, v0 = initial_conditions(scenario, loop.partition, SumOfSinusoids(terms))
-    return Setup(loop=loop, q0=q0, v0=v0, impact=impact_of(scenario, scenario.robot),
-                 input_unit="V" if motor is not None else model.actuator.unit,
-                 unactuated_bound=scenario.unactuated_bound, actuated_bound=scenario.actuated_bound)
+    return closed_loop_setup(scenario, factory, model, motor=motor, extra=extra)

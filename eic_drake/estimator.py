@@ -85,7 +85,6 @@ def observer_matrices(num_positions: int, period: float, bandwidth: float,
         Aj, Bj = Aj4, Bj4
         Cj = np.vstack([Aj4[0], Aj4[1], Aj4[3]])
         Dj = np.vstack([Bj4[0], Bj4[1], Bj4[3]])
-    size = Aj.shape[0]
     N = num_positions
     A = np.kron(np.eye(N), Aj)
     B = np.kron(np.eye(N), Bj)

@@ -18,8 +18,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
-import os
-import time
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -261,6 +259,47 @@ def impact_of(scenario: Scenario, robot_key: str) -> Optional[Impact]:
     body, point = TIP_POINTS[name]
     d = scenario.disturbance
     return Impact(d.time, d.impulse, body, point, d.duration)
+
+
+def closed_loop_setup(scenario: Scenario, controller_factory: Callable, model, *, motor=None, extra=None,
+                      input_unit: Optional[str] = None) -> Setup:
+    """The closed loop of a scenario around a controller: the shared tail of every builder.
+
+    Wires the scenario's robot, reality gap, seed, reference, input limit and estimator
+    into :func:`~eic_drake.closed_loop.build_closed_loop`, and sets the initial state,
+    impact and divergence bounds of the :class:`Setup`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario.
+    controller_factory : callable
+        ``controller_factory(partition) -> LeafSystem``.
+    model : DynamicsModel
+        The controller's model (its partition orders the reference; its unit names ``u``).
+    motor : DcMotorParameters, optional
+        DC motor between the saturation and the plant (then ``u`` is in volts).
+    extra : callable, optional
+        Passed to :func:`~eic_drake.closed_loop.build_closed_loop`.
+    input_unit : str, optional
+        Unit of ``u`` (default: V with a motor, else the model's).
+
+    Returns
+    -------
+    Setup
+    """
+    from .closed_loop import build_closed_loop
+    from .trajectory import SumOfSinusoids
+
+    terms = reference_terms(scenario, model.partition)
+    loop = build_closed_loop(scenario.robot, controller_factory, rate=scenario.rate, gap=scenario.reality_gap(),
+                             seed=scenario.seed, reference_terms=terms, input_limit=scenario.input_limit,
+                             estimator_bandwidth=scenario.estimator_bandwidth, motor=motor, extra=extra)
+    q0, v0 = initial_conditions(scenario, loop.partition, SumOfSinusoids(terms))
+    if input_unit is None:
+        input_unit = "V" if motor is not None else model.actuator.unit
+    return Setup(loop=loop, q0=q0, v0=v0, impact=impact_of(scenario, scenario.robot), input_unit=input_unit,
+                 unactuated_bound=scenario.unactuated_bound, actuated_bound=scenario.actuated_bound)
 
 
 def check_output_dir(out_dir) -> Path:

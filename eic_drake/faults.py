@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from pathlib import Path
 from typing import Callable, Optional, Sequence
 
 import numpy as np

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
 
 from .common import add_scenario_arguments, dump_json, format_table, overrides_of
 

@@ -455,7 +455,7 @@ class ExcitationController(LeafSystem):
 
     def _update(self, context, discrete_state):
         start = time.perf_counter()
-        n, m, N = self.n, self.m, self.N
+        n, N = self.n, self.N
         c = self._coords
         t = context.get_time()
         x = self.get_input_port(0).Eval(context)

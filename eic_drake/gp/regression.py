@@ -729,7 +729,6 @@ def fit_gp(X, Y, metadata: Optional[dict] = None, restarts: int = 0, seed: int =
             raise ModelError(f"input_dims must index the {input_size} query entries, got {input_dims.tolist()}")
         X = X[:, input_dims]
     N, d = X.shape
-    C = Y.shape[1]
     x_mean = X.mean(0)
     x_scale = X.std(0)
     x_scale = np.where(x_scale > 1e-12 * np.maximum(1.0, np.abs(x_mean)), x_scale, 1.0)
