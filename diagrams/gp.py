@@ -24,6 +24,7 @@ nominal model (relative angles) gets the same coordinate change.
 """
 
 import dataclasses
+from typing import Optional
 
 import numpy as np
 
@@ -32,7 +33,9 @@ from eic_drake.dynamics import CorrectedDynamics
 from eic_drake.eic_setup import EicScenario, NeicScenario, PeicScenario, build_eic_setup
 from eic_drake.errors import ConfigurationError
 from eic_drake.experiment import Experiment, register
-from eic_drake.gp.data import INPUT_SETS, NOMINAL_MODELS, default_settings, nominal_for
+from eic_drake.gp.data import FORMULATIONS, INPUT_SETS, NOMINAL_MODELS, default_settings, nominal_for
+from eic_drake.gp.structured import StructuredDynamics
+from eic_drake.nominal import nominal_report
 from eic_drake.gp.estimator import gp_extra
 from eic_drake.gp.training import cached_model
 from eic_drake.scenario import robot_name
@@ -57,6 +60,9 @@ def _validate_gp(scenario):
                                  f"got {scenario.variance_limit}")
     if scenario.gp_inputs not in INPUT_SETS:
         raise ConfigurationError(f"unknown gp_inputs '{scenario.gp_inputs}': use one of {', '.join(INPUT_SETS)}")
+    if scenario.gp_formulation not in FORMULATIONS:
+        raise ConfigurationError(f"unknown gp_formulation '{scenario.gp_formulation}': use one of "
+                                 f"{', '.join(FORMULATIONS)}")
     if not (scenario.data_duration > 0):
         raise ConfigurationError(f"data_duration must be positive, got {scenario.data_duration}")
 
@@ -74,7 +80,17 @@ class GpOptions:
     kn : list of float
         ``[k_n1, k_n2, k_n3, k_n4]`` of the variance-adaptive gains.
     variance_limit : list of float
-        ``[Σ_a max, Σ_u max]`` (raw units): ``Σ`` is clipped there before it scales the gains.
+        ``[Σ_a max, Σ_u max]``: ``Σ`` is clipped there before it scales the gains (normalised
+        units with ``variance_normalised``, else raw).
+    variance_normalised : bool
+        The gains use ``Σ̃ = Σ / σ²`` (0 on the data, → 1 far from it; docs/gp.md#variance).
+    gp_formulation : str
+        ``structured`` (default: ``D̂ = D̄ + A(q)``, ``Ĥ = H̄ + b(q, q̇)`` at the commanded
+        acceleration) or ``literal`` (``H̄ + μ([q; q̇; q̈])`` at the measured one);
+        docs/gp.md#formulations.
+    training_gap_options : dict, optional
+        Reality-gap options of the data run when they differ from the run's (``analyze``
+        turns noise and friction off in the loop but keeps the model trained on the gap).
     gp_inputs : str
         GP input set (:data:`eic_drake.gp.data.INPUT_SETS`).
     data_duration : float
@@ -86,7 +102,10 @@ class GpOptions:
     nominal: str = "leg3"
     points: int = 500
     kn: list[float] = dataclasses.field(default_factory=lambda: [20.0, 10.0, 20.0, 10.0])
-    variance_limit: list[float] = dataclasses.field(default_factory=lambda: [0.5, 5.0])
+    variance_limit: list[float] = dataclasses.field(default_factory=lambda: [1.0, 1.0])
+    variance_normalised: bool = True
+    gp_formulation: str = "structured"
+    training_gap_options: Optional[dict] = None
     gp_inputs: str = "q,v,a_a"
     data_duration: float = 15.0
     select_channels: bool = True
@@ -100,7 +119,8 @@ class GpOptions:
 
 @dataclasses.dataclass
 class GpEicScenario(GpOptions, EicScenario):
-    """EIC on a GP-corrected nominal model (Furuta defaults: the paper's k_n, S^n1)."""
+    """EIC on a GP-corrected nominal model (Furuta defaults: the paper's k_n, S^n1; ``Σ̃_a`` bounded at
+    0.1, so ``k̂_p1 ≤ 15``: the gain bound of paper section 4.1)."""
 
     nominal: str = "n1"
     kn: list[float] = dataclasses.field(default_factory=lambda: [50.0, 10.0, 500.0, 200.0])
@@ -131,10 +151,13 @@ def data_settings(scenario):
     DataSettings
     """
     return default_settings(
-        scenario.robot, nominal=scenario.nominal, gap=scenario.gap, gap_options=dict(scenario.gap_options),
+        scenario.robot, nominal=scenario.nominal, gap=scenario.gap,
+        gap_options=dict(scenario.gap_options if scenario.training_gap_options is None
+                         else scenario.training_gap_options),
         seed=scenario.seed, rate=scenario.rate, estimator_bandwidth=scenario.estimator_bandwidth,
         input_limit=scenario.input_limit, motor=scenario.motor, coordinates=scenario.coordinates,
-        inputs=scenario.gp_inputs, duration=scenario.data_duration, select_channels=scenario.select_channels)
+        inputs=scenario.gp_inputs, duration=scenario.data_duration, select_channels=scenario.select_channels,
+        formulation=scenario.gp_formulation)
 
 
 def gp_model(scenario, progress: bool = False):
@@ -149,7 +172,26 @@ def gp_model(scenario, progress: bool = False):
     """
     settings = data_settings(scenario)
     gp = cached_model(settings, scenario.points, progress=progress)
+    if scenario.gp_formulation == "structured":
+        return StructuredDynamics(nominal_for(settings), gp, name=f"gp {scenario.nominal} (structured)"), gp
     return CorrectedDynamics(nominal_for(settings), gp, name=f"gp {scenario.nominal}"), gp
+
+
+def gp_metrics(result) -> dict:
+    """Metrics of a GP run: the formulation and the nominal's C1–C3 and ``ρ(I − D⁻¹D̄)``.
+
+    Parameters
+    ----------
+    result : RunResult
+        The run.
+    """
+    sc = result.scenario
+    settings = data_settings(sc)
+    out = {"gp_formulation": sc.gp_formulation, "variance_normalised": bool(sc.variance_normalised)}
+    if sc.nominal != "physical":
+        physical = nominal_for(settings.robot, "physical", settings.coordinates, settings.motor, settings.input_limit)
+        out["nominal_report"] = dict(nominal_report(nominal_for(settings), physical), nominal=sc.nominal)
+    return out
 
 
 def build_gp_setup(scenario):
@@ -171,7 +213,7 @@ def build_gp_setup(scenario):
     limit = np.where(actuated, scenario.variance_limit[0], scenario.variance_limit[1]).astype(float)
     assert limit.shape == (N,) and n == int(actuated.sum())
     return build_eic_setup(scenario, model=model, variance_gains=VarianceGains(*scenario.kn),
-                           extra=gp_extra(gp, variance_limit=limit))
+                           extra=gp_extra(gp, variance_limit=limit, normalise=scenario.variance_normalised))
 
 
 def _like(cls, base, **values):
@@ -199,8 +241,8 @@ def leg3_neic_gp_scenario() -> GpNeicScenario:
 
 
 register(Experiment("furuta-eic-gp", "Furuta pendulum, EIC on a GP-corrected nominal model (--set nominal=n1|n2)",
-                    furuta_eic_gp_scenario, build_gp_setup))
+                    furuta_eic_gp_scenario, build_gp_setup, gp_metrics))
 register(Experiment("leg3-peic-gp", "3-link leg, PEIC (q_au = theta2) on the GP-corrected nominal model",
-                    leg3_peic_gp_scenario, build_gp_setup))
+                    leg3_peic_gp_scenario, build_gp_setup, gp_metrics))
 register(Experiment("leg3-neic-gp", "3-link leg, NEIC (alpha) on the GP-corrected nominal model",
-                    leg3_neic_gp_scenario, build_gp_setup))
+                    leg3_neic_gp_scenario, build_gp_setup, gp_metrics))

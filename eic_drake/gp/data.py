@@ -54,95 +54,37 @@ Points: ``points`` (default 500) samples drawn at random (seeded) from the log a
 
 import dataclasses
 import hashlib
-import sys
 import json
-import math
-import time
+import sys
 from typing import Optional
 
 import numpy as np
-from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import Adder, MatrixGain, ZeroOrderHold
 
 from ..closed_loop import build_closed_loop
 from ..controllers.eic import EicGains, make_eic_family_controller
-from ..controllers.lqr import design_lqr
 from ..dynamics import DynamicsModel, MultibodyDynamics
 from ..eic_setup import ABSOLUTE_CHAINS
 from ..errors import ConfigurationError
-from ..estimator import observer_matrices
 from ..gap import gap_preset
 from ..motor import DcMotorParameters
-from ..dynamics import ActuatorMap, NominalDynamics
-from ..nominal import NOMINAL_MODELS as PAPER_NOMINAL_MODELS
+from ..nominal import NOMINAL_MODELS as PAPER_NOMINAL_MODELS, nominal_model
 from ..robots import make_plant, partition_of
 from ..scenario import robot_name
 from ..simulation import simulate
 from ..trajectory import SumOfSinusoids
 from .estimator import acceleration_extra
+from .excitation import DitheredController, ExcitationController  # noqa: F401  (re-exported)
+from .filtering import filter_like_acceleration  # noqa: F401  (re-exported)
 
-def leg3_riser_D(q):
-    """``D̄`` for the shipped ``leg3`` (riser) URDF, built by paper 000's recipe (section 3.2).
-
-    Constants on the diagonal, trigonometric couplings times inertia constants, each
-    within about 30 % of the URDF's values at the upright, signs of the URDF's joint
-    conventions (relative angles): ``[[0.05, −0.005 c2, −0.0025 c23],
-    [−0.005 c2, 0.07, 0.015 c3], [−0.0025 c23, 0.015 c3, 0.008]]``.
-
-    Parameters
-    ----------
-    q : (3,) array_like
-        Plant joint positions (relative angles, rad).
-    """
-    c2, c3, c23 = np.cos(q[1]), np.cos(q[2]), np.cos(q[1] + q[2])
-    return np.array([[0.05, -0.005 * c2, -0.0025 * c23],
-                     [-0.005 * c2, 0.07, 0.015 * c3],
-                     [-0.0025 * c23, 0.015 * c3, 0.008]])
+#: Nominal models the GP experiments accept (the one table: :data:`eic_drake.nominal.NOMINAL_MODELS`).
+NOMINAL_MODELS = PAPER_NOMINAL_MODELS
 
 
-def leg3_riser_H(q, v):
-    """``H̄ = [0; 2 c2; −0.35 s23]`` (gravity of links 2–3 and of link 3, rounded).
-
-    Parameters
-    ----------
-    q : (3,) array_like
-        Plant joint positions (rad).
-    v : (3,) array_like
-        Plant joint velocities (rad/s; unused).
-    """
-    return np.array([0.0, 2.0 * np.cos(q[1]), -0.35 * np.sin(q[1] + q[2])])
-
-
-#: Nominal models the GP experiments accept: name -> (platform, D̄, H̄, unit). The papers'
-#: (:data:`eic_drake.nominal.NOMINAL_MODELS`) plus ``leg3_riser``. The paper's 3-link model
-#: ``leg3`` was written for the authors' robot and its joint conventions: on the shipped
-#: URDF its couplings ``D̄_ua / D̄_uu`` have the opposite signs (``[0.25, −0.5]`` against the
-#: URDF's ``[−0.32, 0.98]`` at the upright, absolute link-3 coordinates) and its gravity term
-#: ``0.1 s3`` that of a hanging link; ``leg3_riser`` is the same recipe applied to the URDF.
-NOMINAL_MODELS = dict(PAPER_NOMINAL_MODELS)
-NOMINAL_MODELS["leg3_riser"] = ("leg3", leg3_riser_D, leg3_riser_H, "N m")
-
-
-def nominal_model(name: str, partition, coordinate_change=None, coordinate_names=None) -> NominalDynamics:
-    """A nominal model of :data:`NOMINAL_MODELS` (checked against C1–C2).
-
-    Parameters
-    ----------
-    name : str
-        Key of :data:`NOMINAL_MODELS`.
-    partition : Partition
-        The robot's partition.
-    coordinate_change : (N, N) array_like, optional
-        ``J`` in ``q_p = J q'``.
-    coordinate_names : sequence of str, optional
-        Names of the primed coordinates.
-    """
-    if name not in NOMINAL_MODELS:
-        raise ConfigurationError(f"unknown nominal model '{name}': use one of {', '.join(NOMINAL_MODELS)}")
-    _, D_fn, H_fn, unit = NOMINAL_MODELS[name]
-    return NominalDynamics(partition, D_fn, H_fn, coordinate_change, coordinate_names,
-                           actuator=ActuatorMap.identity(partition.n, unit), name=f"nominal {name}")
-
+#: GP formulations: name -> description (docs/gp.md#formulations).
+FORMULATIONS = {
+    "structured": "H^e = A(q) q̈ + b(q, q̇); D̂ = D̄ + A, Ĥ = H̄ + b at the commanded acceleration",
+    "literal": "H^gp = H̄ + μ([q; q̇; q̈]) at the measured acceleration (time-delay control: needs ρ(I − D⁻¹D̄) < 1)",
+}
 
 #: GP input sets: name -> description.
 INPUT_SETS = {
@@ -196,6 +138,11 @@ class DataSettings:
     filter_inputs : bool
         Pass the training inputs ``q̂, q̂̇`` through the same filter as ``ũ`` (see the
         module docstring).
+    formulation : str
+        ``literal`` (the paper's ``μ([q; q̇; q̈])`` at the measured acceleration,
+        :class:`~eic_drake.gp.regression.GpResidual`) or ``structured``
+        (``A(q) q̈ + b(q, q̇)``, :class:`~eic_drake.gp.structured.StructuredGp`); see
+        docs/gp.md#formulations. Part of the cache key.
     select_channels : bool
         Keep a channel's correction only if it lowers the held-out RMSE by at least
         :data:`eic_drake.gp.training.SELECTION_MARGIN` (else that channel predicts 0 and
@@ -227,6 +174,7 @@ class DataSettings:
     inputs: str = "q,v,a_a"
     filter_inputs: bool = True
     select_channels: bool = True
+    formulation: str = "literal"
 
     def validate(self):
         if robot_name(self.robot) not in DEFAULTS:
@@ -241,6 +189,8 @@ class DataSettings:
                                      f"not '{self.robot}'")
         if self.controller not in ("lqr", "peic"):
             raise ConfigurationError(f"data controller must be 'lqr' or 'peic', got '{self.controller}'")
+        if self.formulation not in FORMULATIONS:
+            raise ConfigurationError(f"unknown GP formulation '{self.formulation}': use one of {', '.join(FORMULATIONS)}")
         if self.inputs not in INPUT_SETS:
             raise ConfigurationError(f"unknown GP input set '{self.inputs}': use one of {', '.join(INPUT_SETS)}")
         for key in ("duration", "rate", "estimator_bandwidth", "input_limit"):
@@ -401,156 +351,6 @@ def input_dims(partition, inputs: str) -> list:
     if inputs == "q,v,a_a":
         return list(range(2 * N)) + [2 * N + i for i, a in enumerate(partition.actuated) if a]
     raise ConfigurationError(f"unknown GP input set '{inputs}': use one of {', '.join(INPUT_SETS)}")
-
-
-# ----------------------------------------------------------------------------- controller
-
-class ExcitationController(LeafSystem):
-    """Exciting, stabilising state feedback for data collection (periodic at ``rate`` Hz).
-
-    ``u = u* − K (x − x^t) + d(t)``, ``x^t = [q_a^d; q_u^t(t); q̇_a^d; q̇_u^t(t)]`` with ``q_a^d``
-    from the ``reference`` input, ``q_u^t`` and the dither ``d`` sums of sinusoids of time;
-    ``K``, ``u*`` from :func:`~eic_drake.controllers.lqr.design_lqr` on ``model``. Ports as
-    the EIC family (``estimated_state``, ``reference`` → ``u``, ``diagnostics``).
-
-    Parameters
-    ----------
-    model : DynamicsModel
-        Design model (controller coordinates).
-    rate : float
-        Control rate (Hz).
-    lqr_q, lqr_r : sequence of float
-        LQR weights.
-    unactuated_target : list
-        Sinusoid terms per unactuated coordinate.
-    dither : list
-        Sinusoid terms per input.
-    """
-
-    def __init__(self, model: DynamicsModel, rate: float, lqr_q, lqr_r, unactuated_target=(), dither=()):
-        super().__init__()
-        if not (np.isfinite(rate) and rate > 0):
-            raise ConfigurationError(f"control rate must be positive, got {rate}")
-        self.model = model
-        self.period = 1.0 / rate
-        self.K, self.u_star, _, _ = design_lqr(model, self.period, lqr_q, lqr_r)
-        n, m = model.n, model.m
-        self.n, self.m, self.N = n, m, n + m
-        ut = list(unactuated_target) + [[]] * (m - len(unactuated_target))
-        di = list(dither) + [[]] * (n - len(dither))
-        self._target = SumOfSinusoids(ut[:m])
-        self._dither = SumOfSinusoids(di[:n])
-        self._coords = model.coordinates
-        self._input_order = self._coords.input_order
-        names = model.coordinate_names
-        self.diagnostics_names = [f"q_t[{nm}]" for nm in names[n:]] + [f"e_a[{nm}]" for nm in names[:n]] \
-            + ["step_time_us"]
-        self.DeclareVectorInputPort("estimated_state", 2 * self.N)
-        self.DeclareVectorInputPort("reference", 3 * n)
-        self._u = self.DeclareDiscreteState(self._input_order @ self.u_star)
-        self._diag = self.DeclareDiscreteState(len(self.diagnostics_names))
-        self.DeclareStateOutputPort("u", self._u)
-        self.DeclareStateOutputPort("diagnostics", self._diag)
-        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
-
-    def _update(self, context, discrete_state):
-        start = time.perf_counter()
-        n, N = self.n, self.N
-        c = self._coords
-        t = context.get_time()
-        x = self.get_input_port(0).Eval(context)
-        ref = self.get_input_port(1).Eval(context)
-        q, v = c.to_model(x[:N]), c.to_model(x[N:])
-        qt, vt, _ = self._target.evaluate(t)
-        d, _, _ = self._dither.evaluate(t)
-        x_ref = np.concatenate([ref[:n], qt, ref[n:2 * n], vt])
-        u = self.u_star - self.K @ (np.concatenate([q, v]) - x_ref) + d
-        if not math.isfinite(float(u @ u)):
-            u = self._input_order.T @ context.get_discrete_state(self._u).CopyToVector()
-        diag = np.concatenate([qt, q[:n] - ref[:n], [(time.perf_counter() - start) * 1e6]])
-        discrete_state.get_mutable_vector(self._u).SetFromVector(self._input_order @ u)
-        discrete_state.get_mutable_vector(self._diag).SetFromVector(diag)
-
-
-class DitheredController(Diagram):
-    """An EIC-family controller with an input dither: ``u = u_base + d(t)`` (data collection).
-
-    ``d`` is a sum of sinusoids per input held over each control period (a
-    ``ZeroOrderHold``, so the Python source runs once per sample). Exports the base
-    controller's ports (``estimated_state``, ``reference``, ``estimated_acceleration`` →
-    ``u``, ``diagnostics``) and its ``model`` and ``diagnostics_names``.
-
-    Parameters
-    ----------
-    base : LeafSystem
-        The controller (e.g. from :func:`~eic_drake.controllers.eic.make_eic_family_controller`).
-    dither : list
-        Sinusoid terms per input (controller units, plant actuation order).
-    period : float
-        Control period (s).
-    """
-
-    def __init__(self, base, dither, period: float):
-        super().__init__()
-        n = base.GetOutputPort("u").size()
-        terms = list(dither) + [[]] * (n - len(dither))
-        builder = DiagramBuilder()
-        ctrl = builder.AddNamedSystem("base", base)
-        source = builder.AddNamedSystem("dither", SumOfSinusoids(terms[:n]))
-        select = builder.AddNamedSystem("dither_value", MatrixGain(np.hstack([np.eye(n), np.zeros((n, 2 * n))])))
-        hold = builder.AddNamedSystem("dither_hold", ZeroOrderHold(period, n))
-        add = builder.AddNamedSystem("add", Adder(2, n))
-        builder.Connect(source.get_output_port(0), select.get_input_port())
-        builder.Connect(select.get_output_port(), hold.get_input_port())
-        builder.Connect(ctrl.GetOutputPort("u"), add.get_input_port(0))
-        builder.Connect(hold.get_output_port(), add.get_input_port(1))
-        for name in ("estimated_state", "reference", "estimated_acceleration"):
-            if base.HasInputPort(name):
-                builder.ExportInput(ctrl.GetInputPort(name), name)
-        builder.ExportOutput(add.get_output_port(), "u")
-        builder.ExportOutput(ctrl.GetOutputPort("diagnostics"), "diagnostics")
-        builder.BuildInto(self)
-        self.base = base
-        self.model = base.model
-        self.diagnostics_names = list(base.diagnostics_names)
-
-
-# ----------------------------------------------------------------------------- filtering
-
-def filter_like_acceleration(u: np.ndarray, period: float, bandwidth: float) -> np.ndarray:
-    """The signal ``u`` (T × k) passed through the estimator's position→acceleration filter.
-
-    Each column is taken as a piecewise-constant acceleration, integrated exactly twice
-    to sampled "positions" ``s_k`` and fed to the same α-β-γ filter as the state estimator
-    (:func:`eic_drake.estimator.observer_matrices`); the filter's acceleration output is
-    returned. For ``u = D q̈ + H`` with slowly varying ``D, H``, ``ũ ≈ D q̂̈ + H``.
-
-    Parameters
-    ----------
-    u : (T, k) ndarray
-        The sampled signal.
-    period : float
-        Sampling period (s).
-    bandwidth : float
-        The estimator's bandwidth (rad/s).
-    """
-    u = np.asarray(u, float)
-    if u.ndim == 1:
-        u = u[:, None]
-    T = float(period)
-    A, B, C, D = observer_matrices(1, T, bandwidth)
-    k = u.shape[1]
-    s = np.zeros(k)
-    w = np.zeros(k)
-    x = np.zeros((3, k))
-    out = np.empty_like(u)
-    ca, da = C[2], D[2, 0]
-    b = B[:, 0]
-    for i in range(u.shape[0]):
-        out[i] = ca @ x + da * s
-        x = A @ x + np.outer(b, s)
-        s, w = s + T * w + 0.5 * T * T * u[i], w + T * u[i]
-    return out
 
 
 # ----------------------------------------------------------------------------- collection

@@ -9,6 +9,12 @@ when the controller (or a logger) first evaluates an output; in between, the val
 reused. The variance drives the EIC controller's adaptive gains
 ``k̂_p1 = k_p1 + k_n1 Σ_a`` … ``k̂_d2 = k_d2 + k_n4 Σ_u`` (paper eq. 16, 18).
 
+Normalised variance (``normalise``, the default of the GP experiments): ``Σ̃_i = Σ_i / σ²_i``
+with ``σ²_i`` the channel's prior signal variance (:meth:`GpResidual.variance_bound`; the
+:class:`~eic_drake.gp.structured.StructuredGp` divides by the prior variance at the query
+itself), so ``Σ̃ = 0`` on the training data and ``→ 1`` far from it: the scale on which the
+paper's ``k_n`` (50, 10, 500, 200) act (docs/gp.md#variance).
+
 A non-finite input gives ``mean = NaN`` and ``variance`` = the prior bound ``σ_f² + ϑ²``
 (paper eq. 19: the most uncertain the GP can be), never an exception inside a simulation.
 
@@ -44,6 +50,8 @@ class GpEstimator(LeafSystem):
         Upper bound of the ``variance`` output per channel (raw units): with
         ``k̂ = k + k_n Σ`` it is the gain bound ``λ(k̂) ≤ k_i3, k_i4`` that paper 000 section
         4.1 requires. ``variance_raw`` is the unclipped value.
+    normalise : bool
+        Divide the variance by the channel's prior signal variance (``Σ̃ ∈ [0, 1]``).
     far_fraction : float
         ``far_from_data`` flags a channel (1.0) whose unclipped ``Σ`` exceeds this fraction
         of its prior variance bound (:meth:`GpResidual.variance_bound`): the query is far
@@ -56,8 +64,9 @@ class GpEstimator(LeafSystem):
     """
 
     def __init__(self, gp: GpResidual, include_noise: bool = False, variance_limit=None,
-                 far_fraction: float = 0.5):
+                 far_fraction: float = 0.5, normalise: bool = False):
         super().__init__()
+        self.normalise = bool(normalise)
         if gp.input_size != 3 * gp.C:
             raise ConfigurationError(f"GpEstimator needs a GP on x = [q; v; a] (3N entries for N outputs), "
                                      f"got {gp.input_size} entries and {gp.C} outputs")
@@ -71,7 +80,9 @@ class GpEstimator(LeafSystem):
         self.variance_limit = limit
         if not (0 < far_fraction <= 1):
             raise ConfigurationError(f"far_fraction must be in (0, 1], got {far_fraction}")
-        self._far_level = float(far_fraction) * np.asarray(gp.variance_bound(self.include_noise), float)
+        bound = np.asarray(gp.variance_bound(self.include_noise), float)
+        self._var_scale = 1.0 / bound if self.normalise else np.ones(C)
+        self._far_level = float(far_fraction) * bound * self._var_scale
         self._x_port = self.DeclareVectorInputPort("x", gp.input_size)
         self._cache = self.DeclareCacheEntry(
             "GP mean and variance",
@@ -89,7 +100,7 @@ class GpEstimator(LeafSystem):
             mu, var = self.gp.mean_and_variance(x, self.include_noise)
         else:
             mu, var = np.full(self.gp.C, np.nan), self.gp.variance_bound(self.include_noise)
-        value.get_mutable_value().SetFromVector(np.concatenate([mu, var]))
+        value.get_mutable_value().SetFromVector(np.concatenate([mu, var * self._var_scale]))
 
     def _calc_mean(self, context, output):
         output.SetFromVector(self._cache.Eval(context).value()[:self.gp.C])
@@ -106,7 +117,7 @@ class GpEstimator(LeafSystem):
 
 
 def gp_extra(gp: GpResidual, wire_variance: bool = True, log_acceleration: bool = True, variance_limit=None,
-             include_noise: bool = False):
+             include_noise: bool = False, normalise: bool = False):
     """An ``extra`` callback for :func:`~eic_drake.closed_loop.build_closed_loop`.
 
     Adds ``[estimated_state; estimated_acceleration] → GpEstimator``, connects its
@@ -128,6 +139,8 @@ def gp_extra(gp: GpResidual, wire_variance: bool = True, log_acceleration: bool 
         Clip of the ``variance`` output (see :class:`GpEstimator`).
     include_noise : bool
         Variance of a new measurement instead of the latent function's.
+    normalise : bool
+        Normalised variance (see :class:`GpEstimator`).
 
     Returns
     -------
@@ -142,7 +155,8 @@ def gp_extra(gp: GpResidual, wire_variance: bool = True, log_acceleration: bool 
         mux = builder.AddNamedSystem("gp_input", Multiplexer([2 * N, N]))
         builder.Connect(estimator.GetOutputPort("estimated_state"), mux.get_input_port(0))
         builder.Connect(estimator.GetOutputPort("estimated_acceleration"), mux.get_input_port(1))
-        block = builder.AddNamedSystem("gp_estimator", GpEstimator(gp, include_noise, variance_limit))
+        block = builder.AddNamedSystem("gp_estimator", GpEstimator(gp, include_noise, variance_limit,
+                                                                      normalise=normalise))
         builder.Connect(mux.get_output_port(0), block.GetInputPort("x"))
         if wire_variance and controller.HasInputPort("variance"):
             builder.Connect(block.GetOutputPort("variance"), controller.GetInputPort("variance"))

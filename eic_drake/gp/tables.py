@@ -1,20 +1,25 @@
-"""Paper 000's Tables 1 and 2 reproduced in simulation (``eic-drake reproduce table1|table2``).
+"""Paper 000's Tables 1 and 2 and the cart's GP rows over seeds (``eic-drake reproduce``).
 
-Every row runs with the ``hardware`` reality gap (SPEC.md 5, 7) and the same seed, so
-all rows control the same simulated robot. Table 1 (Furuta): EIC on the GP-corrected
-``S^n1`` and ``S^n2``, a discrete LQR tracking baseline (``furuta-lqr``) in place of the
-paper's GP-MPC column, and EIC on the physical model. Table 2 (3-link leg): PEIC and NEIC
-(α = 0.5, 1, 1.5) on the GP-corrected nominal model, PEIC and NEIC (α = 1) on the physical
-model, and two extra rows (not in the paper) with the GP on top of the URDF's own model
-(``nominal=physical``: the GP learns the reality gap alone). Errors are mean ± std of ``|e|`` over the steady window (from 5 s), as
-``metrics.json``; a row that loses balance is reported as diverged, with its errors up to
-then. ``∫uᵀu dt`` is in the input's units (V² s for the Furuta, N² m² s for the leg; SPEC.md
-11: the paper's 5.8 is not comparable).
+Every row runs with the ``hardware`` reality gap on ``--seeds`` seeds (default 5): seed
+``s`` draws the gap's parameter errors, the sensor noise *and* the GP's training data (the
+data run and the subset draw use the scenario seed; the training cache is keyed by it), so
+row ``r`` on seed ``s`` and row ``r'`` on seed ``s`` control the same simulated robot. The
+runs go through :func:`eic_drake.analysis.montecarlo.run_monte_carlo` (one executor for
+the whole table, ``--workers``, default 2). Reported per row: mean ± std *across seeds*
+of each run's mean ``|e|`` (over t ≥ 5 s, balanced runs only), the balanced count, and for
+GP rows a paired comparison with their physical-model row: on how many seeds the GP run
+balanced and has the smaller mean ``|e1|`` (and ``‖e‖``) than the physical run on the same
+seed (a seed where only the physical run falls counts for the GP; where the GP falls,
+against it). See docs/gp.md#results. Table 1 (Furuta): EIC on the GP-corrected ``S^n1`` and
+``S^n2`` (structured formulation, converted nominal models), ``S^n2`` as printed with the
+literal formulation, a discrete LQR in place of the paper's GP-MPC column, and EIC on the
+physical model. Table 2 (3-link leg): PEIC and NEIC (α = 0.5, 1, 1.5) on the GP-corrected
+converted nominal model, PEIC and NEIC (α = 1) with the GP on the physical model, and the
+physical-model rows. ``ceic-gp``: the flat cascade on the triple cart with and without the
+GP. ``∫uᵀu dt`` is not tabulated (the paper's 5.8 is not comparable).
 
-Outputs (:func:`reproduce`): ``table.md``, ``table.json``, one figure like the paper's Fig. 3
-(Furuta: arm and pendulum angles, tracking error, the adapted gains around the 17 s
-impact) or Fig. 4 (leg: motion and errors under PEIC and NEIC), and each row's
-``log.npz`` / ``metrics.json`` in a sub-folder.
+Outputs (:func:`reproduce`): ``table.md`` (rows, paired comparisons, per-seed values, wall
+time) and ``table.json`` (every record).
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..experiment import check_output_dir, run_experiment, save_result
+from ..experiment import check_output_dir
 
 #: Paper values (hardware), SPEC.md 7: coordinate -> (mean, std) in rad, plus effort.
 PAPER_TABLE1 = {
@@ -52,18 +57,34 @@ PAPER_TABLE2 = {
 }
 
 
+
+#: Paired physical-model row of each GP row (paired comparison).
+PAIRS = {
+    "table1": {"S^n1 (GP)": "physical-model EIC", "S^n2 (GP)": "physical-model EIC",
+               "S^n1 (GP, literal)": "physical-model EIC", "S^n2 (GP, literal)": "physical-model EIC"},
+    "table2": {"PEIC (GP)": "PEIC (model)", "NEIC (GP, α = 0.5)": "NEIC (model, α = 0.5)",
+               "NEIC (GP, α = 1.0)": "NEIC (model, α = 1)", "NEIC (GP, α = 1.5)": "NEIC (model, α = 1.5)",
+               "PEIC (GP on the physical model)": "PEIC (model)",
+               "NEIC (GP on the physical model, α = 1)": "NEIC (model, α = 1)"},
+    "ceic-gp": {"flat CEIC (GP on the physical model)": "flat CEIC (physical model)"},
+}
+
+TABLES = ("table1", "table2", "ceic-gp")
+
+
 def table_rows(table: str):
     """``[(label, experiment, overrides)]`` of a table.
 
     Parameters
     ----------
-    table : {"table1", "table2"}
-        Paper 000's Table 1 (Furuta) or Table 2 (3-link).
+    table : {"table1", "table2", "ceic-gp"}
+        Paper 000's Table 1 (Furuta), Table 2 (3-link) or the triple cart's GP rows.
     """
     hw = {"gap": "hardware"}
     if table == "table1":
         return [("S^n1 (GP)", "furuta-eic-gp", dict(hw, nominal="n1")),
                 ("S^n2 (GP)", "furuta-eic-gp", dict(hw, nominal="n2")),
+                ("S^n2 (GP, literal)", "furuta-eic-gp", dict(hw, nominal="n2-literal", gp_formulation="literal")),
                 ("LQR (baseline; paper: GP-MPC)", "furuta-lqr", dict(hw)),
                 ("physical-model EIC", "furuta-eic", dict(hw))]
     if table == "table2":
@@ -71,61 +92,119 @@ def table_rows(table: str):
                 ("NEIC (GP, α = 0.5)", "leg3-neic-gp", dict(hw, alpha=0.5)),
                 ("NEIC (GP, α = 1.0)", "leg3-neic-gp", dict(hw, alpha=1.0)),
                 ("NEIC (GP, α = 1.5)", "leg3-neic-gp", dict(hw, alpha=1.5)),
+                ("PEIC (GP on the physical model)", "leg3-peic-gp", dict(hw, nominal="physical")),
+                ("NEIC (GP on the physical model, α = 1)", "leg3-neic-gp", dict(hw, nominal="physical", alpha=1.0)),
                 ("PEIC (model)", "leg3-peic", dict(hw)),
+                ("NEIC (model, α = 0.5)", "leg3-neic", dict(hw, alpha=0.5)),
                 ("NEIC (model, α = 1)", "leg3-neic", dict(hw, alpha=1.0)),
-                ("extra: PEIC (GP on the physical model)", "leg3-peic-gp", dict(hw, nominal="physical")),
-                ("extra: NEIC (GP on the physical model, α = 0.5)", "leg3-neic-gp",
-                 dict(hw, nominal="physical", alpha=0.5)),
-                ("extra: NEIC (GP on the physical model, α = 1)", "leg3-neic-gp",
-                 dict(hw, nominal="physical", alpha=1.0)),
-                ("extra: NEIC (GP on the physical model, α = 1.5)", "leg3-neic-gp",
-                 dict(hw, nominal="physical", alpha=1.5))]
+                ("NEIC (model, α = 1.5)", "leg3-neic", dict(hw, alpha=1.5))]
+    if table == "ceic-gp":
+        return [("flat CEIC (GP on the physical model)", "cart3-ceic-gp", dict(hw)),
+                ("flat CEIC (physical model)", "cart3-ceic-tuned", dict(hw))]
     from ..errors import ConfigurationError
 
-    raise ConfigurationError(f"unknown table '{table}': use table1 or table2")
+    raise ConfigurationError(f"unknown table '{table}': use one of {', '.join(TABLES)}")
 
 
 def _coords(table: str):
-    return ["theta1", "theta2"] if table == "table1" else ["theta1", "theta2", "theta3_abs"]
+    if table == "table1":
+        return ["theta1", "theta2"]
+    if table == "table2":
+        return ["theta1", "theta2", "theta3_abs"]
+    return None
 
 
-def row_summary(label: str, experiment: str, overrides: dict, result) -> dict:
-    """The JSON record of one row.
+def seed_variation(scenario, index: int, seed: int, rng, box: dict, joints: list) -> dict:
+    """Variation of a table run: the seed alone (same initial state on every seed).
 
     Parameters
     ----------
-    label : str
-        Row label (as in the paper).
-    experiment : str
-        Experiment name.
-    overrides : dict
-        The row's scenario overrides.
-    result : RunResult
-        The row's run.
+    scenario : Scenario
+        The row's scenario.
+    index, seed : int
+        Run index and its seed.
+    rng : numpy.random.Generator
+        Unused (the seed draws everything).
+    box : dict
+        Unused.
+    joints : list of str
+        Unused.
     """
-    m = result.metrics
-    out = {"row": label, "experiment": experiment, "overrides": overrides, "status": m["status"],
-           "diverged_at": m["diverged_at"], "reason": m.get("reason", ""),
-           "errors": m["errors"], "error_norm": m["error_norm"], "effort": m["effort"],
-           "input_unit": m["input_unit"], "wall_s": m["wall_s"], "realtime_factor": m["realtime_factor"],
-           "controller_step_us": m.get("controller_step_us")}
-    d = result.arrays
-    if "gp_variance" in d:
-        names = [str(x) for x in d["diagnostics_names"]]
-        t = d["t"]
-        gains = {}
-        for nm in names:
-            if "_hat[" in nm:
-                col = d["diagnostics"][:, names.index(nm)]
-                gains[nm] = {"median": float(np.median(col)), "max": float(np.max(col))}
-                after = (t >= 17.0) & (t <= 20.0)
-                if after.any():
-                    gains[nm]["max_17_20s"] = float(np.max(col[after]))
-                    before = (t >= 5.0) & (t < 17.0)
-                    gains[nm]["median_5_17s"] = float(np.median(col[before])) if before.any() else None
-        out["adapted_gains"] = gains
-        out["variance_max"] = np.max(d["gp_variance_raw"], axis=0).tolist()
-    return out
+    return {"seed": int(seed)}
+
+
+def _stats(values):
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], float)
+    if v.size == 0:
+        return None
+    return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1 else 0.0, "n": int(v.size)}
+
+
+def summarize_row(label: str, experiment: str, overrides: dict, records: list, coords) -> dict:
+    """One row over seeds: per-seed records, balanced count, mean ± std across seeds.
+
+    Parameters
+    ----------
+    label, experiment : str
+        Row label and experiment.
+    overrides : dict
+        The row's overrides.
+    records : list of dict
+        Monte Carlo records (:func:`eic_drake.analysis.montecarlo.run_one`), one per seed.
+    coords : list of str or None
+        Coordinates reported (None: all in the records).
+    """
+    per_seed = []
+    for r in sorted(records, key=lambda r: r["seed"]):
+        per_seed.append({"seed": int(r["seed"]), "balanced": bool(r["balanced"]), "status": r["status"],
+                         "diverged_at": r.get("diverged_at"), "errors": dict(r.get("errors") or {}),
+                         "error_norm": r.get("error_norm"), "wall_s": r.get("wall_s"), "error": r.get("error")})
+    if coords is None:
+        coords = sorted({c for p in per_seed for c in p["errors"]})
+    bal = [p for p in per_seed if p["balanced"]]
+    return {"row": label, "experiment": experiment, "overrides": overrides, "seeds": [p["seed"] for p in per_seed],
+            "balanced": len(bal), "runs": len(per_seed), "per_seed": per_seed, "coords": list(coords),
+            "errors": {c: _stats([p["errors"].get(c) for p in bal]) for c in coords},
+            "error_norm": _stats([p["error_norm"] for p in bal])}
+
+
+def paired(gp_row: dict, physical_row: dict, coord: str) -> dict:
+    """Paired comparison on the same seeds: GP better when it balanced and has the smaller
+    mean error (or the physical run fell).
+
+    Parameters
+    ----------
+    gp_row, physical_row : dict
+        Rows of :func:`summarize_row`.
+    coord : str
+        Coordinate, or ``"norm"`` for ``‖e‖``.
+
+    Returns
+    -------
+    dict
+        ``better`` (seeds), ``of`` (common seeds), ``fraction``, ``per_seed`` ({seed: bool}),
+        ``mean_change`` (relative change of the mean over seeds where both balanced).
+    """
+    def value(p):
+        return p["error_norm"] if coord == "norm" else p["errors"].get(coord)
+
+    phys = {p["seed"]: p for p in physical_row["per_seed"]}
+    verdict, ratios = {}, []
+    for p in gp_row["per_seed"]:
+        q = phys.get(p["seed"])
+        if q is None:
+            continue
+        if not p["balanced"]:
+            verdict[p["seed"]] = False
+        elif not q["balanced"]:
+            verdict[p["seed"]] = True
+        else:
+            verdict[p["seed"]] = bool(value(p) < value(q))
+            ratios.append(value(p) / value(q) - 1.0)
+    n = len(verdict)
+    better = int(sum(verdict.values()))
+    return {"better": better, "of": n, "fraction": better / n if n else None, "per_seed": verdict,
+            "mean_change": float(np.mean(ratios)) if ratios else None}
 
 
 def _fmt(stats, scale=1.0):
@@ -134,204 +213,140 @@ def _fmt(stats, scale=1.0):
     return f"{stats['mean'] * scale:.4f} ± {stats['std'] * scale:.4f}"
 
 
-def markdown(table: str, rows: list, duration: float, seed: int) -> str:
-    """The table as Markdown (ours beside the paper's).
-
-    Parameters
-    ----------
-    table : {"table1", "table2"}
-        Paper 000's Table 1 (Furuta) or Table 2 (3-link).
-    rows : list of dict
-        Row records (:func:`row_summary`).
-    duration : float
-        Simulated seconds per row.
-    seed : int
-        Seed of every row.
-    """
-    coords = _coords(table)
-    lines = []
-    if table == "table1":
-        lines.append(f"Table 1 (Furuta), `hardware` gap, seed {seed}, {duration:g} s runs; errors in rad "
-                     "(paper values ×0.1 rad converted to rad), mean ± std over t ≥ 5 s.")
-        lines.append("")
-        lines.append("| row | status | \\|e1\\| ours | \\|e1\\| paper | \\|e2\\| ours | \\|e2\\| paper | ∫uᵀu dt ours |")
-        lines.append("|---|---|---|---|---|---|---|")
-        for r in rows:
-            p = PAPER_TABLE1.get(r["row"], {})
-            lines.append("| {} | {} | {} | {} | {} | {} | {:.4g} {}² s |".format(
-                r["row"], _status(r), _fmt(r["errors"].get("theta1")), _paper(p.get("theta1")),
-                _fmt(r["errors"].get("theta2")), _paper(p.get("theta2")), r["effort"], r["input_unit"]))
-    else:
-        lines.append(f"Table 2 (3-link leg), `hardware` gap, seed {seed}, {duration:g} s runs; errors in rad, "
-                     "mean ± std over t ≥ 5 s (e3: absolute link-3 angle against the BEM).")
-        lines.append("")
-        lines.append("| row | status | \\|e1\\| ours / paper | \\|e2\\| ours / paper | \\|e3\\| ours / paper | "
-                     "‖e‖ ours / paper | ∫uᵀu dt ours (paper) |")
-        lines.append("|---|---|---|---|---|---|---|")
-        for r in rows:
-            p = PAPER_TABLE2.get(r["row"], {})
-            cells = [f"{_fmt(r['errors'].get(c))} / {_paper(p.get(k))}"
-                     for c, k in zip(coords, ("theta1", "theta2", "theta3"))]
-            lines.append("| {} | {} | {} | {} | {} | {} / {} | {:.4g} N²m² s ({}) |".format(
-                r["row"], _status(r), *cells, _fmt(r["error_norm"]), _paper(p.get("norm")), r["effort"],
-                p.get("effort", "–")))
-    lines.append("")
-    lines.append("Regenerate: `eic-drake reproduce " + table + f" --duration {duration:g} --seed {seed}`.")
-    return "\n".join(lines) + "\n"
-
-
 def _paper(v):
     return "–" if v is None else f"{v[0]:.4f} ± {v[1]:.4f}"
 
 
-def _status(r):
-    return "ok" if r["status"] == "ok" else f"diverged at {r['diverged_at']:.2f} s"
-
-
-def reproduce(table: str, out_dir, duration: float = 30.0, seed: int = 0, progress: bool = True) -> dict:
-    """Run every row of a table, write ``table.md``, ``table.json``, the figure and row logs.
+def markdown(table: str, rows: list, duration: float, seeds: list, wall_s: float) -> str:
+    """The table as Markdown: rows over seeds beside the paper's, paired comparisons, per-seed values.
 
     Parameters
     ----------
-    table : {"table1", "table2"}
-        Paper 000's Table 1 (Furuta) or Table 2 (3-link).
+    table : {"table1", "table2", "ceic-gp"}
+        The table.
+    rows : list of dict
+        Rows of :func:`summarize_row` (with ``paired`` for GP rows).
+    duration : float
+        Simulated seconds per run.
+    seeds : list of int
+        The seeds.
+    wall_s : float
+        Wall time of the table (s).
+    """
+    paper = PAPER_TABLE1 if table == "table1" else PAPER_TABLE2 if table == "table2" else {}
+    coords = rows[0]["coords"] if rows else []
+    keys = {"theta3_abs": "theta3"}
+    lines = [f"{table}: `hardware` gap, seeds {seeds[0]}–{seeds[-1]} ({len(seeds)}), {duration:g} s runs; "
+             "mean ± std across seeds of each run's mean |e| (t ≥ 5 s, balanced runs), rad (m for x)", ""]
+    head = "| row | balanced | " + " | ".join(f"\\|e\\| {c} (paper)" for c in coords) +         " | ‖e‖ | GP better on \\|e1\\| | GP better on ‖e‖ |"
+    lines += [head, "|" + "---|" * (len(coords) + 5)]
+    for r in rows:
+        p = paper.get(r["row"], {})
+        cells = [f"{_fmt(r['errors'].get(c))} ({_paper(p.get(keys.get(c, c)))})" for c in coords]
+        pe, pn = r.get("paired_e1"), r.get("paired_norm")
+        pair = [f"{x['better']}/{x['of']}" + (f" ({100 * x['mean_change']:+.0f} %)" if x["mean_change"] is not None
+                                             else "") if x else "–" for x in (pe, pn)]
+        lines.append(f"| {r['row']} | {r['balanced']}/{r['runs']} | " + " | ".join(cells)
+                     + f" | {_fmt(r['error_norm'])} | {pair[0]} | {pair[1]} |")
+    lines += ["", "Per seed (mean |e| of the first coordinate; F = fell at t s):", "",
+              "| row | " + " | ".join(f"seed {s}" for s in seeds) + " |", "|" + "---|" * (len(seeds) + 1)]
+    for r in rows:
+        by = {p["seed"]: p for p in r["per_seed"]}
+        cells = []
+        for s in seeds:
+            p = by.get(s)
+            if p is None:
+                cells.append("–")
+            elif p["status"] == "failed":
+                cells.append("error")
+            elif not p["balanced"]:
+                cells.append(f"F {p['diverged_at']:.2f}")
+            else:
+                cells.append(f"{p['errors'].get(coords[0], float('nan')):.4f}")
+        lines.append(f"| {r['row']} | " + " | ".join(cells) + " |")
+    lines += ["", f"Wall time {wall_s:.0f} s. Regenerate: `eic-drake reproduce {table} --seeds {len(seeds)} "
+              f"--seed {seeds[0]} --duration {duration:g}`."]
+    return "\n".join(lines) + "\n"
+
+
+def reproduce(table: str, out_dir, duration: float = 30.0, seed: int = 0, progress: bool = True, seeds: int = 5,
+              workers: int = 2, executor=None) -> dict:
+    """Run every row of a table on ``seeds`` seeds; write ``table.md`` and ``table.json``.
+
+    Parameters
+    ----------
+    table : {"table1", "table2", "ceic-gp"}
+        The table.
     out_dir : str or pathlib.Path
         Output folder (created).
     duration : float
-        Simulated seconds per row.
+        Simulated seconds per run.
     seed : int
-        Seed of every row (the same simulated robot).
+        First seed (the seeds are ``seed … seed + seeds − 1``).
     progress : bool
         Progress lines on stderr.
+    seeds : int
+        Number of seeds.
+    workers : int
+        Worker processes of the Monte Carlo executor (ignored with ``executor``).
+    executor : concurrent.futures.Executor, optional
+        Where the runs go (default: a process pool of ``workers``, shared by all rows).
 
     Returns
     -------
     dict
-        ``{"table", "duration", "seed", "rows": [...], "markdown", "files"}``.
+        ``{"table", "duration", "seeds", "rows", "markdown", "files", "wall_s"}``.
     """
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from ..analysis.montecarlo import run_monte_carlo
+    from ..errors import ConfigurationError
+
+    if not (isinstance(seeds, int) and seeds >= 1):
+        raise ConfigurationError(f"--seeds must be a positive integer, got {seeds!r}")
     out = check_output_dir(out_dir)
     specs = table_rows(table)
-    rows, results = [], []
+    own = executor is None
+    if own:
+        executor = ProcessPoolExecutor(max_workers=int(workers), mp_context=multiprocessing.get_context("spawn"))
     start = time.perf_counter()
-    for k, (label, exp, over) in enumerate(specs):
-        if progress:
-            print(f"[{k + 1}/{len(specs)}] {label}: {exp} " + " ".join(f"{a}={b}" for a, b in over.items())
-                  + f"  ({time.perf_counter() - start:.0f} s elapsed)", file=sys.stderr, flush=True)
-        result = run_experiment(exp, over, duration=duration, seed=seed)
-        sub = out / _slug(label)
-        save_result(result, sub, plots=False)
-        rows.append(row_summary(label, exp, over, result))
-        results.append((label, result))
-        if progress:
-            r = rows[-1]
-            errs = ", ".join(f"|e| {c} {_fmt(r['errors'].get(c))}" for c in _coords(table))
-            print(f"      {_status(r)}; {errs}; effort {r['effort']:.4g}; wall {r['wall_s']:.1f} s",
-                  file=sys.stderr, flush=True)
-    md = markdown(table, rows, duration, seed)
+    rows = []
+    try:
+        for k, (label, exp, over) in enumerate(specs):
+            if progress:
+                print(f"[{k + 1}/{len(specs)}] {label}: {exp} " + " ".join(f"{a}={b}" for a, b in over.items())
+                      + f"  ({time.perf_counter() - start:.0f} s elapsed)", file=sys.stderr, flush=True)
+            mc = run_monte_carlo(exp, seeds, executor=executor, overrides=over, duration=duration, base_seed=seed,
+                                 variation=seed_variation, progress=progress)
+            rows.append(summarize_row(label, exp, over, mc.records, _coords(table)))
+    finally:
+        if own:
+            executor.shutdown(wait=True, cancel_futures=True)
+    by_label = {r["row"]: r for r in rows}
+    for r in rows:
+        partner = PAIRS.get(table, {}).get(r["row"])
+        if partner in by_label:
+            first = r["coords"][0]
+            r["paired_with"] = partner
+            r["paired_e1"] = paired(r, by_label[partner], first)
+            r["paired_norm"] = paired(r, by_label[partner], "norm")
+    wall = time.perf_counter() - start
+    seed_list = list(range(int(seed), int(seed) + int(seeds)))
+    md = markdown(table, rows, duration, seed_list, wall)
     (out / "table.md").write_text(md)
-    record = {"table": table, "duration": duration, "seed": seed, "rows": rows,
-              "paper": PAPER_TABLE1 if table == "table1" else PAPER_TABLE2}
+    record = {"table": table, "duration": duration, "seeds": seed_list, "rows": rows, "wall_s": wall,
+              "paper": PAPER_TABLE1 if table == "table1" else PAPER_TABLE2 if table == "table2" else {}}
     with open(out / "table.json", "w") as f:
         json.dump(record, f, indent=2, default=_json_default)
-    fig = figure(table, results, out)
     record["markdown"] = md
-    record["files"] = [str(out / "table.md"), str(out / "table.json"), str(fig)]
+    record["files"] = [str(out / "table.md"), str(out / "table.json")]
     return record
 
 
-def _slug(label: str) -> str:
-    keep = "".join(ch if ch.isalnum() else "_" for ch in label.lower())
-    return "_".join(p for p in keep.split("_") if p)
-
-
 def _json_default(obj):
-    if isinstance(obj, (np.floating, np.integer)):
+    if isinstance(obj, (np.floating, np.integer, np.bool_)):
         return obj.item()
     if isinstance(obj, np.ndarray):
         return obj.tolist()
     raise TypeError(type(obj))
-
-
-def figure(table: str, results: list, out: Path) -> Path:
-    """``fig3.png`` (Table 1) or ``fig4.png`` (Table 2), after the paper's figures.
-
-    Parameters
-    ----------
-    table : {"table1", "table2"}
-        Paper 000's Table 1 (Furuta) or Table 2 (3-link).
-    results : list of (str, RunResult)
-        ``(label, result)`` of each row, in row order.
-    out : pathlib.Path
-        Output folder.
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    if table == "table1":
-        fig, ax = plt.subplots(2, 2, figsize=(12, 7.5))
-        for label, r in results:
-            d = r.arrays
-            t = d["t"]
-            ax[0, 0].plot(t, d["q_ctrl"][:, 0], lw=0.8, label=label)
-            ax[0, 1].plot(t, d["q_ctrl"][:, 1], lw=0.8, label=label)
-            ax[1, 0].plot(t, d["q_ctrl"][:, 0] - d["q_ref"][:, 0], lw=0.8, label=label)
-        d0 = results[0][1].arrays
-        ax[0, 0].plot(d0["t"], d0["q_ref"][:, 0], "k--", lw=1.0, label="θ1^d")
-        ax[0, 1].plot(d0["t"], d0["q_bem"][:, 0], "k--", lw=0.6, label="BEM (S^n1)")
-        ax[0, 0].set_title("(a) arm angle θ1 (rad)")
-        ax[0, 1].set_title("(b) pendulum angle θ2 (rad)")
-        ax[1, 0].set_title("(c) tracking error θ1 − θ1^d (rad)")
-        names = [str(x) for x in d0["diagnostics_names"]]
-        if "kp2_hat[theta2]" in names:
-            t0 = d0["t"]
-            keep = t0 > 0  # the first logged sample precedes the first control update
-            a = ax[1, 1]
-            for key, style in (("kp1_hat[theta1]", "-"), ("kd1_hat[theta1]", "--")):
-                a.plot(t0[keep], d0["diagnostics"][keep, names.index(key)], style, lw=0.9, label=key.split("[")[0])
-            a.set_ylabel("k̂_p1, k̂_d1")
-            b = a.twinx()
-            for key, style in (("kp2_hat[theta2]", "-"), ("kd2_hat[theta2]", "--")):
-                b.plot(t0[keep], d0["diagnostics"][keep, names.index(key)], style, color="tab:red", lw=0.8,
-                       label=key.split("[")[0])
-            b.set_ylabel("k̂_p2, k̂_d2", color="tab:red")
-            a.axvline(17.0, color="gray", ls=":")
-            a.legend(fontsize=7, loc="upper left")
-            b.legend(fontsize=7, loc="upper right")
-            a.set_title(f"(d) variance-adapted gains ({results[0][0]}), impact at 17 s")
-        for a in (ax[0, 0], ax[0, 1], ax[1, 0]):
-            a.axvline(17.0, color="gray", ls=":")
-            a.legend(fontsize=7)
-        for a in ax.ravel():
-            a.set_xlabel("t (s)")
-        path = out / "fig3.png"
-    else:
-        fig, ax = plt.subplots(3, 2, figsize=(12, 9), sharex=True)
-        wanted = ("PEIC (GP)", "NEIC (GP, α = 1.0)")
-        picks = [(label, r) for label, r in results if label in wanted] or results[:2]
-        for col, (label, r) in enumerate(picks[:2]):
-            d = r.arrays
-            t = d["t"]
-            for i, nm in enumerate(("θ1", "θ2")):
-                ax[0, col].plot(t, d["q_ctrl"][:, i], lw=0.8, label=nm)
-                ax[0, col].plot(t, d["q_ref"][:, i], "--", lw=0.8, label=nm + "^d")
-            ax[1, col].plot(t, d["q_ctrl"][:, 2], lw=0.8, label="θ2 + θ3 (absolute link 3)")
-            ax[1, col].plot(t, d["q_bem"][:, 0], "--", lw=0.8, label="BEM")
-            for i, nm in enumerate(("e1", "e2")):
-                ax[2, col].plot(t, d["q_ctrl"][:, i] - d["q_ref"][:, i], lw=0.8, label=nm)
-            ax[2, col].plot(t, d["q_ctrl"][:, 2] - d["q_bem"][:, 0], lw=0.8, label="e3")
-            status = r.metrics["status"] + ("" if r.metrics["diverged_at"] is None
-                                            else f" at {r.metrics['diverged_at']:.2f} s")
-            ax[0, col].set_title(f"{label}: actuated joints ({status})")
-            ax[1, col].set_title(f"{label}: link 3 and its BEM")
-            ax[2, col].set_title(f"{label}: tracking errors")
-            for a in ax[:, col]:
-                a.legend(fontsize=7)
-        for a in ax[-1]:
-            a.set_xlabel("t (s)")
-        path = out / "fig4.png"
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path

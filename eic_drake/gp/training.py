@@ -2,13 +2,14 @@
 
 :func:`train` = :func:`~eic_drake.gp.data.collect` (the robot with the reality gap under an
 exciting LQR) → targets ``H^e`` for the nominal model → a seeded draw of ``points`` samples
-→ :func:`~eic_drake.gp.regression.fit_gp`, with the held-out error per channel of the GP
+→ :func:`~eic_drake.gp.regression.fit_gp` (``literal``) or
+:func:`~eic_drake.gp.structured.fit_structured` (``structured``), with the held-out error per channel of the GP
 (``H^e − μ``) beside that of the nominal model alone (``H^e``).
 
 :func:`cached_model` keys a trained model by everything it depends on (the data
 settings, the number of points, the seed, the GP input set and this module's
 ``TRAINING_VERSION``) and keeps it under ``$EIC_DRAKE_CACHE`` (default
-``~/.cache/eic-drake``) as ``gp/<robot>-<nominal>-N<points>-<key>.npz``; a corrupted or
+``~/.cache/eic-drake``) as ``gp/<robot>-<nominal>-<formulation>-s<seed>-N<points>-<key>.npz``; a corrupted or
 foreign file there is retrained and replaced.
 """
 
@@ -27,6 +28,7 @@ import numpy as np
 from ..errors import ModelFileError
 from .data import DataSettings, collect, draw, input_dims, input_names, nominal_for, residual_targets
 from .regression import FORMAT_VERSION, GpResidual, fit_gp
+from .structured import StructuredGp, fit_structured
 
 #: Bump when the training pipeline changes what a model is (invalidates cached models).
 TRAINING_VERSION = 2
@@ -120,8 +122,13 @@ def train(settings: DataSettings, points: int = 500, held_out: int = 2000, progr
             "coordinates": "plant joint coordinates (relative angles)"}
     if progress:
         print(f"  fitting {len(outputs)} GPs on {points} points ...", file=sys.stderr, flush=True)
-    model = fit_gp(X[train_idx], Y[train_idx], metadata=meta, seed=settings.seed,
-                   input_dims=input_dims(data.partition, settings.inputs))
+    meta["formulation"] = settings.formulation
+    if settings.formulation == "structured":
+        model = fit_structured(X[train_idx], Y[train_idx], data.partition.actuated, metadata=meta,
+                               seed=settings.seed, restarts=0)
+    else:
+        model = fit_gp(X[train_idx], Y[train_idx], metadata=meta, seed=settings.seed,
+                       input_dims=input_dims(data.partition, settings.inputs))
     mu = model.predict_batch(X[test_idx], all_channels=True)
     err = Y[test_idx] - mu
     held = [{"channel": outputs[c], "gp_rmse": float(np.sqrt(np.mean(err[:, c] ** 2))),
@@ -160,14 +167,16 @@ def cached_model(settings: DataSettings, points: int = 500, progress: bool = Fal
 
     Returns
     -------
-    GpResidual
+    GpResidual or StructuredGp
+        By ``settings.formulation``.
     """
     settings.validate()
     key = model_key(settings, points)
-    path = cache_dir() / f"{settings.robot}-{settings.nominal}-N{points}-{key}.npz"
+    path = cache_dir() / f"{settings.robot}-{settings.nominal}-{settings.formulation}-s{settings.seed}-N{points}-{key}.npz"
+    kind = StructuredGp if settings.formulation == "structured" else GpResidual
     if path.is_file() and not refresh:
         try:
-            model = GpResidual.load(path, platform=settings.robot, nominal=settings.nominal)
+            model = kind.load(path, platform=settings.robot, nominal=settings.nominal)
             if model.metadata.get("key") == key:
                 if progress:
                     print(f"  GP model from cache {path}", file=sys.stderr, flush=True)
