@@ -60,6 +60,8 @@ def _validate_gp(scenario):
                                  f"got {scenario.variance_limit}")
     if scenario.gp_inputs not in INPUT_SETS:
         raise ConfigurationError(f"unknown gp_inputs '{scenario.gp_inputs}': use one of {', '.join(INPUT_SETS)}")
+    if scenario.gp_channels not in ("all", "actuated"):
+        raise ConfigurationError(f"gp_channels must be 'all' or 'actuated', got '{scenario.gp_channels}'")
     if scenario.gp_formulation not in FORMULATIONS:
         raise ConfigurationError(f"unknown gp_formulation '{scenario.gp_formulation}': use one of "
                                  f"{', '.join(FORMULATIONS)}")
@@ -88,6 +90,10 @@ class GpOptions:
         ``structured`` (default: ``D̂ = D̄ + A(q)``, ``Ĥ = H̄ + b(q, q̇)`` at the commanded
         acceleration) or ``literal`` (``H̄ + μ([q; q̇; q̈])`` at the measured one);
         docs/gp.md#formulations.
+    gp_channels : str
+        ``all`` (default) or ``actuated``: correct only the actuated rows and keep the
+        nominal's unactuated rows (for ``nominal=physical``, whose unactuated row is already
+        the robot's; docs/gp.md#results).
     training_gap_options : dict, optional
         Reality-gap options of the data run when they differ from the run's (``analyze``
         turns noise and friction off in the loop but keeps the model trained on the gap).
@@ -106,6 +112,7 @@ class GpOptions:
     variance_normalised: bool = True
     gp_formulation: str = "structured"
     training_gap_options: Optional[dict] = None
+    gp_channels: str = "all"
     gp_inputs: str = "q,v,a_a"
     data_duration: float = 15.0
     select_channels: bool = True
@@ -172,6 +179,9 @@ def gp_model(scenario, progress: bool = False):
     """
     settings = data_settings(scenario)
     gp = cached_model(settings, scenario.points, progress=progress)
+    if scenario.gp_channels == "actuated":
+        plant_actuated = np.asarray(nominal_for(settings).partition.actuated, bool)
+        gp.set_active(np.asarray(gp.active, bool) & plant_actuated)
     if scenario.gp_formulation == "structured":
         return StructuredDynamics(nominal_for(settings), gp, name=f"gp {scenario.nominal} (structured)"), gp
     return CorrectedDynamics(nominal_for(settings), gp, name=f"gp {scenario.nominal}"), gp

@@ -82,9 +82,12 @@ def table_rows(table: str):
     """
     hw = {"gap": "hardware"}
     if table == "table1":
-        return [("S^n1 (GP)", "furuta-eic-gp", dict(hw, nominal="n1")),
-                ("S^n2 (GP)", "furuta-eic-gp", dict(hw, nominal="n2")),
-                ("S^n2 (GP, literal)", "furuta-eic-gp", dict(hw, nominal="n2-literal", gp_formulation="literal")),
+        # k_n1 = k_n2 = 0: the variance terms of the tracking gains raise v_ext when the arm is
+        # pushed far from the data, beyond the BEM's solvable range (docs/gp.md#results).
+        kn = {"kn": [0.0, 0.0, 500.0, 200.0]}
+        return [("S^n1 (GP)", "furuta-eic-gp", dict(hw, nominal="n1", **kn)),
+                ("S^n2 (GP)", "furuta-eic-gp", dict(hw, nominal="n2", **kn)),
+                ("S^n2 (GP, literal)", "furuta-eic-gp", dict(hw, nominal="n2-literal", gp_formulation="literal", **kn)),
                 ("LQR (baseline; paper: GP-MPC)", "furuta-lqr", dict(hw)),
                 ("physical-model EIC", "furuta-eic", dict(hw))]
     if table == "table2":
@@ -92,8 +95,10 @@ def table_rows(table: str):
                 ("NEIC (GP, α = 0.5)", "leg3-neic-gp", dict(hw, alpha=0.5)),
                 ("NEIC (GP, α = 1.0)", "leg3-neic-gp", dict(hw, alpha=1.0)),
                 ("NEIC (GP, α = 1.5)", "leg3-neic-gp", dict(hw, alpha=1.5)),
-                ("PEIC (GP on the physical model)", "leg3-peic-gp", dict(hw, nominal="physical")),
-                ("NEIC (GP on the physical model, α = 1)", "leg3-neic-gp", dict(hw, nominal="physical", alpha=1.0)),
+                ("PEIC (GP on the physical model)", "leg3-peic-gp",
+                 dict(hw, nominal="physical", gp_channels="actuated")),
+                ("NEIC (GP on the physical model, α = 1)", "leg3-neic-gp",
+                 dict(hw, nominal="physical", gp_channels="actuated", alpha=1.0)),
                 ("PEIC (model)", "leg3-peic", dict(hw)),
                 ("NEIC (model, α = 0.5)", "leg3-neic", dict(hw, alpha=0.5)),
                 ("NEIC (model, α = 1)", "leg3-neic", dict(hw, alpha=1.0)),
