@@ -1,6 +1,6 @@
 """GP-enhanced EIC on the Furuta pendulum under the ``hardware`` reality gap (issue 4).
 
-One GP model (``S^n1``, trained here on 30 s of data from the same simulated robot, 300
+One GP model (``S^n1``, the literal formulation, trained here on 30 s of data from the same simulated robot, 300
 points, in a temporary cache) and two 12 s runs with the impact moved to 8 s:
 
 - the GP-corrected model beats the physical-model EIC on mean ``|e1|`` before the impact
@@ -23,6 +23,7 @@ def runs(tmp_path_factory):
     mp.setenv("EIC_DRAKE_CACHE", str(tmp_path_factory.mktemp("gp_cache")))
     try:
         gp = run_experiment("furuta-eic-gp", {"gap": "hardware", "nominal": "n1", "disturbance": IMPACT,
+                                              "gp_formulation": "literal",
                                               "data_duration": 30.0, "points": 300}, duration=12.0, seed=0)
     finally:
         mp.undo()

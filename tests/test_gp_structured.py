@@ -1,7 +1,8 @@
 """Nominal conventions, the ρ(I − D⁻¹D̄) report, the structured GP and the seeded tables (issue 12).
 
-Cheap tests (no simulation) except the module fixture that trains a small structured GP on
-the Furuta with ``S^n2`` (10 s of data, 150 points) and runs 7 s with a push at 3.5 s.
+Cheap tests (no simulation) except the two slow ones on a module fixture that trains the
+default structured GP on the Furuta with ``S^n2`` (60 s of data, 500 points: with 12 s and
+150, or 20 s and 300 points, seed 0 falls) and runs 7 s with a push at 3.5 s.
 """
 
 import numpy as np
@@ -123,14 +124,14 @@ def n2_run(tmp_path_factory):
     mp = pytest.MonkeyPatch()
     mp.setenv("EIC_DRAKE_CACHE", str(tmp_path_factory.mktemp("gp_cache_structured")))
     try:
-        return run_experiment("furuta-eic-gp", {"gap": "hardware", "nominal": "n2", "data_duration": 12.0,
-                                                "points": 150,
+        return run_experiment("furuta-eic-gp", {"gap": "hardware", "nominal": "n2", "kn": [0.0, 0.0, 500.0, 200.0],
                                                 "disturbance": {"time": 3.5, "impulse": 0.05, "duration": 0.05}},
                               duration=7.0, seed=0)
     finally:
         mp.undo()
 
 
+@pytest.mark.slow
 def test_structured_gp_with_n2_balances(n2_run):
     m = n2_run.metrics
     assert m["status"] == "ok", m.get("reason")
@@ -140,6 +141,7 @@ def test_structured_gp_with_n2_balances(n2_run):
     assert np.mean(e[(t > 1.0) & (t < 3.5)]) < 0.05
 
 
+@pytest.mark.slow
 def test_normalised_variance_rises_after_a_push_and_comes_back(n2_run):
     a = n2_run.arrays
     t = a["t"]

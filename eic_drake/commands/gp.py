@@ -32,6 +32,7 @@ def register(sub):
     p.add_argument("--seed", type=int, default=0, help="first seed (seeds SEED .. SEED + SEEDS - 1)")
     p.add_argument("--seeds", type=int, default=5, help="seeds per row (gap, noise and training data; default 5)")
     p.add_argument("--workers", type=int, default=2, help="Monte Carlo worker processes (default 2)")
+    p.add_argument("--rows", default=None, help="comma-separated 1-based rows to run (default all)")
     p.add_argument("--out", default=None, help="output folder (default results/TABLE)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_reproduce)
@@ -69,7 +70,8 @@ def cmd_reproduce(args):
 
     out = Path(args.out) if args.out else Path("results") / args.table
     record = reproduce(args.table, out, duration=args.duration, seed=args.seed, progress=not args.quiet,
-                       seeds=args.seeds, workers=args.workers)
+                       seeds=args.seeds, workers=args.workers,
+                       rows=[int(r) for r in args.rows.split(",")] if args.rows else None)
     sys.stdout.write(record["markdown"])
     print("wrote " + ", ".join(record["files"]))
     return 0

@@ -243,13 +243,15 @@ class StructuredGp:
         """
         return np.ones(self.C)
 
-    def predict_batch(self, X, all_channels: bool = True) -> np.ndarray:
-        """Means at many queries (rows of ``X``), raw units.
+    def predict_batch(self, X, return_variance: bool = False, all_channels: bool = True):
+        """Means (and normalised variances) at many queries (rows of ``X``).
 
         Parameters
         ----------
         X : (T, 3N) array_like
             Queries.
+        return_variance : bool
+            Also return ``Σ̃`` (T, C).
         all_channels : bool
             Ignore the active flags (held-out errors of every channel).
         """
@@ -257,9 +259,18 @@ class StructuredGp:
         if all_channels:
             self._mask = np.ones(self.C)
         try:
-            return np.array([self.mean(x) for x in np.asarray(X, float)])
+            X = np.asarray(X, float)
+            if not return_variance:
+                return np.array([self.mean(x) for x in X])
+            out = [self.mean_and_variance(x) for x in X]
+            return np.array([o[0] for o in out]), np.array([o[1] for o in out])
         finally:
             self._mask = mask
+
+    @property
+    def output_names(self) -> list:
+        """Names of the channels (``H^e[joint]``)."""
+        return list(self.metadata.get("output_names", [f"H^e[{c}]" for c in range(self.C)]))
 
     # ----------------------------------------------------------------- files
     def save(self, path) -> Path:

@@ -28,6 +28,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
@@ -275,7 +276,7 @@ def markdown(table: str, rows: list, duration: float, seeds: list, wall_s: float
 
 
 def reproduce(table: str, out_dir, duration: float = 30.0, seed: int = 0, progress: bool = True, seeds: int = 5,
-              workers: int = 2, executor=None) -> dict:
+              workers: int = 2, executor=None, rows: Optional[list] = None) -> dict:
     """Run every row of a table on ``seeds`` seeds; write ``table.md`` and ``table.json``.
 
     Parameters
@@ -296,6 +297,9 @@ def reproduce(table: str, out_dir, duration: float = 30.0, seed: int = 0, progre
         Worker processes of the Monte Carlo executor (ignored with ``executor``).
     executor : concurrent.futures.Executor, optional
         Where the runs go (default: a process pool of ``workers``, shared by all rows).
+    rows : list of int, optional
+        1-based indices of the rows to run (default all). ``table.md`` and ``table.json``
+        are rewritten after every row, so an interrupted table keeps its finished rows.
 
     Returns
     -------
@@ -312,32 +316,45 @@ def reproduce(table: str, out_dir, duration: float = 30.0, seed: int = 0, progre
         raise ConfigurationError(f"--seeds must be a positive integer, got {seeds!r}")
     out = check_output_dir(out_dir)
     specs = table_rows(table)
+    if rows:
+        bad = [r for r in rows if not (1 <= int(r) <= len(specs))]
+        if bad:
+            raise ConfigurationError(f"--rows: {table} has rows 1..{len(specs)}, got {bad}")
+        specs = [specs[int(r) - 1] for r in rows]
+    seed_list = list(range(int(seed), int(seed) + int(seeds)))
     own = executor is None
     if own:
         executor = ProcessPoolExecutor(max_workers=int(workers), mp_context=multiprocessing.get_context("spawn"))
     start = time.perf_counter()
-    rows = []
+    done = []
+    record = None
     try:
         for k, (label, exp, over) in enumerate(specs):
+            row_start = time.perf_counter()
             if progress:
                 print(f"[{k + 1}/{len(specs)}] {label}: {exp} " + " ".join(f"{a}={b}" for a, b in over.items())
                       + f"  ({time.perf_counter() - start:.0f} s elapsed)", file=sys.stderr, flush=True)
             mc = run_monte_carlo(exp, seeds, executor=executor, overrides=over, duration=duration, base_seed=seed,
                                  variation=seed_variation, progress=progress)
-            rows.append(summarize_row(label, exp, over, mc.records, _coords(table)))
+            done.append(summarize_row(label, exp, over, mc.records, _coords(table)))
+            done[-1]["wall_s"] = time.perf_counter() - row_start
+            record = _write(table, out, done, duration, seed_list, time.perf_counter() - start)
     finally:
         if own:
             executor.shutdown(wait=True, cancel_futures=True)
+    record["files"] = [str(out / "table.md"), str(out / "table.json")]
+    return record
+
+
+def _write(table, out, rows, duration, seed_list, wall):
+    """Pair the rows, write ``table.md`` and ``table.json``; return the record."""
     by_label = {r["row"]: r for r in rows}
     for r in rows:
         partner = PAIRS.get(table, {}).get(r["row"])
         if partner in by_label:
-            first = r["coords"][0]
             r["paired_with"] = partner
-            r["paired_e1"] = paired(r, by_label[partner], first)
+            r["paired_e1"] = paired(r, by_label[partner], r["coords"][0])
             r["paired_norm"] = paired(r, by_label[partner], "norm")
-    wall = time.perf_counter() - start
-    seed_list = list(range(int(seed), int(seed) + int(seeds)))
     md = markdown(table, rows, duration, seed_list, wall)
     (out / "table.md").write_text(md)
     record = {"table": table, "duration": duration, "seeds": seed_list, "rows": rows, "wall_s": wall,
@@ -345,7 +362,6 @@ def reproduce(table: str, out_dir, duration: float = 30.0, seed: int = 0, progre
     with open(out / "table.json", "w") as f:
         json.dump(record, f, indent=2, default=_json_default)
     record["markdown"] = md
-    record["files"] = [str(out / "table.md"), str(out / "table.json")]
     return record
 
 
