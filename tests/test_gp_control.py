@@ -57,9 +57,13 @@ def test_adaptive_gains_rise_after_impact_and_pendulum_recovers(runs):
     names = [str(x) for x in a["diagnostics_names"]]
     before = (t >= 3.0) & (t < 8.0)
     after = (t >= 8.0) & (t < 10.0)
-    for key, rise in (("kp1_hat[theta1]", 2.0), ("kd1_hat[theta1]", 0.5), ("kp2_hat[theta2]", 0.0)):
+    for key, rise in (("kp1_hat[theta1]", 2.0), ("kd1_hat[theta1]", 0.5)):
         col = a["diagnostics"][:, names.index(key)]
         assert col[after].max() > np.median(col[before]) + rise, key
+    # S^n1's pendulum channel is switched off (it does not beat the nominal row on held-out
+    # data), so its normalised variance is 0 and k̂_p2 stays at 1000 (docs/gp.md#variance).
+    assert not gp.setup.loop.controller.model.residual.active[1]
+    assert np.all(a["diagnostics"][1:, names.index("kp2_hat[theta2]")] == 1000.0)  # [0]: before the first sample
     # The pushed pendulum swings (> 0.2 rad) and is back near its BEM within 3 s.
     assert np.abs(a["q_ctrl"][t > 8.0, 1]).max() > 0.2
     assert _window(gp, 11.0, 12.1, 1).mean() < 0.03

@@ -13,7 +13,8 @@ Normalised variance (``normalise``, the default of the GP experiments): ``Σ̃_i
 with ``σ²_i`` the channel's prior signal variance (:meth:`GpResidual.variance_bound`; the
 :class:`~eic_drake.gp.structured.StructuredGp` divides by the prior variance at the query
 itself), so ``Σ̃ = 0`` on the training data and ``→ 1`` far from it: the scale on which the
-paper's ``k_n`` (50, 10, 500, 200) act (docs/gp.md#variance).
+paper's ``k_n`` (50, 10, 500, 200) act (docs/gp.md#variance); a channel whose correction is
+switched off (``active`` false) reports 0.
 
 A non-finite input gives ``mean = NaN`` and ``variance`` = the prior bound ``σ_f² + ϑ²``
 (paper eq. 19: the most uncertain the GP can be), never an exception inside a simulation.
@@ -81,7 +82,10 @@ class GpEstimator(LeafSystem):
         if not (0 < far_fraction <= 1):
             raise ConfigurationError(f"far_fraction must be in (0, 1], got {far_fraction}")
         bound = np.asarray(gp.variance_bound(self.include_noise), float)
-        self._var_scale = 1.0 / bound if self.normalise else np.ones(C)
+        active = np.asarray(getattr(gp, "active", np.ones(C, bool)), float)
+        # normalised: Σ / σ², and 0 where the channel's correction is not used (the nominal row
+        # is then the model, which carries no GP uncertainty; docs/gp.md#variance)
+        self._var_scale = active / bound if self.normalise else np.ones(C)
         self._far_level = float(far_fraction) * bound * self._var_scale
         self._x_port = self.DeclareVectorInputPort("x", gp.input_size)
         self._cache = self.DeclareCacheEntry(
