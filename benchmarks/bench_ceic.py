@@ -20,7 +20,7 @@ from pydrake.systems.analysis import Simulator
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from diagrams.cart3 import PUBLISHED_TUNED, SMALL_INITIAL_STATE, CeicScenario, cart_model  # noqa: E402
+from eic_drake.diagrams.cart3 import PUBLISHED_TUNED, SMALL_INITIAL_STATE, CeicScenario, cart_model  # noqa: E402
 from eic_drake.controllers.ceic import CascadeGains, CeicController  # noqa: E402
 from eic_drake.experiment import run_experiment  # noqa: E402
 
@@ -61,7 +61,7 @@ def main():
             ("flat (ours)", "cart3-ceic-tuned", {}, "flat", None)):
         status, med, p95, rtf = closed_loop(name, over)
         if gains is None:
-            from diagrams.cart3 import TUNED_A, TUNED_B
+            from eic_drake.diagrams.cart3 import TUNED_A, TUNED_B
             gains = CascadeGains(list(TUNED_A), list(TUNED_B))
         per, _ = standalone(variant, gains)
         print(f"{label:<28}{med:>17.0f} µs{p95:>7.0f} µs{per:>17.0f} µs{rtf:>7.1f}x   ({status})")

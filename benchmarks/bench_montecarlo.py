@@ -18,7 +18,7 @@ from eic_drake.analysis.montecarlo import run_monte_carlo
 
 
 def _warm(delay):
-    import diagrams  # noqa: F401
+    import eic_drake.diagrams.furuta  # noqa: F401
     from eic_drake import experiment  # noqa: F401
     from eic_drake.analysis import lyapunov  # noqa: F401
 

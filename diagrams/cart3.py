@@ -47,7 +47,7 @@ from eic_drake.controllers.lqr import LqrController
 from eic_drake.dynamics import DynamicsModel, MultibodyDynamics
 from eic_drake.eic_setup import physical_model
 from eic_drake.errors import ConfigurationError
-from eic_drake.experiment import Experiment, Setup, closed_loop_setup, initial_conditions, register
+from eic_drake.experiment import Experiment, Setup, closed_loop_setup, initial_conditions
 from eic_drake.robots import make_plant, partition_of
 from eic_drake.scenario import Gains, Scenario
 from eic_drake.trajectory import SumOfSinusoids
@@ -331,14 +331,14 @@ def cart3_metrics(result) -> dict:
     return out
 
 
-register(Experiment("cart3-ceic", "triple cart, CEIC as published (paper gains and order x → θ1 → θ2 → θ3)",
-                    cart3_ceic_scenario, build_ceic, cart3_metrics))
-register(Experiment("cart3-ceic-tuned", "triple cart, our flat cascade (CEIC variant 'flat') and gains",
-                    cart3_ceic_tuned_scenario, build_ceic, cart3_metrics))
-register(Experiment("cart3-eic", "triple cart, plain EIC (least-squares inverse of D_ua): fails",
-                    cart3_eic_scenario, build_eic, cart3_metrics))
-register(Experiment("cart3-lqr", "triple cart, discrete LQR on the linearised plant (baseline)",
-                    cart3_lqr_scenario, build_lqr, cart3_metrics))
+cart3_ceic = Experiment("cart3-ceic", "triple cart, CEIC as published (paper gains and order x → θ1 → θ2 → θ3)",
+                        cart3_ceic_scenario, build_ceic, cart3_metrics)
+cart3_ceic_tuned = Experiment("cart3-ceic-tuned", "triple cart, our flat cascade (CEIC variant 'flat') and gains",
+                              cart3_ceic_tuned_scenario, build_ceic, cart3_metrics)
+cart3_eic = Experiment("cart3-eic", "triple cart, plain EIC (least-squares inverse of D_ua): fails",
+                       cart3_eic_scenario, build_eic, cart3_metrics)
+cart3_lqr = Experiment("cart3-lqr", "triple cart, discrete LQR on the linearised plant (baseline)",
+                       cart3_lqr_scenario, build_lqr, cart3_metrics)
 
 
 # ----------------------------------------------------------------------------- GP-CEIC (part 5)
@@ -582,5 +582,5 @@ def cart3_gp_metrics(result) -> dict:
 
 
 if _HAVE_GP:
-    register(Experiment("cart3-ceic-gp", "triple cart, our flat cascade on the GP-corrected physical model",
-                        cart3_ceic_gp_scenario, build_ceic_gp, cart3_gp_metrics))
+    cart3_ceic_gp = Experiment("cart3-ceic-gp", "triple cart, our flat cascade on the GP-corrected physical model",
+                               cart3_ceic_gp_scenario, build_ceic_gp, cart3_gp_metrics)

@@ -9,7 +9,7 @@
 import dataclasses
 
 from eic_drake.eic_setup import EicScenario, build_eic_setup
-from eic_drake.experiment import Experiment, register
+from eic_drake.experiment import Experiment
 from eic_drake.lqr_setup import LqrScenario, LqrWeights, build_lqr_setup
 from eic_drake.scenario import Disturbance, Gains
 
@@ -27,11 +27,11 @@ def furuta_eic_scenario() -> EicScenario:
         motor=True)
 
 
-register(Experiment(
+furuta_eic = Experiment(
     name="furuta-eic",
     description="Furuta pendulum, EIC on the physical model (volts through the DC motor), 400 Hz",
     default=furuta_eic_scenario,
-    build=build_eic_setup))
+    build=build_eic_setup)
 
 
 def furuta_lqr_scenario() -> LqrScenario:
@@ -42,8 +42,8 @@ def furuta_lqr_scenario() -> LqrScenario:
     return LqrScenario(**fields, lqr=LqrWeights(q=[100.0, 50.0, 2.0, 1.0], r=[1.0]))
 
 
-register(Experiment(
+furuta_lqr = Experiment(
     name="furuta-lqr",
     description="Furuta pendulum, discrete LQR tracking baseline (volts), 400 Hz",
     default=furuta_lqr_scenario,
-    build=build_lqr_setup))
+    build=build_lqr_setup)

@@ -31,7 +31,7 @@ from eic_drake.controllers.eic import VarianceGains
 from eic_drake.dynamics import CorrectedDynamics
 from eic_drake.eic_setup import EicScenario, NeicScenario, PeicScenario, build_eic_setup
 from eic_drake.errors import ConfigurationError
-from eic_drake.experiment import Experiment, register
+from eic_drake.experiment import Experiment
 from eic_drake.gp.data import INPUT_SETS, NOMINAL_MODELS, default_settings, nominal_for
 from eic_drake.gp.estimator import gp_extra
 from eic_drake.gp.training import cached_model
@@ -198,9 +198,9 @@ def leg3_neic_gp_scenario() -> GpNeicScenario:
                  kn=[20.0, 10.0, 20.0, 10.0])
 
 
-register(Experiment("furuta-eic-gp", "Furuta pendulum, EIC on a GP-corrected nominal model (--set nominal=n1|n2)",
-                    furuta_eic_gp_scenario, build_gp_setup))
-register(Experiment("leg3-peic-gp", "3-link leg, PEIC (q_au = theta2) on the GP-corrected nominal model",
-                    leg3_peic_gp_scenario, build_gp_setup))
-register(Experiment("leg3-neic-gp", "3-link leg, NEIC (alpha) on the GP-corrected nominal model",
-                    leg3_neic_gp_scenario, build_gp_setup))
+furuta_eic_gp = Experiment("furuta-eic-gp", "Furuta pendulum, EIC on a GP-corrected nominal model (--set nominal=n1|n2)",
+                           furuta_eic_gp_scenario, build_gp_setup)
+leg3_peic_gp = Experiment("leg3-peic-gp", "3-link leg, PEIC (q_au = theta2) on the GP-corrected nominal model",
+                          leg3_peic_gp_scenario, build_gp_setup)
+leg3_neic_gp = Experiment("leg3-neic-gp", "3-link leg, NEIC (alpha) on the GP-corrected nominal model",
+                          leg3_neic_gp_scenario, build_gp_setup)

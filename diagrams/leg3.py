@@ -14,7 +14,7 @@ reference velocity. 200 Hz. ``--set robot=leg3_b2`` runs the literal Appendix-B2
 
 
 from eic_drake.eic_setup import EicScenario, NeicScenario, PeicScenario, build_eic_setup
-from eic_drake.experiment import Experiment, register
+from eic_drake.experiment import Experiment
 from eic_drake.scenario import Gains
 
 
@@ -45,7 +45,7 @@ def leg3_neic_scenario() -> NeicScenario:
     return _common(NeicScenario, controller="neic", alpha=1.0)
 
 
-register(Experiment("leg3-eic", "3-link leg, plain EIC: drifts in ker(D_ua) and falls (Lemma 1)",
-                    leg3_eic_scenario, build_eic_setup))
-register(Experiment("leg3-peic", "3-link leg, PEIC with q_au = [theta2]", leg3_peic_scenario, build_eic_setup))
-register(Experiment("leg3-neic", "3-link leg, NEIC (alpha)", leg3_neic_scenario, build_eic_setup))
+leg3_eic = Experiment("leg3-eic", "3-link leg, plain EIC: drifts in ker(D_ua) and falls (Lemma 1)",
+                      leg3_eic_scenario, build_eic_setup)
+leg3_peic = Experiment("leg3-peic", "3-link leg, PEIC with q_au = [theta2]", leg3_peic_scenario, build_eic_setup)
+leg3_neic = Experiment("leg3-neic", "3-link leg, NEIC (alpha)", leg3_neic_scenario, build_eic_setup)

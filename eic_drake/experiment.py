@@ -1,7 +1,9 @@
 """Experiments: a named scenario plus a builder, run into logs, metrics and plots.
 
 An :class:`Experiment` pairs a default scenario (dataclass) with ``build(scenario) ->
-Setup``. The registry is filled by the ``diagrams`` package (one module per platform).
+Setup``. The papers' experiments live in ``eic_drake.diagrams`` (one module per platform)
+and are named in the string table :data:`eic_drake.registry.EXPERIMENTS`; an experiment's
+module is imported only when that experiment is asked for (docs/architecture.md#registry).
 :func:`run_experiment` simulates a setup and returns a :class:`RunResult`;
 :func:`save_result` writes ``log.npz``, ``metrics.json`` and the PNG plots.
 
@@ -23,11 +25,15 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .closed_loop import ClosedLoop
+from . import registry
+from .closed_loop import ClosedLoop, build_closed_loop
 from .errors import ConfigurationError, PartitionError
 from .metrics import effort, error_stats, steady_mask
-from .scenario import Scenario, apply_overrides, to_dict
+from .plotting import plot_run
+from .robots import TIP_POINTS
+from .scenario import Scenario, apply_overrides, robot_name, to_dict
 from .simulation import Impact, RunLog, simulate
+from .trajectory import SumOfSinusoids
 
 
 @dataclasses.dataclass
@@ -86,11 +92,14 @@ class Experiment:
     extra_metrics: Optional[Callable] = None
 
 
-_REGISTRY: dict = {}
+#: Experiments added at run time with :func:`register` (name -> Experiment); the
+#: papers' experiments are the string table :data:`eic_drake.registry.EXPERIMENTS`.
+_ADDED: dict = {}
+_LOADED: dict = {}
 
 
 def register(experiment: Experiment) -> Experiment:
-    """Add an experiment to the registry (by name).
+    """Add an experiment at run time (by name), beside those of :data:`eic_drake.registry.EXPERIMENTS`.
 
     Parameters
     ----------
@@ -102,29 +111,45 @@ def register(experiment: Experiment) -> Experiment:
     Experiment
         The argument, so that a module can write ``X = register(Experiment(...))``.
     """
-    _REGISTRY[experiment.name] = experiment
+    _ADDED[experiment.name] = experiment
     return experiment
 
 
-def experiments() -> dict:
-    """All registered experiments (imports the ``diagrams`` package)."""
-    import diagrams  # noqa: F401  (registers the papers' experiments)
+def experiment_names() -> list:
+    """Names of all experiments, sorted, without importing any experiment module."""
+    return sorted(set(registry.EXPERIMENTS) | set(_ADDED))
 
-    return dict(_REGISTRY)
+
+def _load(name: str) -> Experiment:
+    if name in _ADDED:
+        return _ADDED[name]
+    if name not in _LOADED:
+        experiment = registry.load(registry.EXPERIMENTS[name])
+        if not isinstance(experiment, Experiment) or experiment.name != name:
+            raise ConfigurationError(f"registry entry of '{name}' ({registry.EXPERIMENTS[name]}) "
+                                     "is not the Experiment of that name")
+        _LOADED[name] = experiment
+    return _LOADED[name]
+
+
+def experiments() -> dict:
+    """All experiments by name (imports every experiment module of the registry)."""
+    return {name: _load(name) for name in experiment_names()}
 
 
 def get_experiment(name: str) -> Experiment:
     """An experiment by name; :class:`ConfigurationError` naming the known ones otherwise.
+
+    Only the module of that experiment is imported.
 
     Parameters
     ----------
     name : str
         Experiment name (``eic-drake list``).
     """
-    table = experiments()
-    if name not in table:
-        raise ConfigurationError(f"unknown experiment '{name}': use one of {', '.join(sorted(table))}")
-    return table[name]
+    if name not in _ADDED and name not in registry.EXPERIMENTS:
+        raise ConfigurationError(f"unknown experiment '{name}': use one of {', '.join(experiment_names())}")
+    return _load(name)
 
 
 def make_scenario(name: str, overrides: Optional[dict] = None, duration: Optional[float] = None,
@@ -248,9 +273,6 @@ def impact_of(scenario: Scenario, robot_key: str) -> Optional[Impact]:
     robot_key : str
         Shipped robot name or URDF path (its tip point from ``robots.TIP_POINTS``).
     """
-    from .robots import TIP_POINTS
-    from .scenario import robot_name
-
     if scenario.disturbance is None:
         return None
     name = robot_name(robot_key)
@@ -288,9 +310,6 @@ def closed_loop_setup(scenario: Scenario, controller_factory: Callable, model, *
     -------
     Setup
     """
-    from .closed_loop import build_closed_loop
-    from .trajectory import SumOfSinusoids
-
     terms = reference_terms(scenario, model.partition)
     loop = build_closed_loop(scenario.robot, controller_factory, rate=scenario.rate, gap=scenario.reality_gap(),
                              seed=scenario.seed, reference_terms=terms, input_limit=scenario.input_limit,
@@ -356,9 +375,7 @@ def run_setup(name: str, scenario: Scenario, setup: Setup, progress: bool = Fals
     result = RunResult(name, scenario, arrays, metrics, setup, log)
     if extra_metrics is not None:
         metrics.update(extra_metrics(result))
-    from .analysis import lyapunov  # noqa: F401  (registers the Theorem 1 metrics and plot hooks)
-
-    for hook in _METRICS_HOOKS:
+    for hook in _hooks(registry.METRICS_HOOKS, _METRICS_HOOKS):
         metrics.update(hook(result) or {})
     return result
 
@@ -534,8 +551,6 @@ def save_result(result: RunResult, out_dir, plots: bool = True) -> list:
     plots : bool
         Also write the PNG plots (and those of registered plot hooks).
     """
-    from .plotting import plot_run
-
     path = check_output_dir(out_dir)
     np.savez_compressed(path / "log.npz", **result.arrays)
     with open(path / "metrics.json", "w") as f:
@@ -543,7 +558,7 @@ def save_result(result: RunResult, out_dir, plots: bool = True) -> list:
     written = [path / "log.npz", path / "metrics.json"]
     if plots:
         written += plot_run(result, path)
-        for hook in _PLOT_HOOKS:
+        for hook in _hooks(registry.PLOT_HOOKS, _PLOT_HOOKS):
             written += list(hook(result, path) or [])
     return written
 
@@ -580,6 +595,15 @@ def add_metrics_hook(hook: Callable):
     """
     if hook not in _METRICS_HOOKS:
         _METRICS_HOOKS.append(hook)
+
+
+def _hooks(entries, added) -> list:
+    """The hooks of a registry table (loaded) followed by those added at run time, once each."""
+    out = []
+    for hook in [registry.load(e) for e in entries] + list(added):
+        if hook not in out:
+            out.append(hook)
+    return out
 
 
 def _json_default(obj):

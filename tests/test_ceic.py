@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from diagrams.cart3 import PAPER_A, PAPER_B, PUBLISHED_TUNED, SMALL_INITIAL_STATE, CeicScenario, cart_model
+from eic_drake.diagrams.cart3 import PAPER_A, PAPER_B, PUBLISHED_TUNED, SMALL_INITIAL_STATE, CeicScenario, cart_model
 from eic_drake.analysis.linearize import analyze_experiment
 from eic_drake.analysis.tune import SpectralRadius
 from eic_drake.controllers.ceic import CascadeGains, CascadeLaw, CeicController, cascade_sizes

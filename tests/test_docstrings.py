@@ -1,6 +1,6 @@
 """Every public function, method and class of the package documents its parameters.
 
-Scope: the modules of ``eic_drake`` (all sub-packages) and ``diagrams``; public means no
+Scope: the modules of ``eic_drake`` (all sub-packages) and ``eic_drake.diagrams``; public means no
 leading underscore, defined in that module (not imported into it). Checked:
 
 - functions and methods defined in a public class: every parameter except ``self`` /
@@ -30,8 +30,8 @@ import re
 
 import pytest
 
-import diagrams
 import eic_drake
+import eic_drake.diagrams
 
 #: Exempt by name: framework callbacks whose signature is fixed by the caller.
 #: Drake's ``LeafSystem`` overrides (``Do*``), and the command modules' ``register(sub)``
@@ -47,12 +47,15 @@ _ENTRY = re.compile(rf"^(?P<names>{_NAME}(?:\s*,\s*{_NAME})*)\s*(?::.*)?$")
 
 
 def modules():
-    """Every module of ``eic_drake`` (recursively) and ``diagrams``."""
+    """Every module of ``eic_drake`` (recursively) and ``eic_drake.diagrams``."""
     found = []
-    for package in (eic_drake, diagrams):
-        found.append(package)
+    for package in (eic_drake, eic_drake.diagrams):
+        if package not in found:
+            found.append(package)
         for info in pkgutil.walk_packages(package.__path__, package.__name__ + "."):
-            found.append(importlib.import_module(info.name))
+            module = importlib.import_module(info.name)
+            if module not in found:
+                found.append(module)
     return found
 
 
@@ -222,7 +225,7 @@ def test_the_check_finds_an_undocumented_parameter():
 def test_the_scan_covers_the_package():
     names = {q for q, _, _ in public_objects()}
     for expected in ("eic_drake.experiment.run_experiment", "eic_drake.closed_loop.build_closed_loop",
-                     "eic_drake.controllers.eic.EicFamilyController", "diagrams.furuta.furuta_eic_scenario"):
+                     "eic_drake.controllers.eic.EicFamilyController", "eic_drake.diagrams.furuta.furuta_eic_scenario"):
         assert expected in names
 
 
