@@ -32,6 +32,7 @@ from .errors import ConfigurationError
 from .estimator import StateEstimator
 from .gap import RealityGap, apply_parameter_errors, friction_system, quantization_steps
 from .motor import DcMotor, DcMotorParameters
+from .push import Impact, PushForce
 from .robots import Partition, add_robot, partition_of
 from .sensors import EncoderSensor
 from .trajectory import SumOfSinusoids
@@ -72,6 +73,8 @@ class ClosedLoop:
         The parameter errors drawn by :meth:`create_context` (body -> factors).
     extra : dict
         Handles returned by the ``extra`` callback.
+    push : PushForce or None
+        The impact block (when the loop was built with an ``impact``).
     """
 
     diagram: object
@@ -88,6 +91,12 @@ class ClosedLoop:
     input_limit: np.ndarray
     parameter_factors: dict = dataclasses.field(default_factory=dict)
     extra: dict = dataclasses.field(default_factory=dict)
+    push: Optional[PushForce] = None
+
+    @property
+    def impact(self) -> Optional[Impact]:
+        """The push applied by the diagram's :class:`~eic_drake.push.PushForce` (``None``: none)."""
+        return self.push.impact if self.push is not None else None
 
     def create_context(self, q0, v0):
         """A diagram context with the reality gap's parameters and the initial state set.
@@ -104,14 +113,16 @@ class ClosedLoop:
         self.plant.SetPositions(plant_context, q0)
         self.plant.SetVelocities(plant_context, v0)
         self.estimator.set_initial_state(self.estimator.GetMyMutableContextFromRoot(context), q0, v0)
-        self.sensor.set_initial_positions(self.sensor.GetMyMutableContextFromRoot(context), q0)
+        sensor_context = self.sensor.GetMyMutableContextFromRoot(context)
+        self.sensor.seed_noise(sensor_context, self.seed)
+        self.sensor.set_initial_positions(sensor_context, q0)
         return context
 
 
 def build_closed_loop(robot: str, controller_factory: Callable, *, rate: float, gap: RealityGap, seed: int,
                       reference_terms, input_limit, estimator_bandwidth: float,
                       motor: Optional[DcMotorParameters] = None,
-                      extra: Optional[Callable] = None) -> ClosedLoop:
+                      extra: Optional[Callable] = None, impact: Optional[Impact] = None) -> ClosedLoop:
     """Build the closed-loop diagram.
 
     Parameters
@@ -137,6 +148,9 @@ def build_closed_loop(robot: str, controller_factory: Callable, *, rate: float, 
     extra : callable, optional
         ``extra(builder, handles) -> dict`` to add and wire more blocks; ``handles`` has
         ``plant``, ``controller``, ``estimator``, ``sensor``, ``reference``.
+    impact : Impact, optional
+        A tip push: a :class:`~eic_drake.push.PushForce` block named ``push`` drives the
+        plant's ``applied_spatial_force`` input (docs/simulation.md#push).
     """
     if not (np.isfinite(rate) and rate > 0):
         raise ConfigurationError(f"control rate must be positive, got {rate}")
@@ -181,6 +195,14 @@ def build_closed_loop(robot: str, controller_factory: Callable, *, rate: float, 
                         controller.GetInputPort("estimated_acceleration"))
     builder.Connect(reference.get_output_port(0), controller.GetInputPort("reference"))
 
+    push = None
+    if impact is not None:
+        if partition.m == 0:
+            raise ConfigurationError("an impact needs an unactuated joint to push over")
+        push = builder.AddNamedSystem("push", PushForce(plant, impact, partition.unactuated_names[-1]))
+        builder.Connect(plant.get_state_output_port(), push.get_input_port(0))
+        builder.Connect(push.GetOutputPort("spatial_forces"), plant.get_applied_spatial_force_input_port())
+
     handles = dict(plant=plant, controller=controller, estimator=estimator, sensor=sensor, reference=reference)
     extra_handles = extra(builder, handles) if extra is not None else {}
 
@@ -201,4 +223,4 @@ def build_closed_loop(robot: str, controller_factory: Callable, *, rate: float, 
     diagram = builder.Build()
     diagram.set_name("closed_loop")
     return ClosedLoop(diagram, plant, partition, controller, sensor, estimator, reference, loggers,
-                      period, gap, seed, limit, extra=extra_handles)
+                      period, gap, seed, limit, extra=extra_handles, push=push)

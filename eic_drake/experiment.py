@@ -32,7 +32,8 @@ from .metrics import effort, error_stats, steady_mask
 from .plotting import plot_run
 from .robots import TIP_POINTS
 from .scenario import Scenario, apply_overrides, robot_name, to_dict
-from .simulation import Impact, RunLog, simulate
+from .push import Impact
+from .simulation import RunLog, simulate
 from .trajectory import SumOfSinusoids
 
 
@@ -47,7 +48,7 @@ class Setup:
     q0, v0 : (N,) ndarray
         Initial plant positions and velocities (plant joint order).
     impact : Impact, optional
-        The tip push, if the scenario has a disturbance.
+        The tip push, if the scenario has a disturbance (a ``push`` block of the loop).
     bem_guess : (m,) ndarray, optional
         Warm start of the controller's first BEM solve (controller coordinates).
     input_unit : str
@@ -311,13 +312,15 @@ def closed_loop_setup(scenario: Scenario, controller_factory: Callable, model, *
     Setup
     """
     terms = reference_terms(scenario, model.partition)
+    impact = impact_of(scenario, scenario.robot)
     loop = build_closed_loop(scenario.robot, controller_factory, rate=scenario.rate, gap=scenario.reality_gap(),
                              seed=scenario.seed, reference_terms=terms, input_limit=scenario.input_limit,
-                             estimator_bandwidth=scenario.estimator_bandwidth, motor=motor, extra=extra)
+                             estimator_bandwidth=scenario.estimator_bandwidth, motor=motor, extra=extra,
+                             impact=impact)
     q0, v0 = initial_conditions(scenario, loop.partition, SumOfSinusoids(terms))
     if input_unit is None:
         input_unit = "V" if motor is not None else model.actuator.unit
-    return Setup(loop=loop, q0=q0, v0=v0, impact=impact_of(scenario, scenario.robot), input_unit=input_unit,
+    return Setup(loop=loop, q0=q0, v0=v0, impact=impact, input_unit=input_unit,
                  unactuated_bound=scenario.unactuated_bound, actuated_bound=scenario.actuated_bound)
 
 
@@ -367,9 +370,10 @@ def run_setup(name: str, scenario: Scenario, setup: Setup, progress: bool = Fals
     -------
     RunResult
     """
-    log = simulate(setup.loop, scenario.duration, setup.q0, setup.v0, impact=setup.impact,
+    log = simulate(setup.loop, scenario.duration, setup.q0, setup.v0,
                    unactuated_bound=setup.unactuated_bound, actuated_bound=setup.actuated_bound,
-                   progress=progress, bem_guess=setup.bem_guess, label=name)
+                   progress=progress, bem_guess=setup.bem_guess, label=name,
+                   simulator_config=scenario.simulator_config, wall_limit=scenario.wall_limit)
     arrays = log_arrays(setup.loop, log)
     metrics = compute_metrics(name, scenario, setup, log, arrays)
     result = RunResult(name, scenario, arrays, metrics, setup, log)

@@ -18,6 +18,7 @@ from typing import Optional
 import numpy as np
 import yaml
 from pydrake.common.yaml import yaml_load_typed
+from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
 from .errors import ConfigurationError
 from .gap import RealityGap, gap_preset
@@ -112,6 +113,11 @@ class Scenario:
     unactuated_bound: float = 1.2
     #: Stop when an actuated coordinate exceeds this (null: no bound).
     actuated_bound: Optional[float] = None
+    #: Drake's integrator settings (``ApplySimulatorConfig``); steps never exceed the
+    #: control period (docs/simulation.md#simulator-config).
+    simulator_config: SimulatorConfig = dataclasses.field(default_factory=SimulatorConfig)
+    #: Wall-clock seconds after which a run stops with status ``wall_limit`` (log kept).
+    wall_limit: float = 600.0
 
     def reality_gap(self) -> RealityGap:
         """The preset named by ``gap`` with ``gap_options`` applied.
@@ -131,7 +137,7 @@ class Scenario:
 
     def validate(self):
         """Check values that the type check cannot; raise :class:`ConfigurationError`."""
-        for key in ("duration", "rate", "estimator_bandwidth", "input_limit", "unactuated_bound"):
+        for key in ("duration", "rate", "estimator_bandwidth", "input_limit", "unactuated_bound", "wall_limit"):
             value = getattr(self, key)
             if not (np.isfinite(value) and value > 0):
                 raise ConfigurationError(f"'{key}' must be positive, got {value}")
@@ -150,6 +156,14 @@ class Scenario:
                 if len(term) not in (2, 3):
                     raise ConfigurationError(
                         f"reference term {term} of '{joint}' must be [amplitude, frequency_rad_per_s]")
+        schemes = GetIntegrationSchemes()
+        if self.simulator_config.integration_scheme not in schemes:
+            raise ConfigurationError(f"simulator_config.integration_scheme '{self.simulator_config.integration_scheme}' "
+                                     f"is not one of {', '.join(schemes)}")
+        for key in ("max_step_size", "accuracy"):
+            value = getattr(self.simulator_config, key)
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigurationError(f"'simulator_config.{key}' must be positive, got {value}")
         self.reality_gap()
         return self
 
@@ -175,7 +189,19 @@ def to_dict(scenario) -> dict:
     scenario : Scenario
         Any scenario dataclass.
     """
-    return dataclasses.asdict(scenario)
+    return _plain(dataclasses.asdict(scenario))
+
+
+def _plain(value):
+    """Drake's serialisable structs (``SimulatorConfig``) as dicts of their ``__fields__``."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_plain(v) for v in value]
+    fields = getattr(type(value), "__fields__", None)
+    if fields is not None and not dataclasses.is_dataclass(value):
+        return {f.name: _plain(getattr(value, f.name)) for f in fields}
+    return value
 
 
 def to_yaml(scenario) -> str:

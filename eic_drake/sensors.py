@@ -1,23 +1,75 @@
-"""Encoder sensor: quantised, noisy, optionally delayed joint positions (SPEC.md 5).
+"""Encoder sensor: quantised, noisy, optionally delayed joint positions, from Drake primitives.
 
-``y_k = δ ⊙ round(q(t_k) / δ) + σ w_k`` with ``w_k`` standard normal, sampled at the control
-rate. The noise sequence is a constant table drawn from ``seed`` when the system is built
-and indexed by the sample number ``k = round(t / T)``, so a run is repeatable and no
-Python attribute changes during simulation. With ``delay_steps = d > 0`` the output is
-the measurement taken ``d`` periods earlier (a shift register in the discrete state);
-with ``d = 0`` the output is computed from the current plant state (direct feedthrough),
-so a controller updating at ``t_k`` sees ``y_k``.
+``y_k = δ ⊙ round(q(t_k) / δ) + σ w_k``, delayed by ``d`` control periods
+(docs/simulation.md#sensors). The block is a sub-diagram of Drake's own systems::
+
+    plant_state ─► Demultiplexer ─q─► quantiser ─► Adder ─► delay ─► measured_positions
+                                                    ▲
+                     RandomSource (Gaussian, period T) ─► Gain σ
+
+- the quantiser is the one Python block, :class:`Quantizer`, ``y = δ floor(q / δ + ½)``
+  (Drake has no quantiser; joints with ``δ = 0`` pass through);
+- ``w_k`` comes from a ``RandomSource`` sampled every period; its stream is seeded by
+  :meth:`EncoderSensor.seed_noise` (``SetRandomContext`` with a ``RandomGenerator(seed)``),
+  so a run is repeatable;
+- the delay is a ``ZeroOrderHold`` (``d = 1``) or a ``DiscreteTimeDelay`` of ``d − 1``
+  steps (a discrete consumer updating at ``t_k`` reads the held value, i.e. the sample
+  of ``t_{k−d}``); without delay the output feeds through, so a controller updating at
+  ``t_k`` sees ``y_k``.
+
+Absent parts (no quantisation, no noise, no delay) are left out of the sub-diagram.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.common import RandomDistribution, RandomGenerator
+from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import Adder, Demultiplexer, DiscreteTimeDelay, Gain, PassThrough, RandomSource, ZeroOrderHold
 
-_TABLE_LENGTH = 1 << 16
+from .errors import ConfigurationError
 
 
-class EncoderSensor(LeafSystem):
+class Quantizer(LeafSystem):
+    """Stateless quantiser ``y_i = δ_i floor(q_i / δ_i + ½)`` (``δ_i = 0``: ``y_i = q_i``).
+
+    Input ``u`` (N), output ``y`` (N), direct feedthrough. Drake has no quantiser block,
+    and a state-less ``SymbolicVectorSystem`` aborts inside a continuous diagram
+    (``DoCalcTimeDerivatives``), so this one is a small ``LeafSystem``.
+
+    Parameters
+    ----------
+    step : (N,) array_like
+        Quantisation step per position (0 = none).
+    """
+
+    def __init__(self, step):
+        super().__init__()
+        self._step = np.asarray(step, float).ravel()
+        self._on = self._step > 0
+        self._all = bool(np.all(self._on))
+        self._safe = np.where(self._on, self._step, 1.0)
+        n = len(self._step)
+        self.DeclareVectorInputPort("u", n)
+        self.DeclareVectorOutputPort("y", n, self._calc, prerequisites_of_calc={self.all_input_ports_ticket()})
+
+    def quantize(self, q) -> np.ndarray:
+        """``δ floor(q / δ + ½)`` per entry (entries with ``δ = 0`` unchanged).
+
+        Parameters
+        ----------
+        q : (N,) array_like
+            Values to quantise.
+        """
+        q = np.asarray(q, float)
+        y = self._safe * np.floor(q / self._safe + 0.5)
+        return y if self._all else np.where(self._on, y, q)
+
+    def _calc(self, context, output):
+        output.SetFromVector(self.quantize(self.get_input_port(0).Eval(context)))
+
+
+class EncoderSensor(Diagram):
     """Joint encoders. Input ``plant_state`` ([q; q̇], plant order); output ``measured_positions``.
 
     Parameters
@@ -33,81 +85,109 @@ class EncoderSensor(LeafSystem):
     delay_steps : int
         Periods of delay (0 = none).
     seed : int
-        Seed of the noise table.
+        Seed of the noise stream (:meth:`seed_noise`).
     initial_positions : (N,) array_like, optional
-        Value held in the delay line before the first samples.
+        Value held in the delay line before the first samples when
+        :meth:`set_initial_positions` is called without positions (default zeros).
     """
 
     def __init__(self, num_positions: int, period: float, quantization, noise_std: float = 0.0,
                  delay_steps: int = 0, seed: int = 0, initial_positions=None):
         super().__init__()
-        self._n = num_positions
+        N = int(num_positions)
+        step = np.asarray(quantization, float).reshape(N)
+        if not (period > 0 and np.isfinite(period)):
+            raise ConfigurationError(f"encoder period must be positive, got {period}")
+        if np.any(~np.isfinite(step)) or np.any(step < 0) or not (np.isfinite(noise_std) and noise_std >= 0) \
+                or int(delay_steps) < 0:
+            raise ConfigurationError("encoder quantisation, noise and delay must be finite and >= 0")
+        self._n = N
         self._period = float(period)
-        self._step = np.asarray(quantization, float).reshape(num_positions)
-        self._quantize = bool(np.any(self._step > 0))
-        self._safe_step = np.where(self._step > 0, self._step, 1.0)
-        self._quantized = self._step > 0
-        self._all_quantized = bool(np.all(self._quantized))
-        self._noise = (noise_std * np.random.default_rng([seed, 104729]).standard_normal((_TABLE_LENGTH, num_positions))
-                       if noise_std > 0 else None)
+        self._step = step
+        self._noise_std = float(noise_std)
         self._delay = int(delay_steps)
-        self.DeclareVectorInputPort("plant_state", 2 * num_positions)
-        if self._delay == 0:
-            self.DeclareVectorOutputPort("measured_positions", num_positions, self._calc_now,
-                                         prerequisites_of_calc={self.all_input_ports_ticket(), self.time_ticket()})
-        else:
-            init = np.zeros(num_positions) if initial_positions is None else np.asarray(initial_positions, float)
-            self._buffer = self.DeclareDiscreteState(np.tile(init, self._delay))
-            self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._shift)
-            self.DeclareVectorOutputPort("measured_positions", num_positions, self._calc_delayed,
-                                         prerequisites_of_calc={self.xd_ticket()})
+        self._seed = int(seed)
+        builder = DiagramBuilder()
+        split = builder.AddNamedSystem("positions", Demultiplexer([N, N]))
+        builder.ExportInput(split.get_input_port(), "plant_state")
+        signal = split.get_output_port(0)
+        if np.any(step > 0):
+            quant = builder.AddNamedSystem("quantizer", Quantizer(step))
+            builder.Connect(signal, quant.get_input_port(0))
+            signal = quant.get_output_port(0)
+        self._noise = None
+        if self._noise_std > 0:
+            self._noise = builder.AddNamedSystem("noise", RandomSource(RandomDistribution.kGaussian, N, self._period))
+            gain = builder.AddNamedSystem("noise_std", Gain(self._noise_std, N))
+            add = builder.AddNamedSystem("add_noise", Adder(2, N))
+            builder.Connect(self._noise.get_output_port(), gain.get_input_port())
+            builder.Connect(signal, add.get_input_port(0))
+            builder.Connect(gain.get_output_port(), add.get_input_port(1))
+            signal = add.get_output_port()
+        self._hold = None
+        if self._delay == 1:
+            self._hold = builder.AddNamedSystem("delay", ZeroOrderHold(self._period, N))
+        elif self._delay > 1:
+            self._hold = builder.AddNamedSystem("delay", DiscreteTimeDelay(self._period, self._delay - 1, N))
+        if self._hold is not None:
+            builder.Connect(signal, self._hold.get_input_port())
+            signal = self._hold.get_output_port()
+        if signal is split.get_output_port(0):
+            through = builder.AddNamedSystem("exact", PassThrough(N))
+            builder.Connect(signal, through.get_input_port())
+            signal = through.get_output_port()
+        builder.ExportOutput(signal, "measured_positions")
+        builder.BuildInto(self)
+        self._initial = None if initial_positions is None else np.asarray(initial_positions, float).reshape(N)
 
-    def measure(self, q, t):
-        """The measurement of positions ``q`` at time ``t`` (quantisation and noise).
+    def measure(self, q, w=None):
+        """The measurement of positions ``q`` before the delay: ``δ round(q / δ) + σ w``.
 
         Parameters
         ----------
         q : (N,) array_like
             True positions (plant order).
-        t : float
-            Sample time (s): selects the noise-table row ``round(t / period)``.
+        w : (N,) array_like, optional
+            Standard-normal noise sample (default: none).
 
         Returns
         -------
         (N,) ndarray
         """
-        y = np.asarray(q, float)
-        if self._quantize:
-            y = np.where(self._quantized, np.round(y / self._safe_step) * self._safe_step, y) \
-                if not self._all_quantized else np.round(y / self._safe_step) * self._safe_step
-        if self._noise is not None:
-            y = y + self._noise[int(round(t / self._period)) % _TABLE_LENGTH]
+        y = Quantizer(self._step).quantize(q)
+        if w is not None and self._noise_std > 0:
+            y = y + self._noise_std * np.asarray(w, float)
         return y
 
-    def _calc_now(self, context, output: BasicVector):
-        x = self.get_input_port(0).Eval(context)
-        output.SetFromVector(self.measure(x[: self._n], context.get_time()))
+    def seed_noise(self, context, seed=None):
+        """Seed the noise stream: ``SetRandomContext`` of the ``RandomSource`` (no effect without noise).
 
-    def _shift(self, context, discrete_state):
-        x = self.get_input_port(0).Eval(context)
-        buf = context.get_discrete_state(self._buffer).get_value()
-        y = self.measure(x[: self._n], context.get_time())
-        new = np.concatenate([buf[self._n:], y]) if self._delay > 1 else y
-        discrete_state.get_mutable_vector(self._buffer).SetFromVector(new)
+        Parameters
+        ----------
+        context : Context
+            This system's context.
+        seed : int, optional
+            Seed (default: the one given at construction).
+        """
+        if self._noise is not None:
+            sub = self.GetMutableSubsystemContext(self._noise, context)
+            self._noise.SetRandomContext(sub, RandomGenerator(self._seed if seed is None else int(seed)))
 
-    def _calc_delayed(self, context, output: BasicVector):
-        buf = context.get_discrete_state(self._buffer).get_value()
-        output.SetFromVector(buf[: self._n])
-
-    def set_initial_positions(self, context, q0):
+    def set_initial_positions(self, context, q0=None):
         """Fill the delay line with ``q0`` (no effect without delay).
 
         Parameters
         ----------
         context : Context
             This system's context.
-        q0 : (N,) array_like
-            Initial positions (plant order).
+        q0 : (N,) array_like, optional
+            Initial positions (plant order); default ``initial_positions`` or zeros.
         """
-        if self._delay:
-            context.get_mutable_discrete_state(self._buffer).SetFromVector(np.tile(np.asarray(q0, float), self._delay))
+        if self._hold is None:
+            return
+        sub = self.GetMutableSubsystemContext(self._hold, context)
+        if q0 is None:
+            q0 = self._initial if self._initial is not None else np.zeros(self._n)
+        q0 = np.asarray(q0, float).reshape(self._n)
+        state = sub.get_mutable_discrete_state_vector()
+        state.SetFromVector(np.tile(q0, state.size() // self._n))

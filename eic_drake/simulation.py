@@ -1,15 +1,18 @@
-"""Run a closed loop with Drake's ``Simulator``: divergence monitor, impact, progress, logs.
+"""Run a closed loop with Drake's ``Simulator``: one ``AdvanceTo`` watched by a monitor.
 
-A run ends early with status ``"diverged"`` when a ``Simulator`` monitor sees a non-finite
-plant state, an unactuated coordinate beyond ``unactuated_bound`` (balance lost), an
-actuated coordinate beyond ``actuated_bound``, or the wall-clock guard expire (an unstable
-sampled loop can make the integrator crawl, SPEC.md 9). The loggers keep everything up to
-that time.
+The integrator is set by a Drake ``SimulatorConfig`` (``ApplySimulatorConfig``; steps
+never exceed the control period). A ``Simulator`` monitor, called after every step,
+ends the run early (docs/simulation.md#monitor) with status
 
-The impact disturbance is a short horizontal force at a tip point of a body (SPEC.md 11:
-1 N for 50 ms = 0.05 N s), applied through the plant's ``applied_spatial_force`` input,
-fixed for ``[t, t + duration)``; its direction is the horizontal motion of the tip under
-the last unactuated joint (it pushes the pendulum over).
+- ``"diverged"``: a non-finite plant state, an unactuated coordinate beyond
+  ``unactuated_bound`` (balance lost) or an actuated one beyond ``actuated_bound``; also
+  a non-finite input refused by ``MultibodyPlant``;
+- ``"wall_limit"``: the wall clock passed ``wall_limit`` seconds (an unstable sampled
+  loop can make an error-controlled integrator crawl);
+- ``"interrupted"``: a ``KeyboardInterrupt`` (Ctrl-C) during the run;
+
+otherwise ``"ok"``. The loggers keep everything up to the stop. The impact disturbance
+is a block of the diagram (:class:`~eic_drake.push.PushForce`), not a step of this loop.
 """
 
 from __future__ import annotations
@@ -21,39 +24,20 @@ import time
 from typing import Optional
 
 import numpy as np
-from pydrake.multibody.math import SpatialForce
-from pydrake.multibody.plant import ExternallyAppliedSpatialForce
-from pydrake.multibody.tree import JacobianWrtVariable
-from pydrake.systems.analysis import Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import EventStatus
 
 from .closed_loop import ClosedLoop
 from .errors import ConfigurationError
+from .push import Impact
 
+__all__ = ["Impact", "RunLog", "STATUSES", "WALL_LIMIT", "simulate", "make_simulator"]
 
-@dataclasses.dataclass
-class Impact:
-    """A force pulse of ``impulse`` N s over ``duration`` s at ``point`` of ``body`` at ``time``.
+#: Wall-clock seconds after which a run stops with status ``wall_limit`` (not scaled by duration).
+WALL_LIMIT = 600.0
 
-    Attributes
-    ----------
-    time : float
-        Start of the pulse (s).
-    impulse : float
-        Impulse (N s); the force is ``impulse / duration``.
-    body : str
-        Name of the body pushed.
-    point : tuple of float
-        Point of the push in the body's frame (m).
-    duration : float
-        Length of the pulse (s).
-    """
-
-    time: float
-    impulse: float
-    body: str
-    point: tuple
-    duration: float = 0.05
+#: Every status a run can end with (``unbalanced`` is set by the analysis of a finished run).
+STATUSES = ("ok", "diverged", "wall_limit", "interrupted", "unbalanced")
 
 
 @dataclasses.dataclass
@@ -77,9 +61,9 @@ class RunLog:
     extra : dict
         Extra logged signals (name -> (T, k) ndarray).
     status : str
-        ``"ok"`` or ``"diverged"``.
+        ``"ok"``, ``"diverged"``, ``"wall_limit"`` or ``"interrupted"`` (:data:`STATUSES`).
     diverged_at : float or None
-        Time the run stopped, if it diverged.
+        Time the run stopped early (any status but ``ok``).
     reason : str
         Why it stopped (empty when ok).
     wall_s : float
@@ -99,29 +83,43 @@ class RunLog:
     wall_s: float
 
 
-def _impact_force(loop: ClosedLoop, context, impact: Impact):
-    plant = loop.plant
-    pc = plant.GetMyContextFromRoot(context)
-    body = plant.GetBodyByName(impact.body)
-    J = plant.CalcJacobianTranslationalVelocity(
-        pc, JacobianWrtVariable.kV, body.body_frame(), np.asarray(impact.point, float),
-        plant.world_frame(), plant.world_frame())
-    joint = plant.GetJointByName(loop.partition.unactuated_names[-1])
-    direction = J[:, joint.velocity_start()].copy()
-    direction[2] = 0.0
-    norm = np.linalg.norm(direction)
-    direction = direction / norm if norm > 1e-9 else np.array([1.0, 0.0, 0.0])
-    f = ExternallyAppliedSpatialForce()
-    f.body_index = body.index()
-    f.p_BoBq_B = np.asarray(impact.point, float)
-    f.F_Bq_W = SpatialForce(np.zeros(3), direction * impact.impulse / impact.duration)
-    return f
+def make_simulator(loop: ClosedLoop, context, config: Optional[SimulatorConfig] = None) -> Simulator:
+    """A ``Simulator`` of the loop with ``config`` applied; steps capped at the control period.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The closed loop.
+    context : Context
+        Its root context (:meth:`ClosedLoop.create_context`).
+    config : SimulatorConfig, optional
+        Drake's integrator settings (default ``SimulatorConfig()``: error-controlled RK3,
+        accuracy 1e-4); ``max_step_size`` is lowered to the control period when larger;
+        ``start_time`` is not used (the run starts at the context's time).
+
+    Returns
+    -------
+    Simulator
+    """
+    config = SimulatorConfig() if config is None else config
+    simulator = Simulator(loop.diagram, context)
+    start = context.get_time()
+    ApplySimulatorConfig(config, simulator)
+    # ApplySimulatorConfig also sets the time to ``start_time``; a run starts where its
+    # context is (0 for a new run, t for a clone taken at t).
+    simulator.get_mutable_context().SetTime(start)
+    integrator = simulator.get_mutable_integrator()
+    integrator.set_maximum_step_size(min(float(config.max_step_size), loop.period))
+    if config.use_error_control:
+        integrator.request_initial_step_size_target(integrator.get_maximum_step_size() / 2)
+    return simulator
 
 
 def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impact] = None,
              unactuated_bound: float = 1.2, actuated_bound: Optional[float] = None,
              wall_limit: Optional[float] = None, progress: bool = False,
-             bem_guess=None, label: str = "", fixed_step: bool = False) -> RunLog:
+             bem_guess=None, label: str = "", fixed_step: bool = False,
+             simulator_config: Optional[SimulatorConfig] = None) -> RunLog:
     """Simulate ``duration`` seconds from ``(q0, v0)`` (plant order) and return the log.
 
     Parameters
@@ -133,13 +131,15 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
     q0, v0 : (N,) array_like
         Initial plant positions and velocities.
     impact : Impact, optional
-        Tip push.
+        Must be ``None`` or the loop's own push: the push is a block of the diagram, given
+        to :func:`~eic_drake.closed_loop.build_closed_loop` (``impact=``).
     unactuated_bound : float
         Balance is lost when an unactuated controller coordinate exceeds this (rad).
     actuated_bound : float, optional
         Also stop when an actuated coordinate exceeds this.
     wall_limit : float, optional
-        Wall-clock seconds before the run is stopped as diverged (default 60 + 20 × duration).
+        Wall-clock seconds before the run stops with status ``wall_limit`` (default
+        :data:`WALL_LIMIT`, whatever the duration).
     progress : bool
         Print a progress line to stderr every simulated second.
     bem_guess : (m,) array_like, optional
@@ -147,16 +147,23 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
     label : str
         Name shown in the progress lines.
     fixed_step : bool
-        Run the integrator in fixed-step mode (one step per control period) instead of
-        error control.
+        Shortcut: fixed steps (``use_error_control = False``) with the given or default config.
+    simulator_config : SimulatorConfig, optional
+        Integrator settings (:func:`make_simulator`).
 
     Returns
     -------
     RunLog
-        Logs up to the end or to the divergence, with the status.
+        Logs up to the end or to the stop, with the status.
     """
     if not (np.isfinite(duration) and duration > 0):
         raise ConfigurationError(f"duration must be positive, got {duration}")
+    if impact is not None and impact != loop.impact:
+        raise ConfigurationError("the push is a block of the diagram: build the loop with impact=... "
+                                 "(build_closed_loop) instead of passing it to simulate()")
+    wall_limit = WALL_LIMIT if wall_limit is None else float(wall_limit)
+    if not wall_limit > 0:
+        raise ConfigurationError(f"wall_limit must be positive, got {wall_limit}")
     q0 = np.asarray(q0, float)
     v0 = np.asarray(v0, float)
     if not (np.all(np.isfinite(q0)) and np.all(np.isfinite(v0))):
@@ -165,75 +172,62 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
     controller = loop.controller
     if bem_guess is not None and hasattr(controller, "initial_bem_guess"):
         controller.initial_bem_guess(controller.GetMyMutableContextFromRoot(context), bem_guess)
-    plant = loop.plant
-    simulator = Simulator(loop.diagram, context)
-    integrator = simulator.get_mutable_integrator()
-    integrator.set_maximum_step_size(loop.period)
-    integrator.request_initial_step_size_target(loop.period / 2)
     if fixed_step:
-        integrator.set_fixed_step_mode(True)
+        config = SimulatorConfig() if simulator_config is None else simulator_config
+        simulator_config = SimulatorConfig(**{f.name: getattr(config, f.name) for f in SimulatorConfig.__fields__})
+        simulator_config.use_error_control = False
+    simulator = make_simulator(loop, context, simulator_config)
 
     coords = getattr(getattr(controller, "model", None), "coordinates", None)
     T = coords.T if coords is not None else loop.partition.permutation()
     n = loop.partition.n
     N = len(loop.partition.joint_names)
-    wall_limit = 60.0 + 20.0 * duration if wall_limit is None else wall_limit
+    Tu, Ta = T[n:], T[:n]
+    plant_context = loop.plant.GetMyContextFromRoot(context)
+    state = {"status": "ok", "reason": "", "next_mark": 1.0}
     start = time.perf_counter()
-    status = {"reason": ""}
 
-    Tu = T[n:]
-    Ta = T[:n]
+    def stop(status, reason):
+        state["status"], state["reason"] = status, reason
+        return EventStatus.ReachedTermination(loop.diagram, reason)
 
     def monitor(root_context):
         x = plant_context.get_continuous_state_vector().CopyToVector()
         if not math.isfinite(float(x @ x)):
-            status["reason"] = "non-finite plant state"
-            return EventStatus.ReachedTermination(loop.diagram, status["reason"])
-        if np.abs(Tu @ x[:N]).max() > unactuated_bound:
-            status["reason"] = f"balance lost: |q_u| > {unactuated_bound} rad"
-            return EventStatus.ReachedTermination(loop.diagram, status["reason"])
+            return stop("diverged", "non-finite plant state")
+        if np.abs(Tu @ x[:N]).max(initial=0.0) > unactuated_bound:
+            return stop("diverged", f"balance lost: |q_u| > {unactuated_bound} rad")
         if actuated_bound is not None and np.abs(Ta @ x[:N]).max() > actuated_bound:
-            status["reason"] = f"actuated coordinate beyond {actuated_bound}"
-            return EventStatus.ReachedTermination(loop.diagram, status["reason"])
-        if time.perf_counter() - start > wall_limit:
-            status["reason"] = f"wall-clock guard ({wall_limit:.0f} s) expired"
-            return EventStatus.ReachedTermination(loop.diagram, status["reason"])
+            return stop("diverged", f"actuated coordinate beyond {actuated_bound}")
+        wall = time.perf_counter() - start
+        if wall > wall_limit:
+            return stop("wall_limit", f"wall-clock limit ({wall_limit:g} s) reached")
+        if progress and root_context.get_time() >= state["next_mark"] - 1e-12:
+            # The next progress mark is computed, not taken from a stored list.
+            t = root_context.get_time()
+            print(f"  {label} t = {t:5.1f} / {duration:g} s  ({wall:5.1f} s wall)", file=sys.stderr, flush=True)
+            state["next_mark"] = math.floor(t + 1e-12) + 1.0
         return EventStatus.Succeeded()
 
-    plant_context = plant.GetMyMutableContextFromRoot(context)
     simulator.set_monitor(monitor)
-    simulator.Initialize()
-    marks = sorted(set([float(k) for k in range(1, int(np.ceil(duration)))] + [duration]))
-    if impact is not None and 0 <= impact.time < duration:
-        marks = sorted(set(marks + [impact.time, min(impact.time + impact.duration, duration)]))
-    force_port = plant.get_applied_spatial_force_input_port()
-    force_port.FixValue(plant_context, [])
-    terminated = False
-    for mark in marks:
-        try:
-            result = simulator.AdvanceTo(mark)
-        except RuntimeError as exc:
-            # MultibodyPlant refuses a NaN actuation (or applied force) before the monitor
-            # sees it: the run diverged here; keep the log up to this time.
-            if "NaN" not in str(exc):
-                raise
-            status["reason"] = f"non-finite input: {str(exc).strip().splitlines()[0]}"
-            terminated = True
-            break
-        if result.reason() == result.ReturnReason.kReachedTerminationCondition:
-            terminated = True
-            break
-        if impact is not None:
-            if abs(mark - impact.time) < 1e-12:
-                force_port.FixValue(plant_context, [_impact_force(loop, context, impact)])
-            elif abs(mark - (impact.time + impact.duration)) < 1e-12:
-                force_port.FixValue(plant_context, [])
-        if progress:
-            print(f"  {label} t = {mark:5.1f} / {duration:g} s  ({time.perf_counter() - start:5.1f} s wall)",
-                  file=sys.stderr, flush=True)
+    try:
+        simulator.Initialize()
+        simulator.AdvanceTo(duration)
+    except KeyboardInterrupt:
+        state["status"], state["reason"] = "interrupted", "interrupted (KeyboardInterrupt)"
+    except RuntimeError as exc:
+        # MultibodyPlant refuses a NaN actuation (or applied force) before the monitor
+        # sees it: the run diverged here; keep the log up to this time.
+        if "NaN" not in str(exc):
+            raise
+        state["status"] = "diverged"
+        state["reason"] = f"non-finite input: {str(exc).strip().splitlines()[0]}"
     wall = time.perf_counter() - start
-    if terminated:
-        # Publish the final state so the log reaches the termination time.
+    stopped = state["status"] != "ok"
+    if progress and not stopped:
+        print(f"  {label} t = {duration:5.1f} / {duration:g} s  ({wall:5.1f} s wall)", file=sys.stderr, flush=True)
+    if stopped and state["status"] != "interrupted":
+        # Publish the final state so the log reaches the stop time.
         loop.diagram.ForcedPublish(context)
     logs = {k: sink.FindLog(context) for k, sink in loop.loggers.items()}
     t = logs["state"].sample_times()
@@ -241,6 +235,5 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
     return RunLog(t=t, state=logs["state"].data().T, estimate=logs["estimate"].data().T,
                   u=logs["u"].data().T, reference=logs["reference"].data().T,
                   diagnostics=logs["diagnostics"].data().T, extra=extra,
-                  status="diverged" if terminated else "ok",
-                  diverged_at=float(context.get_time()) if terminated else None,
-                  reason=status["reason"], wall_s=wall)
+                  status=state["status"], diverged_at=float(context.get_time()) if stopped else None,
+                  reason=state["reason"], wall_s=wall)

@@ -1,13 +1,17 @@
-"""Reference trajectories: sums of sinusoids per actuated joint (SPEC.md 5).
+"""Reference trajectories: sums of sinusoids per actuated joint (docs/simulation.md#reference).
 
 ``q_d(t) = Σ_i A_i sin(ω_i t + φ_i)`` with its first two derivatives. Output
 ``reference`` = ``[q_d; q̇_d; q̈_d]`` (3n), one entry per coordinate in the order given.
+The block is a sub-diagram of Drake primitives: one ``Sine`` with every term (its three
+outputs are the value and the two derivatives), a ``Multiplexer`` and a ``MatrixGain``
+``diag(S, S, S)`` whose 0/1 matrix ``S`` sums each coordinate's terms.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource, MatrixGain, Multiplexer, Sine
 
 from .errors import ConfigurationError
 
@@ -24,7 +28,7 @@ def _terms(spec):
     return np.array(rows).reshape(-1, 3)
 
 
-class SumOfSinusoids(LeafSystem):
+class SumOfSinusoids(Diagram):
     """Trajectory source. ``terms[j]`` lists ``[A, ω]`` (or ``[A, ω, φ]``) for coordinate ``j``.
 
     Output port ``reference``: ``[q_d; q̇_d; q̈_d]`` (3n).
@@ -51,8 +55,20 @@ class SumOfSinusoids(LeafSystem):
             self._sum[j, k:k + len(T)] = 1.0
             k += len(T)
         self._gains = np.vstack([self._A, self._A * self._w, -self._A * self._w ** 2])
-        self.DeclareVectorOutputPort("reference", 3 * self._n, self._calc,
-                                     prerequisites_of_calc={self.time_ticket()})
+        builder = DiagramBuilder()
+        K = len(stacked)
+        if K:
+            sine = builder.AddNamedSystem("sines", Sine(self._A, self._w, self._phi, True))
+            mux = builder.AddNamedSystem("stack", Multiplexer([K, K, K]))
+            for i in range(3):
+                builder.Connect(sine.get_output_port(i), mux.get_input_port(i))
+            total = builder.AddNamedSystem("sum_terms", MatrixGain(np.kron(np.eye(3), self._sum)))
+            builder.Connect(mux.get_output_port(0), total.get_input_port())
+            builder.ExportOutput(total.get_output_port(), "reference")
+        else:
+            zero = builder.AddNamedSystem("zero", ConstantVectorSource(np.zeros(3 * self._n)))
+            builder.ExportOutput(zero.get_output_port(), "reference")
+        builder.BuildInto(self)
 
     def evaluate(self, t):
         """``(q_d, q̇_d, q̈_d)`` at time ``t``.
@@ -70,6 +86,3 @@ class SumOfSinusoids(LeafSystem):
         arg = self._w * t + self._phi
         s, c = np.sin(arg), np.cos(arg)
         return (self._gains * np.vstack([s, c, s])) @ self._sum.T
-
-    def _calc(self, context, output: BasicVector):
-        output.SetFromVector(self.evaluate(context.get_time()).ravel())

@@ -58,12 +58,3 @@ def test_estimates_velocity_and_acceleration_of_a_sinusoid():
     y = sensor.get_output_port(0).Eval(sensor_ctx)[0]
     assert np.isclose(y / (2 * np.pi / 4096), round(y / (2 * np.pi / 4096)))
 
-
-def test_sensor_noise_is_seeded_and_delay_holds_old_samples():
-    a = EncoderSensor(2, 0.01, [0, 0], noise_std=1e-3, seed=4)
-    b = EncoderSensor(2, 0.01, [0, 0], noise_std=1e-3, seed=4)
-    c = EncoderSensor(2, 0.01, [0, 0], noise_std=1e-3, seed=5)
-    q = np.array([0.1, 0.2])
-    assert np.array_equal(a.measure(q, 0.37), b.measure(q, 0.37))
-    assert not np.array_equal(a.measure(q, 0.37), c.measure(q, 0.37))
-    assert np.std(a.measure(q, 0.37) - q) < 1e-2
