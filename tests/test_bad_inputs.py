@@ -22,7 +22,7 @@ from eic_drake.dynamics import ActuatorMap, MultibodyDynamics, NominalDynamics
 from eic_drake.eic_setup import build_eic_setup
 from eic_drake.errors import ConfigurationError, ModelError, PartitionError, RobotDescriptionError
 from eic_drake.experiment import make_scenario, run_experiment, run_setup, save_result
-from eic_drake.faults import log_is_complete
+from eic_drake.analysis.faults import log_is_complete
 from eic_drake.gap import gap_preset
 from eic_drake.nominal import furuta_sn1_H, nominal_model
 from eic_drake.robots import make_plant, partition_of

@@ -11,19 +11,17 @@ from eic_drake.commands.diagram import INSTALL_HINT
 BLOCKS = ["plant", "controller", "saturation", "encoders", "estimator", "reference", "log_u"]
 
 
-def test_svg_names_the_blocks_or_says_how_to_install_graphviz(tmp_path, capsys):
+@pytest.mark.skipif(shutil.which("dot") is None, reason="Graphviz 'dot' not installed (CI installs it); "
+                    "test_missing_dot_exits_2_with_one_line_hint covers the other branch")
+def test_svg_names_the_blocks(tmp_path, capsys):
     out = tmp_path / "loop.svg"
     code = main(["diagram", "furuta-eic", "--out", str(out)])
     captured = capsys.readouterr()
-    if shutil.which("dot") is None:
-        assert code == 2
-        assert "apt-get install graphviz" in captured.err and "brew install graphviz" in captured.err
-        assert not out.exists()
-        return
     assert code == 0, captured.err
     text = out.read_text()
     assert text.lstrip().startswith("<?xml") and "<svg" in text
-    for block in BLOCKS + ["motor"]:  # the Furuta loop has the DC motor between saturation and plant
+    # the Furuta loop has the DC motor between saturation and plant, and the impact block
+    for block in BLOCKS + ["motor", "push"]:
         assert f"name={block}" in text, block
     assert "EicFamilyController" in text
 
@@ -47,6 +45,7 @@ def test_dot_source_needs_no_graphviz_and_follows_overrides(tmp_path, capsys, mo
     for block in BLOCKS:
         assert f"name={block}" in text, block
     assert "name=motor" not in text  # the leg is torque-driven: no DC motor block
+    assert "name=push" not in text  # leg3-peic has no disturbance: no impact block
     assert "leg3_b2" in text  # the overridden robot's model instance
 
 

@@ -13,7 +13,7 @@ import pytest
 
 from eic_drake import cli
 from eic_drake.errors import ConfigurationError
-from eic_drake.faults import (base_scenario, catalogue, impact_threshold, impact_time, log_is_complete,
+from eic_drake.analysis.faults import (base_scenario, catalogue, impact_threshold, impact_time, log_is_complete,
                               run_faults, select_faults)
 
 

@@ -2,6 +2,7 @@
 
 import json
 import multiprocessing
+import os
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
@@ -56,7 +57,12 @@ def test_same_seeds_identical_with_one_and_two_workers(two_workers):
     assert one.options["executor"] == "ProcessPoolExecutor" and one.options["workers"] == 1
     assert one.comparable() == two_workers.comparable()
     assert one.summary == two_workers.summary
-    assert len({r["worker_pid"] for r in two_workers.records}) >= 1
+    # The runs happened in the pools' worker processes, not in this one: one process for
+    # the one-worker pool, at most two for the two-worker pool.
+    one_pids = {r["worker_pid"] for r in one.records}
+    two_pids = {r["worker_pid"] for r in two_workers.records}
+    assert len(one_pids) == 1 and 1 <= len(two_pids) <= 2
+    assert os.getpid() not in one_pids | two_pids
 
 
 def test_dask_distributed_executor_gives_the_same_results(two_workers):

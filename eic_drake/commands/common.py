@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+from ..report import format_table  # noqa: F401 (re-exported)
 from ..scenario import parse_overrides
 
 
@@ -34,35 +35,6 @@ def overrides_of(args) -> dict:
         Parsed arguments (its ``overrides`` list, if any).
     """
     return parse_overrides(getattr(args, "overrides", []))
-
-
-def format_table(rows, headers) -> str:
-    """A plain-text table (left-aligned first column, right-aligned others).
-
-    Parameters
-    ----------
-    rows : iterable of sequence
-        Cells per row (floats are printed with 4 significant digits, ``None`` as ``-``).
-    headers : sequence of str
-        Column titles.
-    """
-    cells = [[str(h) for h in headers]] + [[_fmt(c) for c in row] for row in rows]
-    widths = [max(len(r[i]) for r in cells) for i in range(len(headers))]
-    lines = []
-    for k, row in enumerate(cells):
-        parts = [row[0].ljust(widths[0])] + [row[i].rjust(widths[i]) for i in range(1, len(row))]
-        lines.append("  ".join(parts))
-        if k == 0:
-            lines.append("  ".join("-" * w for w in widths))
-    return "\n".join(lines)
-
-
-def _fmt(value) -> str:
-    if isinstance(value, float):
-        if value != value:
-            return "nan"
-        return f"{value:.4g}" if abs(value) >= 1e-3 or value == 0 else f"{value:.2e}"
-    return "-" if value is None else str(value)
 
 
 def dump_json(data) -> str:

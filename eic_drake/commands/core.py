@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import ConfigurationError
-from .common import add_scenario_arguments, dump_json, format_table, overrides_of
+from ..report import describe, format_table, metrics_rows, print_metrics  # noqa: F401 (re-exported)
+from .common import add_scenario_arguments, dump_json, overrides_of
 
 
 def register(sub):
@@ -45,55 +45,6 @@ def cmd_robots(args):
         rows.append((name, part.n, part.m, part.family, text))
     print(format_table(rows, ["robot", "n", "m", "family", "description"]))
     return 0
-
-
-def describe(robot: str, q=None) -> dict:
-    """The ``describe`` report as a dictionary (keys of ``--json``).
-
-    Parameters
-    ----------
-    robot : str
-        Shipped robot name or URDF path.
-    q : (N,) array_like, optional
-        Joint positions (plant order) at which ``D``, the singular values of ``D_ua`` and
-        ``G`` are evaluated (default zeros).
-
-    Returns
-    -------
-    dict
-        ``robot``, ``urdf``, ``joints``, ``actuated``, ``n``, ``m``, ``family``, ``q``,
-        ``mass_matrix``, ``d_ua_singular_values``, ``gravity``, ``damping``.
-    """
-    from ..robots import make_plant, partition_of, resolve_robot
-
-    plant = make_plant(robot)
-    part = partition_of(plant, source=str(robot))
-    N = plant.num_positions()
-    q = np.zeros(N) if q is None else np.asarray(q, float)
-    if q.shape != (N,) or not np.all(np.isfinite(q)):
-        raise ConfigurationError(f"--q needs {N} finite values ({', '.join(part.joint_names)}), got {q.tolist()}")
-    ctx = plant.CreateDefaultContext()
-    plant.SetPositions(ctx, q)
-    D = plant.CalcMassMatrix(ctx)
-    g = plant.CalcGravityGeneralizedForces(ctx)
-    P = part.permutation()
-    Dp = P @ D @ P.T
-    n = part.n
-    sv = np.linalg.svd(Dp[n:, :n], compute_uv=False)
-    return {
-        "robot": str(robot),
-        "urdf": str(resolve_robot(robot)[1]),
-        "joints": list(part.joint_names),
-        "actuated": [bool(a) for a in part.actuated],
-        "n": part.n,
-        "m": part.m,
-        "family": part.family,
-        "q": q.tolist(),
-        "mass_matrix": D.tolist(),
-        "d_ua_singular_values": sv.tolist(),
-        "gravity": g.tolist(),
-        "damping": [float(b) for b in __import__("eic_drake.robots", fromlist=["joint_damping"]).joint_damping(plant)],
-    }
 
 
 def cmd_describe(args):
@@ -136,55 +87,6 @@ def cmd_show(args):
     print(f"# scenario of {args.name}")
     print(to_yaml(scenario), end="")
     return 0
-
-
-def metrics_rows(metrics: dict):
-    """Rows ``(label, mean, std)`` of the error table of a run's metrics.
-
-    Parameters
-    ----------
-    metrics : dict
-        A run's ``metrics.json`` content.
-    """
-    rows = []
-    for name, stats in metrics["errors"].items():
-        rows.append((f"|e| {name}", stats["mean"], stats["std"]))
-    rows.append(("‖e‖", metrics["error_norm"]["mean"], metrics["error_norm"]["std"]))
-    return rows
-
-
-def print_metrics(name: str, metrics: dict, out=None):
-    """Print a run's metrics table (to stdout by default).
-
-    Parameters
-    ----------
-    name : str
-        Experiment name (the title line).
-    metrics : dict
-        The run's ``metrics.json`` content.
-    out : file, optional
-        Where to print (default ``sys.stdout``).
-    """
-    out = sys.stdout if out is None else out
-    print(f"{name}: status {metrics['status']}"
-          + (f" at {metrics['diverged_at']:.3f} s ({metrics['reason']})" if metrics["diverged_at"] is not None else ""),
-          file=out)
-    print(format_table(metrics_rows(metrics), [f"error (from {metrics['steady_window']:g} s)", "mean", "std"]), file=out)
-    extra = [("effort ∫uᵀu dt", f"{metrics['effort']:.4g} {metrics['input_unit']}² s"),
-             ("max |u|", f"{metrics['max_abs_u']:.4g} {metrics['input_unit']}"),
-             ("wall time", f"{metrics['wall_s']:.2f} s"),
-             ("real-time factor", f"{metrics['realtime_factor']:.1f}x")]
-    if "controller_step_us" in metrics:
-        s = metrics["controller_step_us"]
-        extra.append(("controller step", f"median {s['median']:.0f} µs, p95 {s['p95']:.0f} µs"))
-    if "bem_failures" in metrics:
-        extra.append(("BEM not converged", f"{metrics['bem_failures']} samples"))
-    if "null_space" in metrics:
-        extra.append(("null-space |V_nᵀ e_a|", f"steady mean {metrics['null_space']['mean_steady']:.4g}, "
-                                               f"max {metrics['null_space']['max']:.4g} rad"))
-    for key, value in metrics.get("summary_lines", []):
-        extra.append((key, value))
-    print(format_table(extra, ["", "value"]), file=out)
 
 
 def cmd_run(args):

@@ -50,9 +50,10 @@ def _command(args, base) -> str:
 
 
 def cmd_faults(args):
+    # Imported here: building the parser must not import Drake (fast `eic-drake --help`).
+    from ..analysis.fault_report import table_rows, write_report
+    from ..analysis.faults import CATALOGUE_IMPULSES, base_scenario, impact_threshold, run_faults, select_faults
     from ..experiment import check_output_dir
-    from ..faults import (CATALOGUE_IMPULSES, base_scenario, impact_threshold, run_faults, select_faults,
-                          table_rows, write_report)
 
     impulses = _floats(args.impulses, "--impulses") if args.impulses else CATALOGUE_IMPULSES
     names = [s.strip() for s in args.only.split(",") if s.strip()] if args.only else None

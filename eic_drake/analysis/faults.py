@@ -27,19 +27,20 @@ when less than 5 s would remain after it (short test runs).
 status (``ok`` = balanced to the end, ``diverged`` with its time and reason), mean
 errors, peak unactuated excursion, and whether the log is complete (its last sample is
 at the duration for ``ok``, at ``diverged_at`` for ``diverged``, without gaps).
-:func:`impact_threshold` bisects the impulse at which a controller stops recovering.
+:func:`impact_threshold` bisects the impulse at which a controller stops recovering;
+:mod:`eic_drake.analysis.fault_report` writes the table (``faults.md``, ``faults.json``).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from .errors import ConfigurationError
-from .scenario import Scenario, apply_overrides, robot_name
+from ..errors import ConfigurationError
+from ..experiment import check_output_dir, make_scenario, run_experiment
+from ..scenario import Scenario, apply_overrides
 
 #: The paper's impact: 1 N for 50 ms at the pendulum tip (SPEC.md 11).
 BASE_IMPULSE = 0.05
@@ -392,8 +393,6 @@ def base_scenario(name: str, overrides: Optional[dict] = None, duration: Optiona
     seed : int, optional
         Scenario seed.
     """
-    from .experiment import make_scenario
-
     return make_scenario(name, overrides, duration, seed)
 
 
@@ -416,8 +415,6 @@ def run_fault(name: str, fault: Fault, base: Scenario, out_dir=None):
     tuple
         ``(FaultOutcome, RunResult)``.
     """
-    from .experiment import run_experiment
-
     scenario = fault.apply(base)
     result = run_experiment(name, scenario=scenario, out_dir=out_dir, plots=False)
     return outcome_of(fault, base, result), result
@@ -448,8 +445,6 @@ def run_faults(name: str, faults: Optional[Sequence[Fault]] = None, *, overrides
     -------
     list of FaultOutcome
     """
-    from .experiment import check_output_dir
-
     faults = list(catalogue() if faults is None else faults)
     base = base_scenario(name, overrides, duration, seed)
     for fault in faults:  # every override must be valid before anything runs
@@ -576,110 +571,3 @@ def impact_threshold(name: str, *, overrides: Optional[dict] = None, duration: O
         else:
             hi = mid
     return ImpactThreshold(name, lo, hi, runs)
-
-
-# ----------------------------------------------------------------------------- report
-
-def _num(value, fmt="{:.4g}") -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, float) and not np.isfinite(value):
-        return "nan"
-    return fmt.format(value)
-
-
-def table_rows(outcomes: Sequence[FaultOutcome]) -> tuple:
-    """``(headers, rows)`` of the fault table (strings).
-
-    Parameters
-    ----------
-    outcomes : sequence of FaultOutcome
-        The rows.
-    """
-    coords = []
-    for o in outcomes:
-        for k in o.errors:
-            if k not in coords:
-                coords.append(k)
-    headers = (["scenario", "setting", "status", "failed at (s)", "why"] + [f"mean |e| {c}" for c in coords]
-               + ["peak |q_u| (rad)", "settle (s)", "max |u| (saturated)", "log complete"])
-    rows = []
-    for o in outcomes:
-        why = o.reason.split(":")[0].split(" (")[0] if o.status != "ok" else "-"
-        rows.append([o.fault, o.setting, o.status, _num(o.diverged_at, "{:.3f}"), why]
-                    + [_num(o.errors.get(c)) for c in coords]
-                    + [_num(o.peak_unactuated, "{:.3f}"), _num(o.settle_s, "{:.2f}"),
-                       f"{o.max_abs_u:.3g} {o.input_unit} ({100 * o.saturated_fraction:.1f} %)",
-                       "yes" if o.log_complete else "NO"])
-    return headers, rows
-
-
-def format_markdown(name: str, base: Scenario, outcomes: Sequence[FaultOutcome],
-                    threshold: Optional[ImpactThreshold] = None, command: Optional[str] = None) -> str:
-    """The fault table as Markdown (with the command that regenerates it).
-
-    Parameters
-    ----------
-    name : str
-        Experiment name.
-    base : Scenario
-        The scenario every fault started from.
-    outcomes : sequence of FaultOutcome
-        The rows.
-    threshold : ImpactThreshold, optional
-        Adds the impact-threshold line.
-    command : str, optional
-        The command that regenerates the table (default: ``eic-drake faults NAME`` with
-        the duration and seed).
-    """
-    headers, rows = table_rows(outcomes)
-    command = command or f"eic-drake faults {name} --duration {base.duration:g} --seed {base.seed}"
-
-    def cells(values):
-        return "| " + " | ".join(str(v).replace("|", "\\|") for v in values) + " |"
-
-    lines = [f"# Fault table: {name}", "",
-             f"{base.duration:g} s runs, seed {base.seed}, gap `{base.gap}`, robot `{robot_name(base.robot)}`. "
-             f"Regenerate: `{command}`.", "",
-             cells(headers), "|" + "|".join("---" for _ in headers) + "|"]
-    lines += [cells(r) for r in rows]
-    if threshold is not None:
-        lines += ["", f"Impact threshold: {threshold.summary()}."]
-    lines += ["", "Status `ok`: balanced to the end; `diverged`: stopped at the time given "
-                  "(balance lost or non-finite state). Errors: mean \\|e\\| after the steady window "
-                  f"({base.steady_window:g} s), actuated against the reference, unactuated against the BEM. "
-                  f"Settle: time after the impact until \\|q_u − q_u^e\\| stays below {SETTLE_THRESHOLD} rad."]
-    return "\n".join(lines) + "\n"
-
-
-def write_report(name: str, base: Scenario, outcomes: Sequence[FaultOutcome], out_dir,
-                 threshold: Optional[ImpactThreshold] = None, command: Optional[str] = None) -> list:
-    """Write ``faults.md`` and ``faults.json`` into ``out_dir``; return the paths.
-
-    Parameters
-    ----------
-    name : str
-        Experiment name.
-    base : Scenario
-        The scenario every fault started from.
-    outcomes : sequence of FaultOutcome
-        The rows.
-    out_dir : str or pathlib.Path
-        Output folder (created).
-    threshold : ImpactThreshold, optional
-        Included in both files.
-    command : str, optional
-        The regenerating command (see :func:`format_markdown`).
-    """
-    from .experiment import _json_default, check_output_dir
-    from .scenario import to_dict
-
-    path = check_output_dir(out_dir)
-    md = path / "faults.md"
-    md.write_text(format_markdown(name, base, outcomes, threshold, command))
-    data = {"experiment": name, "duration": base.duration, "seed": base.seed, "command": command,
-            "scenario": to_dict(base), "faults": [o.as_dict() for o in outcomes],
-            "impact_threshold": threshold.as_dict() if threshold is not None else None}
-    js = path / "faults.json"
-    js.write_text(json.dumps(data, indent=2, default=_json_default))
-    return [md, js]
