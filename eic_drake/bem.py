@@ -1,4 +1,4 @@
-"""Balance equilibrium manifold (BEM) solver (SPEC.md 2.2; paper 000 eqs. 4 and 17).
+"""Balance equilibrium manifold (BEM) solver (docs/controllers.md#the-bem; paper 000 eqs. 4 and 17).
 
 The BEM point ``q_u^e`` solves
 
@@ -7,8 +7,8 @@ The BEM point ``q_u^e`` solves
 the unactuated rows of the dynamics under the tracking acceleration ``q̈_a = v_ext`` with
 the unactuated coordinates at rest (for a learned model the residual is evaluated at
 ``q̈ = [v_ext; 0]``, paper eq. 17). :func:`solve_bem` runs a warm-started Newton iteration
-(Gauss–Newton / least squares when ``Γ0`` has more rows than unknowns is not needed here:
-``Γ0`` is square, m × m) with a forward-difference Jacobian, a step limit, a bounded
+(:func:`eic_drake.numerics.broyden_solve`; ``Γ0`` is square, m × m) with a forward-difference
+Jacobian, a step limit, a bounded
 iteration count and a convergence flag. It never returns a non-finite value: on failure
 it returns the warm start (the last good value) with ``converged = False``.
 """
@@ -16,11 +16,13 @@ it returns the warm start (the last good value) with ``converged = False``.
 from __future__ import annotations
 
 import dataclasses
-import math
+from typing import Optional
 
 import numpy as np
+from pydrake.multibody.tree import MultibodyForces
 
-from .dynamics import DynamicsModel
+from .dynamics import DynamicsModel, MultibodyDynamics
+from .numerics import broyden_solve
 
 
 @dataclasses.dataclass
@@ -51,38 +53,107 @@ class BemResult:
     jacobian: np.ndarray
 
 
-class _Gamma:
-    """``Γ0`` at fixed ``(q_a, q̇_a, v_ext)`` as a function of ``q_u``.
+class Gamma:
+    """``Γ0`` at fixed ``(q_a, q̇_a, v_ext)`` as a function of ``q_u`` (see docs/controllers.md#the-bem).
 
-    Plant-coordinate velocity, acceleration and the actuated part of the configuration are
-    computed once; each evaluation only maps ``q_u`` and runs the model's inverse dynamics.
+    :meth:`bind` computes the plant-coordinate velocity, acceleration and actuated part of
+    the configuration once per control step; an evaluation then only maps ``q_u`` and runs
+    the model's inverse dynamics. For a ``MultibodyPlant`` model with a ``plant_context``
+    (the controller's own, :meth:`~eic_drake.controllers.base.ControllerBase.plant_context`)
+    the velocities are set once per :meth:`bind` and a candidate sets only the positions;
+    :meth:`scalar` is the float path for m = 1.
+
+    Parameters
+    ----------
+    model : DynamicsModel
+        The controller's model.
+    plant_context : Context, optional
+        A context of ``model.plant`` this object may overwrite (multibody models only).
     """
 
-    def __init__(self, model: DynamicsModel, q_a, qdot_a, v_ext):
+    def __init__(self, model: DynamicsModel, plant_context=None):
         n, m = model.n, model.m
         c = model.coordinates
-        self.model, self.n = model, n
-        q = np.zeros(n + m)
+        self.model, self.n, self.m = model, n, m
+        self.c = c
+        Ti = c.T_inv
+        self.Tu = Ti[:, n:]
+        self.Tu0 = Ti[:, n].copy()
+        self.rows = Ti[:, n:].T             # unactuated rows of T⁻ᵀ τ_p
+        self.row0 = self.rows[0].copy()
+        self._z = np.zeros(n + m)
+        self.evaluations = 0
+        self._fast = isinstance(model, MultibodyDynamics) and plant_context is not None
+        if self._fast:
+            self.plant, self.ctx = model.plant, plant_context
+            self.forces = MultibodyForces(model.plant)
+
+    def bind(self, q_a, qdot_a, v_ext):
+        """Fix ``(q_a, q̇_a, v_ext)`` for the following evaluations.
+
+        Parameters
+        ----------
+        q_a, qdot_a, v_ext : (n,) array_like
+            Actuated positions, the velocities of the centrifugal terms, the tracking acceleration.
+        """
+        n, c, z = self.n, self.c, self._z
+        q = z.copy()
         q[:n] = q_a
-        v = np.zeros(n + m)
+        v = z.copy()
         v[:n] = qdot_a
-        vdot = np.zeros(n + m)
+        vdot = z.copy()
         vdot[:n] = v_ext
         self.q_p0 = c.to_plant(q)           # q_p = q_p0 + T⁻¹[:, n:] q_u
         self.v_p = c.to_plant(v)
         self.vdot_p = c.to_plant(vdot)
-        Ti = c.T_inv
-        self.Tu = Ti[:, n:]
-        self.rows = Ti[:, n:].T             # unactuated rows of T⁻ᵀ τ_p
         self.v_ext = np.asarray(v_ext, float)
-        self.evaluations = 0
+        if self._fast:
+            self.plant.SetVelocities(self.ctx, self.v_p)
+            self.damping_force = self.model.damping * self.v_p
+        return self
+
+    def _force(self, q_p):
+        if self._fast:
+            plant, ctx = self.plant, self.ctx
+            plant.SetPositions(ctx, q_p)
+            return plant.CalcInverseDynamics(ctx, self.vdot_p, self.forces) \
+                - plant.CalcGravityGeneralizedForces(ctx) + self.damping_force
+        return self.model.plant_generalized_force(q_p, self.v_p, self.vdot_p)
 
     def __call__(self, q_u):
+        """``Γ0(q_u)`` (m,).
+
+        Parameters
+        ----------
+        q_u : (m,) ndarray
+            Candidate unactuated positions.
+        """
         self.evaluations += 1
-        tau_p = self.model.plant_generalized_force(self.q_p0 + self.Tu @ q_u, self.v_p, self.vdot_p)
-        return self.rows @ tau_p
+        return self.rows @ self._force(self.q_p0 + self.Tu @ q_u)
+
+    def scalar(self, x: float) -> float:
+        """``Γ0`` for m = 1 at a float candidate.
+
+        Parameters
+        ----------
+        x : float
+            Candidate unactuated position.
+        """
+        self.evaluations += 1
+        return float(self.row0 @ self._force(self.q_p0 + self.Tu0 * x))
 
     def jacobian(self, q_u, g, fd_step):
+        """Forward-difference ``∂Γ0/∂q_u`` at ``q_u`` where ``Γ0 = g``.
+
+        Parameters
+        ----------
+        q_u : (m,) array_like
+            The point.
+        g : (m,) ndarray
+            ``Γ0(q_u)``.
+        fd_step : float
+            Step.
+        """
         x = np.array(q_u, float)
         J = np.empty((x.size, x.size))
         for j in range(x.size):
@@ -112,7 +183,7 @@ def bem_residual(model: DynamicsModel, q_a, q_u, qdot_a, v_ext):
     -------
     (m,) ndarray
     """
-    return _Gamma(model, q_a, qdot_a, v_ext)(q_u)
+    return Gamma(model).bind(q_a, qdot_a, v_ext)(np.asarray(q_u, float))
 
 
 def bem_jacobian(model: DynamicsModel, q_a, q_u, qdot_a, v_ext, fd_step: float = 1e-6):
@@ -127,20 +198,20 @@ def bem_jacobian(model: DynamicsModel, q_a, q_u, qdot_a, v_ext, fd_step: float =
     fd_step : float
         Forward-difference step (rad).
     """
-    gamma = _Gamma(model, q_a, qdot_a, v_ext)
+    gamma = Gamma(model).bind(q_a, qdot_a, v_ext)
     return gamma.jacobian(q_u, gamma(q_u), fd_step)
 
 
 def solve_bem(model: DynamicsModel, q_a, qdot_a, v_ext, q_u0, jacobian0=None, max_iterations: int = 10,
-              step_tolerance: float = 2e-5, max_step: float = 0.5, fd_step: float = 1e-6) -> BemResult:
-    """Warm-started quasi-Newton solve of ``Γ0(q_u) = 0``.
+              step_tolerance: float = 2e-5, max_step: float = 0.5, fd_step: float = 1e-6,
+              gamma: Optional[Gamma] = None) -> BemResult:
+    """Warm-started quasi-Newton solve of ``Γ0(q_u) = 0`` (:func:`eic_drake.numerics.broyden_solve`).
 
     The iteration starts from ``q_u0`` (the previous solution, or an extrapolation of it)
     and the previous Jacobian ``jacobian0`` (a forward-difference Jacobian when none is
     given or it is singular) and updates the Jacobian by Broyden's rank-one secant rule
-    (the secant method for m = 1), so a warm-started control step costs two or three
-    evaluations of ``Γ0``. Convergence is superlinear: the error after a step below
-    ``step_tolerance`` is far below that tolerance.
+    (the secant method for m = 1, in floats), so a warm-started control step costs two or
+    three evaluations of ``Γ0``. See docs/controllers.md#the-bem-solver.
 
     Parameters
     ----------
@@ -162,6 +233,8 @@ def solve_bem(model: DynamicsModel, q_a, qdot_a, v_ext, q_u0, jacobian0=None, ma
         Largest step norm per iteration (rad), for robustness far from the solution.
     fd_step : float
         Forward-difference step for a fresh Jacobian.
+    gamma : Gamma, optional
+        A reusable :class:`Gamma` of ``model`` (a controller's, with its plant context).
 
     Returns
     -------
@@ -169,90 +242,12 @@ def solve_bem(model: DynamicsModel, q_a, qdot_a, v_ext, q_u0, jacobian0=None, ma
         ``q_u`` is the warm start when the iteration fails (non-finite values, singular
         Jacobian or no convergence); ``converged`` says which.
     """
-    gamma = _Gamma(model, q_a, qdot_a, v_ext)
+    gamma = (Gamma(model) if gamma is None else gamma).bind(q_a, qdot_a, v_ext)
     x0 = np.array(q_u0, float).reshape(-1)
     m = x0.size
-    if m == 1 and jacobian0 is not None:
-        return _solve_scalar(gamma, float(x0[0]), float(np.ravel(jacobian0)[0]), max_iterations,
-                             step_tolerance, max_step, fd_step)
-    x = x0.copy()
-    g = gamma(x)
-    J = None if jacobian0 is None else np.array(jacobian0, float).reshape(m, m)
-    if J is None or not np.all(np.isfinite(J)) or abs(np.linalg.det(J)) < 1e-14:
-        J = gamma.jacobian(x, g, fd_step)
-        refreshed = True
-    else:
-        refreshed = False
-    scalar = m == 1
-    for it in range(1, max_iterations + 1):
-        if not (np.all(np.isfinite(g)) and np.all(np.isfinite(J))):
-            break
-        if scalar:
-            j = J[0, 0]
-            if j == 0.0:
-                step = None
-            else:
-                step = np.array([-g[0] / j])
-        else:
-            try:
-                step = -np.linalg.solve(J, g)
-            except np.linalg.LinAlgError:
-                step = None
-        if step is None:
-            if refreshed:
-                break
-            J = gamma.jacobian(x, g, fd_step)
-            refreshed = True
-            continue
-        norm = abs(step[0]) if scalar else float(np.linalg.norm(step))
-        if not np.isfinite(norm):
-            break
-        if norm > max_step:
-            step *= max_step / norm
-        x_new = x + step
-        if norm < step_tolerance:
-            return BemResult(x_new, float(np.abs(g).max()), True, it, J)
-        g_new = gamma(x_new)
-        # Broyden (secant) update of the Jacobian along the step.
-        if scalar:
-            J = np.array([[(g_new[0] - g[0]) / step[0]]])
-        else:
-            J = J + np.outer(g_new - g - J @ step, step) / float(step @ step)
-        x, g = x_new, g_new
-        if it == max_iterations // 2 and not refreshed:
-            J = gamma.jacobian(x, g, fd_step)
-            refreshed = True
-    residual = float(np.abs(g).max()) if np.all(np.isfinite(g)) else float("inf")
-    return BemResult(x0, residual, False, max_iterations,
-                     J if np.all(np.isfinite(J)) else np.full((m, m), np.nan))
-
-
-def _solve_scalar(gamma: _Gamma, x0: float, j: float, max_iterations: int, step_tolerance: float,
-                  max_step: float, fd_step: float) -> BemResult:
-    """Secant iteration for m = 1 (floats only: a warm-started step costs two evaluations)."""
-    x = x0
-    g = float(gamma(np.array([x]))[0])
-    refreshed = False
-    for it in range(1, max_iterations + 1):
-        if not (math.isfinite(g) and math.isfinite(j)):
-            break
-        if j == 0.0:
-            if refreshed:
-                break
-            j = (float(gamma(np.array([x + fd_step]))[0]) - g) / fd_step
-            refreshed = True
-            continue
-        step = -g / j
-        norm = abs(step)
-        if norm > max_step:
-            step = math.copysign(max_step, step)
-        x_new = x + step
-        if norm < step_tolerance:
-            # Superlinear convergence: the step is the error estimate; accept it without a
-            # further evaluation (the residual reported is the one before this last step).
-            return BemResult(np.array([x_new]), abs(g), True, it, np.array([[j]]))
-        g_new = float(gamma(np.array([x_new]))[0])
-        j = (g_new - g) / step
-        x, g = x_new, g_new
-    return BemResult(np.array([x0]), abs(g) if math.isfinite(g) else float("inf"), False, max_iterations,
-                     np.array([[j if math.isfinite(j) else np.nan]]))
+    if m == 1:
+        j0 = None if jacobian0 is None else float(np.ravel(jacobian0)[0])
+        r = broyden_solve(gamma.scalar, float(x0[0]), j0, max_iterations, step_tolerance, max_step, fd_step)
+        return BemResult(np.array([r.x]), r.residual, r.converged, r.iterations, np.array([[r.jacobian]]))
+    r = broyden_solve(gamma, x0, jacobian0, max_iterations, step_tolerance, max_step, fd_step)
+    return BemResult(r.x, r.residual, r.converged, r.iterations, r.jacobian)

@@ -28,3 +28,7 @@ class ModelError(EicError):
 
 class ModelFileError(EicError):
     """A saved model file is missing, corrupted or belongs to another platform."""
+
+
+class SignalError(EicError):
+    """A signal entering a block (e.g. a controller's estimated state) is not finite."""

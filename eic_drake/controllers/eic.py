@@ -1,4 +1,4 @@
-"""EIC, NEIC and PEIC controllers as Drake ``LeafSystem`` s (SPEC.md sections 1–2).
+"""EIC, NEIC and PEIC controllers as Drake ``LeafSystem`` s (docs/controllers.md#the-eic-family).
 
 Every controller of the family computes, at each control sample,
 
@@ -15,9 +15,9 @@ Only step 4 differs (:class:`EicChoice`, :class:`NeicChoice`, :class:`PeicChoice
 - PEIC: ``q̈_aa* = v_ext,aa``, ``q̈_au* = −(D_ua^u)⁻¹ (H_u + D_ua^a v_ext,aa + D_uu v_u^int)``.
 
 Near a rank loss of ``D_ua`` (or ``D_ua^u``) the inverse is damped (damped least squares)
-and a flag is raised in the diagnostics; the torque is never NaN (SPEC.md 2.5).
+and a flag is raised in the diagnostics; the torque is never NaN (docs/controllers.md#the-damped-inverse).
 
-Gains may adapt to a GP's predictive variance (SPEC.md 4): ``k̂_p1 = k_p1 + k_n1 Σ_a``,
+Gains may adapt to a GP's predictive variance (docs/controllers.md#variance-adaptive-gains): ``k̂_p1 = k_p1 + k_n1 Σ_a``,
 ``k̂_d1 = k_d1 + k_n2 Σ_a``, ``k̂_p2 = k_p2 + k_n3 Σ_u``, ``k̂_d2 = k_d2 + k_n4 Σ_u``, with
 ``Σ`` read from the optional ``variance`` input port.
 
@@ -33,22 +33,27 @@ outputs
     ``diagnostics`` — see :attr:`EicFamilyController.diagnostics_names`.
 
 All memory (BEM warm start and Jacobian, null-space basis orientation, BEM-derivative
-filter) lives in the context's discrete state.
+filter) lives in the context's discrete state; the plant context the law evaluates is a
+cache entry of the controller's context (:class:`~eic_drake.controllers.base.ControllerBase`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import time
 from typing import Optional, Sequence
 
 import numpy as np
-from pydrake.systems.framework import LeafSystem
+from pydrake.multibody.tree import MultibodyForces
 
-from ..bem import solve_bem
-from ..dynamics import DynamicsModel
+from ..bem import Gamma
+from ..dynamics import DynamicsModel, MultibodyDynamics
 from ..errors import ConfigurationError, PartitionError
+from ..numerics import broyden_solve, damped_divide, damped_right_inverse, damped_solve
+from .base import ControllerBase, DiagnosticsLayout
+
+__all__ = ["EicGains", "VarianceGains", "damped_right_inverse", "null_space_basis", "AccelerationChoice",
+           "EicChoice", "NeicChoice", "PeicChoice", "EicFamilyController", "make_eic_family_controller"]
 
 
 @dataclasses.dataclass
@@ -91,7 +96,7 @@ class EicGains:
 
 @dataclasses.dataclass
 class VarianceGains:
-    """Variance-adaptive gain coefficients ``k_n1 .. k_n4`` (SPEC.md 4).
+    """Variance-adaptive gain coefficients ``k_n1 .. k_n4`` (docs/controllers.md#variance-adaptive-gains).
 
     Attributes
     ----------
@@ -107,36 +112,12 @@ class VarianceGains:
     kn4: float = 0.0
 
     def validate(self):
+        """Check the coefficients are finite and non-negative; returns ``self``."""
         for name in ("kn1", "kn2", "kn3", "kn4"):
             value = getattr(self, name)
             if not np.isfinite(value) or value < 0:
                 raise ConfigurationError(f"variance gain {name} must be finite and >= 0, got {value}")
         return self
-
-
-def damped_right_inverse(A: np.ndarray, tolerance: float):
-    """Right pseudo-inverse ``Aᵀ (A Aᵀ + λ² I)⁻¹`` of a wide matrix with damping near rank loss.
-
-    ``λ² = tolerance² − σ_min²`` when the smallest singular value ``σ_min < tolerance``,
-    else 0. Returns ``(A⁺, σ_min, damped)``.
-
-    Parameters
-    ----------
-    A : (m, n) ndarray
-        A wide matrix (m ≤ n), e.g. ``D_ua``.
-    tolerance : float
-        Damping starts when ``σ_min`` falls below this.
-    """
-    AAt = A @ A.T
-    if A.shape[0] == 1:
-        s2 = float(AAt[0, 0])
-        sigma = np.sqrt(s2)
-        lam2 = max(tolerance * tolerance - s2, 0.0)
-        return A.T / (s2 + lam2), sigma, lam2 > 0
-    w = np.linalg.eigvalsh(AAt)
-    sigma = float(np.sqrt(max(w[0], 0.0)))
-    lam2 = max(tolerance * tolerance - w[0], 0.0)
-    return A.T @ np.linalg.inv(AAt + lam2 * np.eye(A.shape[0])), sigma, lam2 > 0
 
 
 def null_space_basis(A: np.ndarray) -> np.ndarray:
@@ -159,9 +140,11 @@ def null_space_basis(A: np.ndarray) -> np.ndarray:
 
 
 class AccelerationChoice:
-    """How an EIC-family controller chooses ``q̈_a*`` so that (U) holds (SPEC.md 1)."""
+    """How an EIC-family controller chooses ``q̈_a*`` so that (U) holds (docs/controllers.md#the-eic-family)."""
 
     name = "choice"
+    #: EIC's least-squares demonstration mode for n < m (EicChoice only).
+    underactuated = False
 
     def choose(self, Dua, Duu, Hu, v_u, v_ext, Vn, tol):
         """``(q̈_a*, σ_min, damped)``: the actuated acceleration that satisfies (U).
@@ -221,8 +204,8 @@ class EicChoice(AccelerationChoice):
         if self.underactuated:
             sol, _, rank, sv = np.linalg.lstsq(Dua, -(Hu + Duu @ v_u), rcond=None)
             return sol, float(sv[-1]), bool(rank < Dua.shape[1])
-        Dinv, sigma, damped = damped_right_inverse(Dua, tol)
-        return -Dinv @ (Hu + Duu @ v_u), sigma, damped
+        x, sigma, damped = damped_solve(Dua, Hu + Duu @ v_u, tol)
+        return -x, sigma, damped
 
 
 class NeicChoice(EicChoice):
@@ -282,23 +265,21 @@ class PeicChoice(AccelerationChoice):
         qdd = v_ext.copy()
         rhs = Hu + Dua[:, self.aa] @ v_ext[self.aa] + Duu @ v_u
         if Du.shape == (1, 1):
-            d = float(Du[0, 0])
-            sigma = abs(d)
-            lam2 = max(tol * tol - d * d, 0.0)
-            qdd[self.au] = -d * rhs / (d * d + lam2)
-            return qdd, sigma, lam2 > 0
-        Dinv, sigma, damped = damped_right_inverse(Du, tol)
-        qdd[self.au] = -Dinv @ rhs
+            x, sigma, damped = damped_divide(float(Du[0, 0]), rhs, tol)
+        else:
+            x, sigma, damped = damped_solve(Du, rhs, tol)
+        qdd[self.au] = -x
         return qdd, sigma, damped
 
 
-class EicFamilyController(LeafSystem):
-    """Balance-embedded controller of the EIC family, periodic at ``rate`` Hz.
+class EicFamilyController(ControllerBase):
+    """Balance-embedded controller of the EIC family, periodic at ``rate`` Hz (docs/controllers.md#the-eic-family).
 
     Parameters
     ----------
     model : DynamicsModel
-        The controller's model (its own plant context; never the simulated plant's).
+        The controller's model (never the simulated plant; a ``MultibodyPlant`` model is
+        evaluated in the controller's own plant context, a cache entry).
     choice : EicChoice, NeicChoice or PeicChoice
         How ``q̈_a*`` is chosen.
     gains : EicGains
@@ -308,10 +289,10 @@ class EicFamilyController(LeafSystem):
     variance_gains : VarianceGains, optional
         Declares the ``variance`` input and adapts the gains to it.
     bem_velocity : {"measured", "reference"}
-        Actuated velocities in the BEM's centrifugal terms (SPEC.md 11: the leg needs
-        "reference").
+        Actuated velocities in the BEM's centrifugal terms (the 3-link robot needs
+        "reference", docs/controllers.md#the-bem).
     bem_feedforward : bool
-        Feed filtered BEM derivatives ``q̇_u^e, q̈_u^e`` forward (default off, SPEC.md 11).
+        Feed filtered BEM derivatives ``q̇_u^e, q̈_u^e`` forward (default off).
     bem_filter_time : float
         Time constant (s) of the BEM-derivative filter.
     singular_tolerance : float
@@ -324,20 +305,27 @@ class EicFamilyController(LeafSystem):
                  variance_gains: Optional[VarianceGains] = None, bem_velocity: str = "measured",
                  bem_feedforward: bool = False, bem_filter_time: float = 0.02,
                  singular_tolerance: float = 0.02, bem_step_tolerance: float = 1e-4):
-        super().__init__()
-        if not (np.isfinite(rate) and rate > 0):
-            raise ConfigurationError(f"control rate must be positive, got {rate}")
         if bem_velocity not in ("measured", "reference"):
             raise ConfigurationError(f"bem_velocity must be 'measured' or 'reference', got '{bem_velocity}'")
         n, m = model.n, model.m
-        self.model = model
+        k = max(n - m, 0)
+        act, una = model.coordinate_names[:n], model.coordinate_names[n:]
+        layout = DiagnosticsLayout(
+            [("q_bem", una), ("e_a", act), ("e_u", una), ("null", [str(i) for i in range(k)]),
+             ("bem_residual", None), ("bem_converged", None), ("bem_iterations", None), ("sigma_min_Dua", None),
+             ("Dua_damped", None), ("kp1_hat", act), ("kd1_hat", act), ("kp2_hat", una), ("kd2_hat", una)])
+        self._mem = {}
+        offset = 0
+        for key, size in (("init", 1), ("prev", m), ("prev2", m), ("jac", m * m), ("d1", m), ("d2", m),
+                          ("Vn", n * k)):
+            self._mem[key] = slice(offset, offset + size)
+            offset += size
+        super().__init__(model, rate, layout, memory_size=offset, acceleration_input=True,
+                         variance_input=variance_gains is not None)
         self.choice = choice
-        self.n, self.m, self.N = n, m, n + m
-        self.period = 1.0 / rate
         self.kp1, self.kd1, self.kp2, self.kd2 = gains.arrays(n, m)
         self.variance_gains = None if variance_gains is None else variance_gains.validate()
-        self._constant_gains = (self.kp1, self.kd1, self.kp2, self.kd2)
-        self._constant_gain_vector = np.concatenate(self._constant_gains)
+        self._constant_gain_vector = np.concatenate((self.kp1, self.kd1, self.kp2, self.kd2))
         self.bem_use_reference = bem_velocity == "reference"
         self.bem_feedforward = bool(bem_feedforward)
         self.bem_filter_time = float(bem_filter_time)
@@ -346,49 +334,37 @@ class EicFamilyController(LeafSystem):
         self._coords = model.coordinates
         self._empty_basis = np.zeros((n, 0))
         self._input_order = self._coords.input_order
-        k = max(n - m, 0)
-        self.diagnostics_names = (
-            [f"q_bem[{nm}]" for nm in model.coordinate_names[n:]]
-            + [f"e_a[{nm}]" for nm in model.coordinate_names[:n]]
-            + [f"e_u[{nm}]" for nm in model.coordinate_names[n:]]
-            + [f"null[{i}]" for i in range(k)]
-            + ["bem_residual", "bem_converged", "bem_iterations", "sigma_min_Dua", "Dua_damped"]
-            + [f"{g}_hat[{nm}]" for g in ("kp1", "kd1") for nm in model.coordinate_names[:n]]
-            + [f"{g}_hat[{nm}]" for g in ("kp2", "kd2") for nm in model.coordinate_names[n:]]
-            + ["step_time_us"])
-        self._sl = {}
-        offset = 0
-        for key, size in (("q_bem", m), ("e_a", n), ("e_u", m), ("null", k), ("scalars", 6 + 2 * (n + m))):
-            self._sl[key] = slice(offset, offset + size)
-            offset += size
-        self._num_diag = offset
+        self._identity_input = bool(np.array_equal(self._input_order, np.eye(n)))
+        self._fast = isinstance(model, MultibodyDynamics)
+        self._sl = {key: layout.slice(key) for key in layout.fields}
+        g = layout.slice("bem_residual").start
+        self._scalars = slice(g, g + 5)
+        self._gain_slice = slice(layout.slice("kp1_hat").start, layout.slice("kd2_hat").stop)
+        # Float path for one actuated and one unactuated coordinate (the Furuta pendulum).
+        self._scalar_path = self._fast and n == 1 and m == 1 and not self.choice_is_underactuated()
+        if self._scalar_path:
+            self._forces = MultibodyForces(model.plant)
+            self._T = self._coords.T.tolist()
+            self._Ti = self._coords.T_inv.tolist()
+            self._Ti_np = self._coords.T_inv
+            self._identity = bool(np.array_equal(self._coords.T, np.eye(2)))
+            self._damping = [float(d) for d in model.damping]
+            self._act = (float(model.actuator.gain[0]), float(model.actuator.velocity_coefficient[0]))
+            self._gain_floats = tuple(float(g[0]) for g in (self.kp1, self.kd1, self.kp2, self.kd2))
 
-        N = self.N
-        self._state_port = self.DeclareVectorInputPort("estimated_state", 2 * N)
-        self._ref_port = self.DeclareVectorInputPort("reference", 3 * n)
-        self._acc_port = self.DeclareVectorInputPort("estimated_acceleration", N)
-        self._var_port = self.DeclareVectorInputPort("variance", N) if self.variance_gains else None
+    def choice_is_underactuated(self) -> bool:
+        """Whether the choice is EIC's least-squares demonstration mode for n < m."""
+        return bool(self.choice.underactuated)
 
-        # Discrete state: u | diagnostics | memory
-        self._u_index = self.DeclareDiscreteState(n)
-        self._diag_index = self.DeclareDiscreteState(self._num_diag)
-        mem = self._memory_layout(n, m)
-        self._mem_index = self.DeclareDiscreteState(np.zeros(mem))
-        self.DeclareStateOutputPort("u", self._u_index)
-        self.DeclareStateOutputPort("diagnostics", self._diag_index)
-        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+    def dynamic_memory(self) -> list:
+        """With the BEM feed-forward on, the BEM history and its filter are dynamics."""
+        if not self.bem_feedforward:
+            return []
+        return [i for key in ("prev", "d1", "d2") for i in range(self._mem[key].start, self._mem[key].stop)]
 
-    # memory: [samples so far, BEM at k-1 (m), BEM at k-2 (m), BEM Jacobian (m*m),
-    #          filtered BEM derivatives d1, d2 (m each), null-space basis (n*k)]
-    def _memory_layout(self, n, m):
-        k = max(n - m, 0)
-        sizes = (("init", 1), ("prev", m), ("prev2", m), ("jac", m * m), ("d1", m), ("d2", m), ("Vn", n * k))
-        self._mem = {}
-        offset = 0
-        for key, size in sizes:
-            self._mem[key] = slice(offset, offset + size)
-            offset += size
-        return offset
+    def use_exact_bem(self):
+        """Solve the BEM to 1e-11 rad (analysis)."""
+        self.bem_step_tolerance = 1e-11
 
     def initial_bem_guess(self, context, q_u_guess):
         """Set the BEM warm start (controller coordinates) in a context.
@@ -400,126 +376,231 @@ class EicFamilyController(LeafSystem):
         q_u_guess : (m,) array_like
             Warm start of the first BEM solve.
         """
-        mem = context.get_mutable_discrete_state(self._mem_index)
-        value = mem.get_value().copy()
+        value = self.memory(context)
         value[self._mem["prev"]] = q_u_guess
         value[self._mem["prev2"]] = q_u_guess
         value[self._mem["init"]] = -1.0  # a guess is set, but no sample taken yet
-        mem.SetFromVector(value)
+        self.set_memory(context, value)
 
-    def _gains(self, context):
-        if self._var_port is None:
-            return self._constant_gains
-        var = self._coords.to_model(self._var_port.Eval(context))
+    def _gains(self, var):
+        if var is None:
+            return self.kp1, self.kd1, self.kp2, self.kd2
+        var = self._coords.to_model(var)
         var = np.where(np.isfinite(var), np.maximum(var, 0.0), 0.0)
         n, g = self.n, self.variance_gains
         return (self.kp1 + g.kn1 * var[:n], self.kd1 + g.kn2 * var[:n],
                 self.kp2 + g.kn3 * var[n:], self.kd2 + g.kn4 * var[n:])
 
-    def _update(self, context, discrete_state):
-        n, m, N = self.n, self.m, self.N
-        c = self._coords
-        # Reading the inputs evaluates the upstream blocks (encoders, estimator, reference,
-        # GP estimator); the logged step time starts after them: it is the law's own cost.
-        x = self._state_port.Eval(context)
-        ref = self._ref_port.Eval(context)
-        acc = None
-        if self.model.uses_acceleration and self._acc_port.HasValue(context):
-            acc = c.to_model(self._acc_port.Eval(context))
-        kp1, kd1, kp2, kd2 = self._gains(context)
-        start = time.perf_counter()
-        q = c.to_model(x[:N])
-        v = c.to_model(x[N:])
-        mem = context.get_discrete_state(self._mem_index).CopyToVector()
-        M = self._mem
+    def _dynamics(self, context, x, q, v, acc):
+        """``(D, H)`` at the measured state (controller coordinates)."""
+        if not self._fast:
+            return self.model.dynamics(q, v, None if acc is None else self._coords.to_model(acc))
+        plant, pc, N = self.model.plant, self.plant_context(context), self.N
+        plant.SetPositionsAndVelocities(pc, x)
+        D = plant.CalcMassMatrix(pc)
+        H = plant.CalcBiasTerm(pc) - plant.CalcGravityGeneralizedForces(pc) + self.model.damping * x[N:]
+        return self._coords.transform(D, H)
 
-        q_a, q_u, v_a, v_u = q[:n], q[n:], v[:n], v[n:]
-        e_a = q_a - ref[:n]
-        v_ext = ref[2 * n:] - kp1 * e_a - kd1 * (v_a - ref[n:2 * n])
+    def _gamma(self, context):
+        return Gamma(self.model, self.plant_context(context) if self._fast else None)
 
-        # BEM, warm-started by linear extrapolation of the last two solutions (the current
-        # q_u, or the user's guess, on the first sample; then the last solution).
-        samples = mem[0]
-        prev = mem[M["prev"]]
-        if samples <= 0:
-            guess, jac0 = (q_u if samples == 0 else prev), None
-        elif samples == 1:
-            guess, jac0 = prev, mem[M["jac"]]
-        else:
-            guess, jac0 = 2.0 * prev - mem[M["prev2"]], mem[M["jac"]]
-        v_bem = ref[n:2 * n] if self.bem_use_reference else v_a
-        bem = solve_bem(self.model, q_a, v_bem, v_ext, guess, jac0, step_tolerance=self.bem_step_tolerance)
-        if not bem.converged and samples > 0:
-            bem.q_u = prev.copy()  # keep the last good value (reported by the flag)
-        q_e = bem.q_u
-        jac = bem.jacobian.ravel()
-        if math.isfinite(float(jac.sum())):
-            mem[M["jac"]] = jac
-
-        # Optional BEM-derivative feed-forward (filtered differences), off by default.
-        if self.bem_feedforward and samples > 0:
-            T = self.period
-            beta = T / (self.bem_filter_time + T)
-            d1_old = mem[M["d1"]]
-            d1 = d1_old + beta * ((q_e - prev) / T - d1_old)
-            d2 = mem[M["d2"]] + beta * ((d1 - d1_old) / T - mem[M["d2"]])
-            mem[M["d1"]], mem[M["d2"]] = d1, d2
-            e_u = q_u - q_e
-            v_u_int = d2 - kp2 * e_u - kd2 * (v_u - d1)
-        else:
-            e_u = q_u - q_e
-            v_u_int = -kp2 * e_u - kd2 * v_u
-        mem[M["prev2"]] = prev if samples > 0 else q_e
-        mem[M["prev"]] = q_e
-
-        D, H = self.model.dynamics(q, v, acc)
-        Dua, Duu = D[n:, :n], D[n:, n:]
-        tol = self.singular_tolerance * (abs(float(Duu[0, 0])) if m == 1 else float(np.linalg.norm(Duu)))
-
-        # Null-space basis with a continuous orientation (for diagnostics and NEIC).
-        k = max(n - m, 0)
-        if k:
-            Vn = null_space_basis(Dua)
-            signs = np.sign(np.sum(mem[M["Vn"]].reshape(n, k) * Vn, axis=0))
-            signs[signs == 0] = 1.0
-            Vn = Vn * signs
-            mem[M["Vn"]] = Vn.ravel()
-        else:
-            Vn = self._empty_basis
-
-        qdd_a, sigma, damped = self.choice.choose(Dua, Duu, H[n:], v_u_int, v_ext, Vn, tol)
-        u = self.model.input_from_force(D[:n, :n] @ qdd_a + D[:n, n:] @ v_u_int + H[:n], v_a)
-        converged = bem.converged
-        if not math.isfinite(float(u @ u)):
-            # Never emit NaN: hold the last input and say so through the diagnostics.
-            u = context.get_discrete_state(self._u_index).CopyToVector()
-            converged = False
-        mem[0] = 2.0 if samples >= 1 else 1.0
-
-        gains_now = self._constant_gain_vector if self._var_port is None else \
-            np.concatenate([kp1, kd1, kp2, kd2])
-        diag = np.concatenate([q_e, e_a, e_u, Vn.T @ e_a,
-                               (bem.residual, converged, bem.iterations, sigma, damped), gains_now,
-                               ((time.perf_counter() - start) * 1e6,)])
-        discrete_state.get_mutable_vector(self._u_index).SetFromVector(self._input_order @ u)
-        discrete_state.get_mutable_vector(self._diag_index).SetFromVector(diag)
-        discrete_state.get_mutable_vector(self._mem_index).SetFromVector(mem)
-
-    def analysis_excluded_states(self) -> dict:
-        """Discrete states that are stored outputs or solver memory, not dynamics."""
-        keys = ["init", "jac", "prev2", "Vn"] + ([] if self.bem_feedforward else ["prev", "d1", "d2"])
-        mem = [i for key in keys for i in range(self._mem[key].start, self._mem[key].stop)]
-        return {int(self._diag_index): list(range(self._num_diag)), int(self._mem_index): mem}
-
-    def diagnostic(self, name: str) -> slice | int:
-        """Index of a named diagnostic in the ``diagnostics`` output.
+    def step(self, context, x, ref, acc, var, u, diagnostics, memory):
+        """``u = input(D_aa q̈_a* + D_au v_u^int + H_a)`` (docs/controllers.md#the-eic-family).
 
         Parameters
         ----------
-        name : str
-            One of :attr:`diagnostics_names`.
+        context : Context
+            This system's context.
+        x, ref, acc, var : ndarray or None
+            The inputs (:meth:`ControllerBase.step`).
+        u, diagnostics, memory : ndarray
+            Written in place.
         """
-        return self.diagnostics_names.index(name)
+        if self._scalar_path and var is None:
+            return self._step_scalar(context, x, ref, u, diagnostics, memory)
+        n, m, N = self.n, self.m, self.N
+        c = self._coords
+        M = self._mem
+        q = c.to_model(x[:N])
+        v = c.to_model(x[N:])
+        kp1, kd1, kp2, kd2 = self._gains(var)
+        q_a, q_u, v_a, v_u = q[:n], q[n:], v[:n], v[n:]
+        ref_q, ref_v = ref[:n], ref[n:2 * n]
+        e_a = q_a - ref_q
+        v_ext = ref[2 * n:] - kp1 * e_a - kd1 * (v_a - ref_v)
+
+        # BEM, warm-started by linear extrapolation of the last two solutions (the current
+        # q_u, or the user's guess, on the first sample; then the last solution).
+        samples = memory[0]
+        v_bem = ref_v if self.bem_use_reference else v_a
+        gamma = self._gamma(context).bind(q_a, v_bem, v_ext)
+        tol = self.bem_step_tolerance
+        if m == 1:
+            prev = float(memory[1])
+            if samples <= 0:
+                guess, jac0 = (float(q_u[0]) if samples == 0 else prev), None
+            elif samples == 1:
+                guess, jac0 = prev, float(memory[3])
+            else:
+                guess, jac0 = 2.0 * prev - float(memory[2]), float(memory[3])
+            r = broyden_solve(gamma.scalar, guess, jac0, step_tolerance=tol)
+            converged, q_e0 = r.converged, (r.x if r.converged else (prev if samples > 0 else guess))
+            if math.isfinite(r.jacobian):
+                memory[3] = r.jacobian
+            memory[2] = prev if samples > 0 else q_e0
+            memory[1] = q_e0
+            q_e = np.array([q_e0])
+            prev_arr = np.array([prev])
+        else:
+            prev_arr = memory[M["prev"]].copy()
+            if samples <= 0:
+                guess, jac0 = (q_u if samples == 0 else prev_arr), None
+            elif samples == 1:
+                guess, jac0 = prev_arr, memory[M["jac"]]
+            else:
+                guess, jac0 = 2.0 * prev_arr - memory[M["prev2"]], memory[M["jac"]]
+            r = broyden_solve(gamma, np.array(guess, float), jac0, step_tolerance=tol)
+            converged = r.converged
+            q_e = r.x if (r.converged or samples <= 0) else prev_arr
+            jac = r.jacobian.ravel()
+            if math.isfinite(float(jac.sum())):
+                memory[M["jac"]] = jac
+            memory[M["prev2"]] = prev_arr if samples > 0 else q_e
+            memory[M["prev"]] = q_e
+
+        # Optional BEM-derivative feed-forward (filtered differences), off by default.
+        e_u = q_u - q_e
+        if self.bem_feedforward and samples > 0:
+            T = self.period
+            beta = T / (self.bem_filter_time + T)
+            d1_old = memory[M["d1"]].copy()
+            d1 = d1_old + beta * ((q_e - prev_arr) / T - d1_old)
+            d2 = memory[M["d2"]] + beta * ((d1 - d1_old) / T - memory[M["d2"]])
+            memory[M["d1"]], memory[M["d2"]] = d1, d2
+            v_u_int = d2 - kp2 * e_u - kd2 * (v_u - d1)
+        else:
+            v_u_int = -kp2 * e_u - kd2 * v_u
+
+        D, H = self._dynamics(context, x, q, v, acc)
+        Dua, Duu = D[n:, :n], D[n:, n:]
+        stol = self.singular_tolerance * (abs(float(Duu[0, 0])) if m == 1 else float(np.linalg.norm(Duu)))
+
+        # Null-space basis with a continuous orientation (for diagnostics and NEIC).
+        k = n - m
+        if k > 0:
+            Vn = null_space_basis(Dua)
+            signs = np.sign(np.sum(memory[M["Vn"]].reshape(n, k) * Vn, axis=0))
+            signs[signs == 0] = 1.0
+            Vn = Vn * signs
+            memory[M["Vn"]] = Vn.ravel()
+        else:
+            Vn = self._empty_basis
+
+        qdd_a, sigma, damped = self.choice.choose(Dua, Duu, H[n:], v_u_int, v_ext, Vn, stol)
+        tau = D[:n, :n] @ qdd_a + D[:n, n:] @ v_u_int + H[:n]
+        u_new = self.model.input_from_force(tau, v_a)
+        if math.isfinite(float(u_new @ u_new)):
+            u[:] = u_new if self._identity_input else self._input_order @ u_new
+        else:
+            converged = False  # never emit NaN: hold the last input and say so
+        memory[0] = 2.0 if samples >= 1 else 1.0
+
+        sl = self._sl
+        diagnostics[sl["q_bem"]] = q_e
+        diagnostics[sl["e_a"]] = e_a
+        diagnostics[sl["e_u"]] = e_u
+        if k > 0:
+            diagnostics[sl["null"]] = Vn.T @ e_a
+        diagnostics[self._scalars] = (r.residual, converged, r.iterations, sigma, damped)
+        diagnostics[self._gain_slice] = self._constant_gain_vector if var is None else \
+            np.concatenate((kp1, kd1, kp2, kd2))
+
+    def _step_scalar(self, context, x, ref, u, diagnostics, memory):
+        """:meth:`EicFamilyController.step` for n = m = 1 in floats (the same operations, docs/controllers.md#lean-control-laws)."""
+        plant, pc = self.model.plant, self.plant_context(context)
+        x0, x1, v0, v1 = x.tolist()
+        (t00, t01), (t10, t11) = self._T
+        (i00, i01), (i10, i11) = self._Ti
+        if self._identity:
+            q_a, q_u, v_a, v_u = x0, x1, v0, v1
+        else:
+            q_a, q_u = t00 * x0 + t01 * x1, t10 * x0 + t11 * x1
+            v_a, v_u = t00 * v0 + t01 * v1, t10 * v0 + t11 * v1
+        kp1, kd1, kp2, kd2 = self._gain_floats
+        r0, r1, r2 = ref.tolist()
+        e_a = q_a - r0
+        v_ext = r2 - kp1 * e_a - kd1 * (v_a - r1)
+
+        # BEM Γ0(p) = rows · (ID(q_p(p), v_p, vdot_p) − τ_g + b v_p): velocities set once.
+        v_bem = r1 if self.bem_use_reference else v_a
+        v_p = np.array((i00 * v_bem, i10 * v_bem))
+        vdot_p = np.array((i00 * v_ext, i10 * v_ext))
+        b0, b1 = self._damping
+        dv0, dv1 = b0 * v_p[0], b1 * v_p[1]
+        plant.SetVelocities(pc, v_p)
+        qp0, qp1 = i00 * q_a, i10 * q_a
+        forces = self._forces
+        ID, G = plant.CalcInverseDynamics, plant.CalcGravityGeneralizedForces
+        q_buf = np.empty(2)
+
+        def gamma(p):
+            q_buf[0] = qp0 + i01 * p
+            q_buf[1] = qp1 + i11 * p
+            plant.SetPositions(pc, q_buf)
+            t0, t1 = (ID(pc, vdot_p, forces) - G(pc)).tolist()
+            return i01 * (t0 + dv0) + i11 * (t1 + dv1)
+
+        samples = memory[0]
+        init, prev, prev2, jac = memory[:4].tolist()
+        if samples <= 0:
+            guess, jac0 = (q_u if samples == 0 else prev), None
+        elif samples == 1:
+            guess, jac0 = prev, jac
+        else:
+            guess, jac0 = 2.0 * prev - prev2, jac
+        r = broyden_solve(gamma, guess, jac0, step_tolerance=self.bem_step_tolerance)
+        converged = r.converged
+        q_e = r.x if converged else (prev if samples > 0 else guess)
+        if math.isfinite(r.jacobian):
+            jac = r.jacobian
+
+        e_u = q_u - q_e
+        if self.bem_feedforward and samples > 0:
+            T = self.period
+            beta = T / (self.bem_filter_time + T)
+            d1_old, d2_old = float(memory[4]), float(memory[5])
+            d1 = d1_old + beta * ((q_e - prev) / T - d1_old)
+            d2 = d2_old + beta * ((d1 - d1_old) / T - d2_old)
+            memory[4], memory[5] = d1, d2
+            v_u_int = d2 - kp2 * e_u - kd2 * (v_u - d1)
+        else:
+            v_u_int = -kp2 * e_u - kd2 * v_u
+        memory[1:4] = (q_e, prev if samples > 0 else q_e, jac)
+
+        plant.SetPositionsAndVelocities(pc, x)
+        D = plant.CalcMassMatrix(pc)
+        H = plant.CalcBiasTerm(pc) - G(pc)
+        if self._identity:
+            (daa, dau), (dua, duu) = D.tolist()
+            ha, hu = H.tolist()
+            ha += b0 * v0
+            hu += b1 * v1
+        else:
+            D, H = self._coords.transform(D, H + self.model.damping * x[2:])
+            (daa, dau), (dua, duu) = D.tolist()
+            ha, hu = H.tolist()
+        stol = self.singular_tolerance * abs(duu)
+        qdd, sigma, damped = damped_divide(dua, hu + duu * v_u_int, stol)
+        qdd = -qdd
+        tau = daa * qdd + dau * v_u_int + ha
+        g, cv = self._act
+        u_new = (tau + cv * v_a) / g
+        if math.isfinite(u_new):
+            u[0] = u_new
+        else:
+            converged = False
+        memory[0] = 2.0 if samples >= 1 else 1.0
+        diagnostics[:] = (q_e, e_a, e_u, r.residual, converged, r.iterations, sigma, damped, kp1, kd1, kp2, kd2)
 
 
 def make_eic_family_controller(variant: str, model: DynamicsModel, gains: EicGains, rate: float,
@@ -529,7 +610,7 @@ def make_eic_family_controller(variant: str, model: DynamicsModel, gains: EicGai
     Parameters
     ----------
     variant : {"eic", "neic", "peic"}
-        The choice of ``q̈_a*`` (SPEC.md 2.4).
+        The choice of ``q̈_a*`` (docs/controllers.md#the-eic-family).
     model : DynamicsModel
         The controller's model.
     gains : EicGains
