@@ -83,7 +83,7 @@ class Gamma:
         self.row0 = self.rows[0].copy()
         self._z = np.zeros(n + m)
         self.evaluations = 0
-        self._fast = isinstance(model, MultibodyDynamics) and plant_context is not None
+        self._fast = isinstance(model, MultibodyDynamics) and model.plain and plant_context is not None
         if self._fast:
             self.plant, self.ctx = model.plant, plant_context
             self.forces = MultibodyForces(model.plant)

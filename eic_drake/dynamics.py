@@ -459,6 +459,17 @@ class MultibodyDynamics(DynamicsModel):
         if extra_damping is not None:
             self.damping = self.damping + np.asarray(extra_damping, float)
 
+    @property
+    def plain(self) -> bool:
+        """Whether this is the URDF's physics unchanged (no subclass overrides the evaluations).
+
+        Lean control laws then evaluate the ``MultibodyPlant`` directly in their own plant
+        context (docs/controllers.md#lean-control-laws).
+        """
+        cls = type(self)
+        return cls.plant_dynamics is MultibodyDynamics.plant_dynamics and \
+            cls.plant_generalized_force is MultibodyDynamics.plant_generalized_force and not self.uses_acceleration
+
     def plant_generalized_force(self, q_p, v_p, vdot_p):
         """``D q̈ + H`` by Drake's inverse dynamics (one O(N) pass instead of ``D`` and ``H``).
 

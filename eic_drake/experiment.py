@@ -376,19 +376,16 @@ def log_arrays(loop: ClosedLoop, log: RunLog) -> dict:
     part = loop.partition
     N, n = len(part.joint_names), part.n
     m = N - n
-    ctrl = loop.controller
-    coords = getattr(getattr(ctrl, "model", None), "coordinates", None)
-    T = coords.T if coords is not None else part.permutation()
-    names = list(coords.names) if coords is not None else list(part.names)
-    diag_names = list(getattr(ctrl, "diagnostics_names", [f"d{i}" for i in range(log.diagnostics.shape[1])]))
+    ctrl = loop.controller  # a ControllerContract (eic_drake.controllers.base)
+    coords = ctrl.model.coordinates
+    T = coords.T
+    names = list(coords.names)
+    layout = ctrl.diagnostics_layout
+    diag_names = list(layout.names)
     q = log.state[:, :N]
     v = log.state[:, N:]
-
-    def cols(prefix):
-        return [i for i, nm in enumerate(diag_names) if nm.startswith(prefix)]
-
-    q_bem_cols = cols("q_bem[")
-    null_cols = cols("null[")
+    q_bem_cols = layout.columns("q_bem")
+    null_cols = layout.columns("null")
     arrays = {
         "t": log.t,
         "q": q,
@@ -467,10 +464,9 @@ def compute_metrics(name: str, scenario: Scenario, setup: Setup, log: RunLog, ar
         metrics["dua_damped_samples"] = int(np.sum(damped > 0.5))
     if "gp_far" in arrays:  # GP queried far from its data (GpEstimator.far_from_data)
         metrics["gp_far_samples"] = int(np.sum(np.any(np.asarray(arrays["gp_far"]) > 0.5, axis=1)))
-    step = diag_col("step_time_us")
-    if step is not None and len(step) > 1:
-        metrics["controller_step_us"] = {"median": float(np.median(step[1:])),
-                                         "p95": float(np.percentile(step[1:], 95))}
+    step = setup.loop.controller.profiler.summary()  # measured outside the state (log arrays stay deterministic)
+    if step is not None:
+        metrics["controller_step_us"] = step
     if arrays["null_space"].shape[1]:
         ns = np.abs(arrays["null_space"])
         metrics["null_space"] = {"mean_steady": float(ns[mask].mean()), "max": float(ns.max()),

@@ -163,8 +163,9 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
         raise ConfigurationError("initial state is not finite")
     context = loop.create_context(q0, v0)
     controller = loop.controller
-    if bem_guess is not None and hasattr(controller, "initial_bem_guess"):
+    if bem_guess is not None:
         controller.initial_bem_guess(controller.GetMyMutableContextFromRoot(context), bem_guess)
+    controller.profiler.reset()
     plant = loop.plant
     simulator = Simulator(loop.diagram, context)
     integrator = simulator.get_mutable_integrator()
@@ -173,8 +174,7 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
     if fixed_step:
         integrator.set_fixed_step_mode(True)
 
-    coords = getattr(getattr(controller, "model", None), "coordinates", None)
-    T = coords.T if coords is not None else loop.partition.permutation()
+    T = controller.model.coordinates.T
     n = loop.partition.n
     N = len(loop.partition.joint_names)
     wall_limit = 60.0 + 20.0 * duration if wall_limit is None else wall_limit

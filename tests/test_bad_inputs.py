@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pydrake.systems.framework import LeafSystem
 
 from eic_drake import cli
 from eic_drake.closed_loop import build_closed_loop
+from eic_drake.controllers.base import ControllerBase, DiagnosticsLayout
 from eic_drake.controllers.eic import (EicChoice, EicFamilyController, EicGains, NeicChoice, PeicChoice,
                                        damped_right_inverse, make_eic_family_controller)
 from eic_drake.dynamics import ActuatorMap, MultibodyDynamics, NominalDynamics
@@ -276,24 +276,15 @@ def test_nominal_model_unknown_name(furuta_partition):
 
 # ----------------------------------------------------------------------------- run time
 
-class NanAfter(LeafSystem):
+class NanAfter(ControllerBase):
     """A controller that holds zero and then emits NaN from ``t_nan`` on (a broken user block)."""
 
     def __init__(self, partition, t_nan: float, rate: float = 400.0):
-        super().__init__()
-        N, n = len(partition.joint_names), partition.n
-        self.DeclareVectorInputPort("estimated_state", 2 * N)
-        self.DeclareVectorInputPort("reference", 3 * n)
-        self._u = self.DeclareDiscreteState(n)
-        diag = self.DeclareDiscreteState(1)
-        self.DeclareStateOutputPort("u", self._u)
-        self.DeclareStateOutputPort("diagnostics", diag)
+        super().__init__(MultibodyDynamics("furuta"), rate, DiagnosticsLayout([("nothing", None)]))
         self.t_nan = t_nan
-        self.DeclarePeriodicDiscreteUpdateEvent(1.0 / rate, 0.0, self._update)
 
-    def _update(self, context, state):
-        value = np.nan if context.get_time() >= self.t_nan - 1e-9 else 0.0
-        state.get_mutable_vector(self._u).SetFromVector(np.full(1, value))
+    def step(self, context, x, ref, acc, var, u, diagnostics, memory):
+        u[:] = np.nan if context.get_time() >= self.t_nan - 1e-9 else 0.0
 
 
 def test_non_finite_input_ends_the_run_as_diverged_with_its_log():

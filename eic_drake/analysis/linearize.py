@@ -26,15 +26,17 @@ from typing import Optional
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
+from ..controllers.base import ControllerContract
 from ..errors import ConfigurationError
 
 
 class StateLayout:
     """The closed loop's state as one vector, labelled per subsystem.
 
-    A subsystem may list states that are not dynamics (stored outputs, counters, solver
-    warm starts) in ``analysis_excluded_states() -> {discrete group: [indices]}``; those
-    are held at the operating point and left out of the Jacobian.
+    A controller (:class:`~eic_drake.controllers.base.ControllerContract`) lists the states
+    that are not dynamics (stored outputs, counters, solver warm starts) in
+    ``analysis_excluded_states() -> {discrete group: [indices]}``; those are held at the
+    operating point and left out of the Jacobian.
 
     Parameters
     ----------
@@ -51,7 +53,7 @@ class StateLayout:
         offset = 0
         for system in diagram.GetSystems():
             sub = system.GetMyContextFromRoot(context)
-            excluded = system.analysis_excluded_states() if hasattr(system, "analysis_excluded_states") else {}
+            excluded = system.analysis_excluded_states() if isinstance(system, ControllerContract) else {}
             nc = sub.num_continuous_states()
             if nc:
                 self.entries.append((system, "continuous", None, nc))
@@ -126,10 +128,9 @@ class PeriodMap:
         self.period = loop.period
         self.context = loop.create_context(np.asarray(q0, float), np.asarray(v0, float))
         ctrl = loop.controller
-        if bem_guess is not None and hasattr(ctrl, "initial_bem_guess"):
+        if bem_guess is not None:
             ctrl.initial_bem_guess(ctrl.GetMyMutableContextFromRoot(self.context), bem_guess)
-        if hasattr(ctrl, "bem_step_tolerance"):
-            ctrl.bem_step_tolerance = 1e-11  # exact BEM for clean finite differences
+        ctrl.use_exact_bem()  # exact BEM for clean finite differences
         self.layout = StateLayout(loop.diagram, self.context)
         self.simulator = Simulator(loop.diagram, self.context)
         integ = self.simulator.get_mutable_integrator()

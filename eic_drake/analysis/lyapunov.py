@@ -629,10 +629,8 @@ def theorem1_bound(arrays: dict, gains, *, T: Optional[np.ndarray] = None, Q: Op
 
 
 def _coordinate_matrix_of(result) -> Optional[np.ndarray]:
-    ctrl = getattr(getattr(result, "setup", None), "loop", None)
-    ctrl = getattr(ctrl, "controller", None)
-    coords = getattr(getattr(ctrl, "model", None), "coordinates", None)
-    return None if coords is None else np.asarray(coords.T, float)
+    setup = getattr(result, "setup", None)
+    return None if setup is None else np.asarray(setup.loop.controller.model.coordinates.T, float)
 
 
 def report_from_result(result, **options) -> LyapunovReport:

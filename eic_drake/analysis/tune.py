@@ -22,6 +22,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
+from ..controllers.ceic import CeicController
 from ..errors import ConfigurationError
 from .linearize import PeriodMap, analysis_scenario, eigen_report, linearize
 
@@ -131,7 +132,7 @@ class _Loop:
         self.scenario = analysis_scenario(name, self.overrides)
         setup = experiment.build(self.scenario)
         ctrl = setup.loop.controller
-        self.fast = hasattr(ctrl, "set_gains") and set(self.keys) <= set(CEIC_KEYS) \
+        self.fast = isinstance(ctrl, CeicController) and set(self.keys) <= set(CEIC_KEYS) \
             and hasattr(self.scenario, "cascade_gains")
         if self.fast:
             N = len(setup.loop.partition.joint_names)

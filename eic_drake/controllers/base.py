@@ -239,7 +239,7 @@ class ControllerBase(ControllerContract, LeafSystem):
         self.DeclareStateOutputPort("diagnostics", self._diag_index)
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._discrete_update)
         self._plant_entry = None
-        if isinstance(model, MultibodyDynamics):
+        if isinstance(model, MultibodyDynamics) and model.plain:
             proto = AbstractValue.Make(model.plant.CreateDefaultContext())
             self._plant_entry = self.DeclareCacheEntry(
                 description="controller's plant context (scratch: every evaluation sets q, v first)",

@@ -335,7 +335,7 @@ class EicFamilyController(ControllerBase):
         self._empty_basis = np.zeros((n, 0))
         self._input_order = self._coords.input_order
         self._identity_input = bool(np.array_equal(self._input_order, np.eye(n)))
-        self._fast = isinstance(model, MultibodyDynamics)
+        self._fast = isinstance(model, MultibodyDynamics) and model.plain
         self._sl = {key: layout.slice(key) for key in layout.fields}
         g = layout.slice("bem_residual").start
         self._scalars = slice(g, g + 5)

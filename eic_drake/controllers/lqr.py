@@ -33,6 +33,7 @@ from pydrake.systems.framework import LeafSystem
 from ..bem import solve_bem
 from ..dynamics import DynamicsModel
 from ..errors import ConfigurationError
+from .base import ControllerContract, DiagnosticsLayout, StepProfiler
 
 
 def _qdd(model: DynamicsModel, q, v, u):
@@ -149,7 +150,7 @@ def design_lqr(model: DynamicsModel, period: float, Q_diag: Sequence[float], R_d
     return K, u0, Ad, Bd
 
 
-class LqrController(LeafSystem):
+class LqrController(ControllerContract, LeafSystem):
     """Discrete LQR tracking controller, periodic at ``rate`` Hz (ports as the EIC family).
 
     Parameters
@@ -166,18 +167,19 @@ class LqrController(LeafSystem):
 
     def __init__(self, model: DynamicsModel, rate: float, Q_diag, R_diag,
                  bem_gains: Optional[tuple] = None):
-        super().__init__()
+        LeafSystem.__init__(self)
         if not (np.isfinite(rate) and rate > 0):
             raise ConfigurationError(f"control rate must be positive, got {rate}")
         self.model = model
         self.period = 1.0 / rate
+        self.profiler = StepProfiler()
         self.K, self.u_star, self.Ad, self.Bd = design_lqr(model, self.period, Q_diag, R_diag)
         n, m = model.n, model.m
         self.n, self.m, self.N = n, m, n + m
         self.bem_gains = (10.0, 3.0) if bem_gains is None else tuple(float(g) for g in bem_gains)
         names = model.coordinate_names
-        self.diagnostics_names = ([f"q_bem[{nm}]" for nm in names[n:]] + [f"e_a[{nm}]" for nm in names[:n]]
-                                  + [f"e_u[{nm}]" for nm in names[n:]] + ["bem_converged", "step_time_us"])
+        self.diagnostics_layout = DiagnosticsLayout([("q_bem", names[n:]), ("e_a", names[:n]), ("e_u", names[n:]),
+                                                     ("bem_converged", None)])
         self._coords = model.coordinates
         self._input_order = self._coords.input_order
         self.DeclareVectorInputPort("estimated_state", 2 * self.N)
@@ -215,7 +217,8 @@ class LqrController(LeafSystem):
         mem[:m] = bem.q_u
         mem[-1] = 1.0
         diag = np.concatenate([bem.q_u, e_a, q[n:] - bem.q_u,
-                               (float(bem.converged), (time.perf_counter() - start) * 1e6)])
+                               (float(bem.converged),)])
+        self.profiler.samples.append(time.perf_counter() - start)
         discrete_state.get_mutable_vector(self._u).SetFromVector(self._input_order @ u)
         discrete_state.get_mutable_vector(self._diag).SetFromVector(diag)
         discrete_state.get_mutable_vector(self._mem).SetFromVector(mem)

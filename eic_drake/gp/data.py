@@ -65,6 +65,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import Adder, MatrixGain, ZeroOrderHold
 
 from ..closed_loop import build_closed_loop
+from ..controllers.base import ControllerContract, DiagnosticsLayout, StepProfiler
 from ..controllers.eic import EicGains, make_eic_family_controller
 from ..controllers.lqr import design_lqr
 from ..dynamics import DynamicsModel, MultibodyDynamics
@@ -405,7 +406,7 @@ def input_dims(partition, inputs: str) -> list:
 
 # ----------------------------------------------------------------------------- controller
 
-class ExcitationController(LeafSystem):
+class ExcitationController(ControllerContract, LeafSystem):
     """Exciting, stabilising state feedback for data collection (periodic at ``rate`` Hz).
 
     ``u = u* − K (x − x^t) + d(t)``, ``x^t = [q_a^d; q_u^t(t); q̇_a^d; q̇_u^t(t)]`` with ``q_a^d``
@@ -428,11 +429,12 @@ class ExcitationController(LeafSystem):
     """
 
     def __init__(self, model: DynamicsModel, rate: float, lqr_q, lqr_r, unactuated_target=(), dither=()):
-        super().__init__()
+        LeafSystem.__init__(self)
         if not (np.isfinite(rate) and rate > 0):
             raise ConfigurationError(f"control rate must be positive, got {rate}")
         self.model = model
         self.period = 1.0 / rate
+        self.profiler = StepProfiler()
         self.K, self.u_star, _, _ = design_lqr(model, self.period, lqr_q, lqr_r)
         n, m = model.n, model.m
         self.n, self.m, self.N = n, m, n + m
@@ -443,8 +445,7 @@ class ExcitationController(LeafSystem):
         self._coords = model.coordinates
         self._input_order = self._coords.input_order
         names = model.coordinate_names
-        self.diagnostics_names = [f"q_t[{nm}]" for nm in names[n:]] + [f"e_a[{nm}]" for nm in names[:n]] \
-            + ["step_time_us"]
+        self.diagnostics_layout = DiagnosticsLayout([("q_t", names[n:]), ("e_a", names[:n])])
         self.DeclareVectorInputPort("estimated_state", 2 * self.N)
         self.DeclareVectorInputPort("reference", 3 * n)
         self._u = self.DeclareDiscreteState(self._input_order @ self.u_star)
@@ -467,12 +468,13 @@ class ExcitationController(LeafSystem):
         u = self.u_star - self.K @ (np.concatenate([q, v]) - x_ref) + d
         if not math.isfinite(float(u @ u)):
             u = self._input_order.T @ context.get_discrete_state(self._u).CopyToVector()
-        diag = np.concatenate([qt, q[:n] - ref[:n], [(time.perf_counter() - start) * 1e6]])
+        diag = np.concatenate([qt, q[:n] - ref[:n]])
+        self.profiler.samples.append(time.perf_counter() - start)
         discrete_state.get_mutable_vector(self._u).SetFromVector(self._input_order @ u)
         discrete_state.get_mutable_vector(self._diag).SetFromVector(diag)
 
 
-class DitheredController(Diagram):
+class DitheredController(ControllerContract, Diagram):
     """An EIC-family controller with an input dither: ``u = u_base + d(t)`` (data collection).
 
     ``d`` is a sum of sinusoids per input held over each control period (a
@@ -491,7 +493,7 @@ class DitheredController(Diagram):
     """
 
     def __init__(self, base, dither, period: float):
-        super().__init__()
+        Diagram.__init__(self)
         n = base.GetOutputPort("u").size()
         terms = list(dither) + [[]] * (n - len(dither))
         builder = DiagramBuilder()
@@ -512,7 +514,29 @@ class DitheredController(Diagram):
         builder.BuildInto(self)
         self.base = base
         self.model = base.model
-        self.diagnostics_names = list(base.diagnostics_names)
+        self.period = base.period
+        self.diagnostics_layout = base.diagnostics_layout
+        self.profiler = base.profiler
+
+    def analysis_excluded_states(self) -> dict:
+        """The base controller's (a diagram's own states are its subsystems')."""
+        return {}
+
+    def initial_bem_guess(self, context, q_u_guess):
+        """Set the base controller's BEM warm start.
+
+        Parameters
+        ----------
+        context : Context
+            This diagram's context.
+        q_u_guess : (m,) array_like
+            Warm start.
+        """
+        self.base.initial_bem_guess(self.GetMutableSubsystemContext(self.base, context), q_u_guess)
+
+    def use_exact_bem(self):
+        """The base controller's exact BEM."""
+        self.base.use_exact_bem()
 
 
 # ----------------------------------------------------------------------------- filtering
