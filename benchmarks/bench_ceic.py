@@ -3,7 +3,7 @@
 Run: ``python benchmarks/bench_ceic.py``. Two measurements per variant:
 
 1. in the closed loop (``eic-drake run`` machinery, mild gap, x^d = 2 sin 0.8t, 10 s): the
-   ``step_time_us`` diagnostic, timed inside the block's update (ports to state);
+   controller's step profiler (``metrics["controller_step_us"]``, the law's own cost);
 2. the block alone under a ``Simulator`` with slowly moving fixed inputs: wall time per
    periodic update, including Drake's event dispatch.
 
@@ -27,9 +27,8 @@ from eic_drake.experiment import run_experiment  # noqa: E402
 
 def closed_loop(name, overrides):
     r = run_experiment(name, dict(overrides, initial_state=dict(SMALL_INITIAL_STATE)), duration=10.0)
-    names = list(r.arrays["diagnostics_names"])
-    step = r.arrays["diagnostics"][1:, names.index("step_time_us")]
-    return r.metrics["status"], np.median(step), np.percentile(step, 95), r.metrics["realtime_factor"]
+    step = r.metrics["controller_step_us"]
+    return r.metrics["status"], step["median"], step["p95"], r.metrics["realtime_factor"]
 
 
 def standalone(variant, gains, periods=3000):
@@ -47,8 +46,7 @@ def standalone(variant, gains, periods=3000):
     start = time.perf_counter()
     sim.AdvanceTo(0.01 + periods / 500.0)
     per = (time.perf_counter() - start) / periods * 1e6
-    diag = ctrl.GetOutputPort("diagnostics").Eval(ctx)
-    return per, diag[ctrl.diagnostic("step_time_us")]
+    return per, ctrl.profiler.summary()["median"]
 
 
 def main():

@@ -32,10 +32,12 @@ def test_furuta_eic_tracks_balances_and_recovers_from_the_impact():
 
 
 def test_furuta_bem_feedforward_destabilises():
-    """SPEC.md 11: feeding the BEM derivatives forward turns the loop into a large limit cycle."""
+    """Feeding the BEM derivatives forward turns the loop into a large limit cycle (docs/controllers.md#the-bem)."""
     base = run_experiment("furuta-eic", {"disturbance": None}, duration=8.0)
     ff = run_experiment("furuta-eic", {"disturbance": None, "bem_feedforward": True}, duration=8.0)
-    assert ff.metrics["status"] == "diverged" or err(ff, "theta2") > 5 * err(base, "theta2")
+    # measured (seed 0): the run stays up but oscillates, |e2| 0.146 vs 0.0047 without feed-forward
+    assert ff.metrics["status"] == "ok"
+    assert err(ff, "theta2") > 10 * err(base, "theta2")
 
 
 def test_leg3_eic_drifts_in_the_null_space_and_falls():
