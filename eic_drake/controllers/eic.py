@@ -176,6 +176,30 @@ class AccelerationChoice:
         """
         raise NotImplementedError
 
+    def choose_row(self, dua, duu, hu, v_u, v_ext, vn, tol):
+        """:meth:`choose` for one unactuated coordinate (m = 1) in floats: the same operations.
+
+        Parameters
+        ----------
+        dua : list of float
+            The row ``D_ua`` (n entries).
+        duu, hu, v_u : float
+            ``D_uu``, ``H_u``, ``v_u^int``.
+        v_ext : list of float
+            Tracking acceleration (n).
+        vn : list of float or None
+            The unit vector spanning ``ker D_ua`` for n = 2 (NEIC), else None.
+        tol : float
+            Damping threshold on ``σ_min``.
+
+        Returns
+        -------
+        qdd_a : list of float
+        sigma_min : float
+        damped : bool
+        """
+        raise NotImplementedError
+
 
 class EicChoice(AccelerationChoice):
     """EIC: minimum-norm solution of (U); no motion in ``ker D_ua`` is commanded (Lemma 1).
@@ -207,6 +231,16 @@ class EicChoice(AccelerationChoice):
         x, sigma, damped = damped_solve(Dua, Hu + Duu @ v_u, tol)
         return -x, sigma, damped
 
+    def choose_row(self, dua, duu, hu, v_u, v_ext, vn, tol):
+        rhs = hu + duu * v_u
+        if len(dua) == 1:
+            x, sigma, damped = damped_divide(dua[0], rhs, tol)
+            return [-x], sigma, damped
+        s2 = sum(d * d for d in dua)
+        lam2 = max(tol * tol - s2, 0.0)
+        w = rhs / (s2 + lam2)
+        return [-(d * w) for d in dua], math.sqrt(s2), lam2 > 0
+
 
 class NeicChoice(EicChoice):
     """NEIC: EIC plus tracking in the null space, ``+ α V_n V_nᵀ v_ext``.
@@ -230,6 +264,13 @@ class NeicChoice(EicChoice):
     def choose(self, Dua, Duu, Hu, v_u, v_ext, Vn, tol):
         qdd, sigma, damped = super().choose(Dua, Duu, Hu, v_u, v_ext, Vn, tol)
         return qdd + self.alpha * (Vn @ (Vn.T @ v_ext)), sigma, damped
+
+    def choose_row(self, dua, duu, hu, v_u, v_ext, vn, tol):
+        qdd, sigma, damped = super().choose_row(dua, duu, hu, v_u, v_ext, vn, tol)
+        if vn is None:
+            return qdd, sigma, damped
+        p = sum(a * b for a, b in zip(vn, v_ext))
+        return [q + self.alpha * (a * p) for q, a in zip(qdd, vn)], sigma, damped
 
 
 class PeicChoice(AccelerationChoice):
@@ -269,6 +310,17 @@ class PeicChoice(AccelerationChoice):
         else:
             x, sigma, damped = damped_solve(Du, rhs, tol)
         qdd[self.au] = -x
+        return qdd, sigma, damped
+
+    def choose_row(self, dua, duu, hu, v_u, v_ext, vn, tol):
+        au = int(self.au[0])
+        rhs = hu
+        for i in self.aa.tolist():
+            rhs = rhs + dua[i] * v_ext[i]
+        rhs = rhs + duu * v_u
+        x, sigma, damped = damped_divide(dua[au], rhs, tol)
+        qdd = list(v_ext)
+        qdd[au] = -x
         return qdd, sigma, damped
 
 
@@ -341,16 +393,22 @@ class EicFamilyController(ControllerBase):
         self._scalars = slice(g, g + 5)
         self._gain_slice = slice(layout.slice("kp1_hat").start, layout.slice("kd2_hat").stop)
         # Float path for one actuated and one unactuated coordinate (the Furuta pendulum).
-        self._scalar_path = self._fast and n == 1 and m == 1 and not self.choice_is_underactuated()
+        # Float path for one unactuated coordinate (Furuta, 3-link robot; n ≤ 2 for NEIC's basis).
+        self._scalar_path = self._fast and m == 1 and not self.choice_is_underactuated() and n <= 2
         if self._scalar_path:
+            N = self.N
             self._forces = MultibodyForces(model.plant)
-            self._T = self._coords.T.tolist()
-            self._Ti = self._coords.T_inv.tolist()
-            self._Ti_np = self._coords.T_inv
-            self._identity = bool(np.array_equal(self._coords.T, np.eye(2)))
-            self._damping = [float(d) for d in model.damping]
-            self._act = (float(model.actuator.gain[0]), float(model.actuator.velocity_coefficient[0]))
-            self._gain_floats = tuple(float(g[0]) for g in (self.kp1, self.kd1, self.kp2, self.kd2))
+            T = self._coords.T
+            self._identity = bool(np.array_equal(T, np.eye(N)))
+            self._T2 = np.kron(np.eye(2), T)
+            Ti = self._coords.T_inv
+            self._Ti_a = Ti[:, :n].copy()        # q_p0 = T⁻¹[:, :n] q_a
+            self._Tu0 = Ti[:, n].copy()
+            self._Tu0_list = self._Tu0.tolist()
+            self._damping_np = np.asarray(model.damping, float)
+            self._act = (model.actuator.gain.tolist(), model.actuator.velocity_coefficient.tolist())
+            self._gain_lists = tuple(g.tolist() for g in (self.kp1, self.kd1, self.kp2, self.kd2))
+            self._input_perm = [int(i) for i in np.argmax(self._input_order, axis=1)]
 
     def choice_is_underactuated(self) -> bool:
         """Whether the choice is EIC's least-squares demonstration mode for n < m."""
@@ -516,39 +574,35 @@ class EicFamilyController(ControllerBase):
             np.concatenate((kp1, kd1, kp2, kd2))
 
     def _step_scalar(self, context, x, ref, u, diagnostics, memory):
-        """:meth:`EicFamilyController.step` for n = m = 1 in floats (the same operations, docs/controllers.md#lean-control-laws)."""
+        """:meth:`step` for m = 1 in floats (the same operations, docs/controllers.md#lean-control-laws)."""
+        n, N = self.n, self.N
         plant, pc = self.model.plant, self.plant_context(context)
-        x0, x1, v0, v1 = x.tolist()
-        (t00, t01), (t10, t11) = self._T
-        (i00, i01), (i10, i11) = self._Ti
-        if self._identity:
-            q_a, q_u, v_a, v_u = x0, x1, v0, v1
-        else:
-            q_a, q_u = t00 * x0 + t01 * x1, t10 * x0 + t11 * x1
-            v_a, v_u = t00 * v0 + t01 * v1, t10 * v0 + t11 * v1
-        kp1, kd1, kp2, kd2 = self._gain_floats
-        r0, r1, r2 = ref.tolist()
-        e_a = q_a - r0
-        v_ext = r2 - kp1 * e_a - kd1 * (v_a - r1)
+        xm = x if self._identity else self._T2 @ x
+        ql = xm.tolist()
+        q_a, q_u, v_a, v_u = ql[:n], ql[n], ql[N:N + n], ql[N + n]
+        kp1, kd1, (kp2,), (kd2,) = self._gain_lists
+        rl = ref.tolist()
+        r_q, r_v, r_a = rl[:n], rl[n:2 * n], rl[2 * n:]
+        e_a = [q_a[i] - r_q[i] for i in range(n)]
+        v_ext = [r_a[i] - kp1[i] * e_a[i] - kd1[i] * (v_a[i] - r_v[i]) for i in range(n)]
 
         # BEM Γ0(p) = rows · (ID(q_p(p), v_p, vdot_p) − τ_g + b v_p): velocities set once.
-        v_bem = r1 if self.bem_use_reference else v_a
-        v_p = np.array((i00 * v_bem, i10 * v_bem))
-        vdot_p = np.array((i00 * v_ext, i10 * v_ext))
-        b0, b1 = self._damping
-        dv0, dv1 = b0 * v_p[0], b1 * v_p[1]
+        v_bem = r_v if self.bem_use_reference else v_a
+        Ti_a = self._Ti_a
+        v_p = Ti_a @ v_bem
+        vdot_p = Ti_a @ v_ext
+        dv = self._damping_np * v_p
         plant.SetVelocities(pc, v_p)
-        qp0, qp1 = i00 * q_a, i10 * q_a
+        q_p0 = Ti_a @ q_a
+        Tu0 = self._Tu0
+        row = self._Tu0_list
         forces = self._forces
         ID, G = plant.CalcInverseDynamics, plant.CalcGravityGeneralizedForces
-        q_buf = np.empty(2)
 
         def gamma(p):
-            q_buf[0] = qp0 + i01 * p
-            q_buf[1] = qp1 + i11 * p
-            plant.SetPositions(pc, q_buf)
-            t0, t1 = (ID(pc, vdot_p, forces) - G(pc)).tolist()
-            return i01 * (t0 + dv0) + i11 * (t1 + dv1)
+            plant.SetPositions(pc, q_p0 + Tu0 * p)
+            tau = (ID(pc, vdot_p, forces) - G(pc) + dv).tolist()
+            return sum(r * t for r, t in zip(row, tau))
 
         samples = memory[0]
         init, prev, prev2, jac = memory[:4].tolist()
@@ -579,29 +633,38 @@ class EicFamilyController(ControllerBase):
 
         plant.SetPositionsAndVelocities(pc, x)
         D = plant.CalcMassMatrix(pc)
-        H = plant.CalcBiasTerm(pc) - G(pc)
-        if self._identity:
-            (daa, dau), (dua, duu) = D.tolist()
-            ha, hu = H.tolist()
-            ha += b0 * v0
-            hu += b1 * v1
-        else:
-            D, H = self._coords.transform(D, H + self.model.damping * x[2:])
-            (daa, dau), (dua, duu) = D.tolist()
-            ha, hu = H.tolist()
+        H = plant.CalcBiasTerm(pc) - G(pc) + self._damping_np * x[N:]
+        if not self._identity:
+            D, H = self._coords.transform(D, H)
+        Dl, Hl = D.tolist(), H.tolist()
+        dua, duu, hu = Dl[n][:n], Dl[n][n], Hl[n]
         stol = self.singular_tolerance * abs(duu)
-        qdd, sigma, damped = damped_divide(dua, hu + duu * v_u_int, stol)
-        qdd = -qdd
-        tau = daa * qdd + dau * v_u_int + ha
-        g, cv = self._act
-        u_new = (tau + cv * v_a) / g
-        if math.isfinite(u_new):
-            u[0] = u_new
+
+        vn = None
+        null = ()
+        if n == 2:  # ker D_ua spanned by [d1, −d0]/‖·‖, orientation kept continuous
+            norm = math.hypot(dua[0], dua[1])
+            vn = [dua[1] / norm, -dua[0] / norm] if norm > 0 else [1.0, 0.0]
+            old = memory[6:8].tolist()
+            if old[0] * vn[0] + old[1] * vn[1] < 0:
+                vn = [-vn[0], -vn[1]]
+            memory[6:8] = vn
+            null = (vn[0] * e_a[0] + vn[1] * e_a[1],)
+        qdd, sigma, damped = self.choice.choose_row(dua, duu, hu, v_u_int, v_ext, vn, stol)
+        gain, cv = self._act
+        u_new = []
+        for i in range(n):
+            Di = Dl[i]
+            tau = sum(Di[j] * qdd[j] for j in range(n)) + Di[n] * v_u_int + Hl[i]
+            u_new.append((tau + cv[i] * v_a[i]) / gain[i])
+        if all(math.isfinite(val) for val in u_new):
+            for i, k in enumerate(self._input_perm):
+                u[i] = u_new[k]
         else:
             converged = False
         memory[0] = 2.0 if samples >= 1 else 1.0
-        diagnostics[:] = (q_e, e_a, e_u, r.residual, converged, r.iterations, sigma, damped, kp1, kd1, kp2, kd2)
-
+        diagnostics[:] = ([q_e] + e_a + [e_u] + list(null) + [r.residual, converged, r.iterations, sigma, damped]
+                          + kp1 + kd1 + [kp2, kd2])
 
 def make_eic_family_controller(variant: str, model: DynamicsModel, gains: EicGains, rate: float,
                                alpha: float = 1.0, q_au: Optional[Sequence[str]] = None, **kwargs):

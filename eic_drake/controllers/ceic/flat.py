@@ -63,6 +63,9 @@ class FlatCascade(CascadeCore):
         self.flat_gain0 = gain
         self.flat_t = np.linalg.inv(C)[0]  # x = Σ_r t_r ψ_r (linearised)
         self._Cu_inv = np.linalg.inv(C[1:, 1:]) if N > 1 else None
+        self._C_rows = C.tolist()
+        self._C_col0 = C[:, 0].tolist()
+        self._poly_cache = (None, None)
 
     def _flat_step(self, qc, vc, ref_c, gains, memory, D, H):
         """The flat cascade's step (cascade order), docs/controllers.md#ceic-flat."""
@@ -80,27 +83,29 @@ class FlatCascade(CascadeCore):
         memory[self.mem["ref_acc"]] = qd2
         memory[self.mem["ref_jerk"]] = qd3
         t1 = self.flat_t[1] / self.flat_t[0]
-        psi = C @ qc
-        psid = C @ vc
+        psi = (C @ qc).tolist()
+        psid = (C @ vc).tolist()
+        al, bl = a.tolist(), b.tolist()
         R = 2 * m + 2
-        d = np.zeros(R)
+        d = [0.0] * R
         d[:5] = (qd - t1 * qd2, qd1 - t1 * qd3, qd2 - t1 * qd4, qd3, qd4)
-        E = np.empty(R)
-        E[0::2] = psi - d[0::2]
-        E[1::2] = psid - d[1::2]
-        E0 = E.copy()
-        e = np.empty(N)
-        edot = np.empty(N)
-        v_des = np.empty(N)
-        ref_psi = np.empty(N)
+        E = [0.0] * R
+        E[0::2] = [psi[k] - d[2 * k] for k in range(m + 1)]
+        E[1::2] = [psid[k] - d[2 * k + 1] for k in range(m + 1)]
+        E0 = list(E)
+        e = [0.0] * N
+        edot = [0.0] * N
+        v_des = [0.0] * N
+        ref_psi = [0.0] * N
         for j in range(m + 1):
             e[j], edot[j] = E[0], E[1]
             ref_psi[j] = psi[j] - E[0]
             if j < m:
-                E = E[2:] + b[j] * E[1:-1] + a[j] * E[:-2]   # e_{j+1} = ë_j + b_j ė_j + a_j e_j
+                bj, aj = bl[j], al[j]   # e_{j+1} = ë_j + b_j ė_j + a_j e_j
+                E = [E[k + 2] + bj * E[k + 1] + aj * E[k] for k in range(len(E) - 2)]
                 v_des[j] = psi[j + 1] - E[0]                # = ψ_{j+1}^e, the next level's BEM
         # Deepest level: Π_j (D² + b_j D + a_j) e_0 = 0  ⇔  ψ̈_m = −Σ_r p_r e_0^(r).
-        p = self._poly_tail(a, b)
+        p = self._poly_tail(al, bl)
         v_des[m] = -sum(p[r] * E0[r] for r in range(R))
         # D⁻¹ [b, H] by the same scalar elimination and back-substitution (one factorisation).
         A = self._eliminate_n1(D, H, m)
@@ -112,18 +117,24 @@ class FlatCascade(CascadeCore):
             ch = sum(r[k] * xh[k] for k in range(i + 1, N))
             xb[i] = (r[N + 1] - cb) / r[i]
             xh[i] = (r[N] - ch) / r[i]
-        X = np.array([xb, xh]).T
-        gB, gH = float(C[m] @ X[:, 0]), float(C[m] @ X[:, 1])
+        cm = self._C_rows[m]
+        gB = sum(cm[k] * xb[k] for k in range(N))
+        gH = sum(cm[k] * xh[k] for k in range(N))
         lv = A
         tol = self.singular_tolerance * abs(self.flat_gain0)
         tau0, _, damped = damped_divide(gB, v_des[m] + gH, tol)
         tau = np.array([tau0])
-        v_int = X[:, 0] * tau[0] - X[:, 1]
-        bem = self._Cu_inv @ (ref_psi[1:] - C[1:, 0] * qc[0])  # joint-space BEM: ψ_j(x, q_u^e) = ψ_j^e
-        return tau, bem, e, edot, v_des, v_int, lv, damped, abs(gB)
+        v_int = np.array([xb[k] * tau0 - xh[k] for k in range(N)])
+        q0 = float(qc[0])
+        c0 = self._C_col0
+        bem = self._Cu_inv @ np.array([ref_psi[k] - c0[k] * q0 for k in range(1, N)])  # ψ_j(x, q_u^e) = ψ_j^e
+        return tau, bem, np.array(e), np.array(edot), np.array(v_des), v_int, lv, damped, abs(gB)
 
     def _poly_tail(self, a, b):
-        """Coefficients ``p_r`` (r = 0 … 2m+1) of ``Π_j (s² + b_j s + a_j)`` below the leading one."""
+        """Coefficients ``p_r`` (r = 0 … 2m+1) of ``Π_j (s² + b_j s + a_j)`` below the leading one (memoised on the gains)."""
+        key = (tuple(a[:self.m + 1]), tuple(b[:self.m + 1]))
+        if self._poly_cache[0] == key:
+            return self._poly_cache[1]
         p = [1.0]  # ascending powers
         for j in range(self.m + 1):
             aj, bj = float(a[j]), float(b[j])
@@ -133,6 +144,7 @@ class FlatCascade(CascadeCore):
                 q[r + 1] += bj * c
                 q[r + 2] += c
             p = q
+        self._poly_cache = (key, p[:-1])
         return p[:-1]
 
     def step(self, q, v, ref, gains: np.ndarray, memory: np.ndarray, acc=None, plant_context=None) -> dict:
