@@ -194,6 +194,33 @@ def damped_divide(d: float, rhs, tolerance: float):
     return rhs * d / (tolerance * tolerance), s, True
 
 
+def damped_row_solve(row, rhs: float, tolerance: float):
+    """Damped right inverse of one row in floats: ``x = rowᵀ rhs / (‖row‖² + λ²)``, ``λ² = max(tolerance² − ‖row‖², 0)``.
+
+    The 1 × c case of :func:`damped_solve` (e.g. ``D_ua`` for one unactuated coordinate).
+
+    Parameters
+    ----------
+    row : sequence of float
+        The row.
+    rhs : float
+        Right-hand side.
+    tolerance : float
+        Damping starts when ``‖row‖`` falls below this.
+
+    Returns
+    -------
+    x : list of float
+    sigma : float
+        ``‖row‖``.
+    damped : bool
+    """
+    s2 = sum(d * d for d in row)
+    lam2 = max(tolerance * tolerance - s2, 0.0)
+    w = rhs / (s2 + lam2)
+    return [d * w for d in row], math.sqrt(s2), lam2 > 0
+
+
 def damped_solve(M: np.ndarray, rhs, tolerance: float):
     """``M⁻¹ rhs`` (square), ``M⁺ rhs = Mᵀ (M Mᵀ)⁻¹ rhs`` (wide), damped when ``σ_min(M) < tolerance``.
 

@@ -49,7 +49,7 @@ from pydrake.multibody.tree import MultibodyForces
 from ..bem import Gamma
 from ..dynamics import DynamicsModel, MultibodyDynamics
 from ..errors import ConfigurationError, PartitionError
-from ..numerics import broyden_solve, damped_divide, damped_right_inverse, damped_solve
+from ..numerics import broyden_solve, damped_divide, damped_right_inverse, damped_row_solve, damped_solve
 from .base import ControllerBase, DiagnosticsLayout
 
 __all__ = ["EicGains", "VarianceGains", "damped_right_inverse", "null_space_basis", "AccelerationChoice",
@@ -236,10 +236,8 @@ class EicChoice(AccelerationChoice):
         if len(dua) == 1:
             x, sigma, damped = damped_divide(dua[0], rhs, tol)
             return [-x], sigma, damped
-        s2 = sum(d * d for d in dua)
-        lam2 = max(tol * tol - s2, 0.0)
-        w = rhs / (s2 + lam2)
-        return [-(d * w) for d in dua], math.sqrt(s2), lam2 > 0
+        x, sigma, damped = damped_row_solve(dua, rhs, tol)
+        return [-v for v in x], sigma, damped
 
 
 class NeicChoice(EicChoice):
