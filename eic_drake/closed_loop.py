@@ -12,8 +12,9 @@
 Loggers (``VectorLogSink``, at the control period): true plant state, estimated state,
 ``u`` after saturation, reference, controller diagnostics.
 
-The controller is any ``LeafSystem`` with input ports ``estimated_state`` and
-``reference`` (optionally ``estimated_acceleration``, ``variance``) and output ports ``u``
+The controller follows the contract of :mod:`eic_drake.controllers.base`
+(docs/controllers.md#the-controller-contract): input ports ``estimated_state`` and
+``reference`` (optionally ``estimated_acceleration``, ``variance``), output ports ``u``
 (plant actuation-input order, the controller's units) and ``diagnostics``. Extra blocks
 (a GP estimator, say) are wired by an ``extra`` callback.
 """

@@ -404,6 +404,7 @@ class EicFamilyController(ControllerBase):
             self._Tu0 = Ti[:, n].copy()
             self._Tu0_list = self._Tu0.tolist()
             self._damping_np = np.asarray(model.damping, float)
+            self._damping = self._damping_np.tolist()
             self._act = (model.actuator.gain.tolist(), model.actuator.velocity_coefficient.tolist())
             self._gain_lists = tuple(g.tolist() for g in (self.kp1, self.kd1, self.kp2, self.kd2))
             self._input_perm = [int(i) for i in np.argmax(self._input_order, axis=1)]
@@ -586,12 +587,18 @@ class EicFamilyController(ControllerBase):
 
         # BEM Γ0(p) = rows · (ID(q_p(p), v_p, vdot_p) − τ_g + b v_p): velocities set once.
         v_bem = r_v if self.bem_use_reference else v_a
-        Ti_a = self._Ti_a
-        v_p = Ti_a @ v_bem
-        vdot_p = Ti_a @ v_ext
-        dv = self._damping_np * v_p
+        if self._identity:
+            v_p = np.array(v_bem + [0.0])
+            vdot_p = np.array(v_ext + [0.0])
+            q_p0 = np.array(q_a + [0.0])
+        else:
+            Ti_a = self._Ti_a
+            v_p = Ti_a @ v_bem
+            vdot_p = Ti_a @ v_ext
+            q_p0 = Ti_a @ q_a
+        damping = self._damping
+        dv = [b * w for b, w in zip(damping, v_p.tolist())]
         plant.SetVelocities(pc, v_p)
-        q_p0 = Ti_a @ q_a
         Tu0 = self._Tu0
         row = self._Tu0_list
         forces = self._forces
@@ -599,8 +606,8 @@ class EicFamilyController(ControllerBase):
 
         def gamma(p):
             plant.SetPositions(pc, q_p0 + Tu0 * p)
-            tau = (ID(pc, vdot_p, forces) - G(pc) + dv).tolist()
-            return sum(r * t for r, t in zip(row, tau))
+            tau = (ID(pc, vdot_p, forces) - G(pc)).tolist()
+            return sum(r * (t + d) for r, t, d in zip(row, tau, dv))
 
         samples = memory[0]
         init, prev, prev2, jac = memory[:4].tolist()
@@ -631,10 +638,13 @@ class EicFamilyController(ControllerBase):
 
         plant.SetPositionsAndVelocities(pc, x)
         D = plant.CalcMassMatrix(pc)
-        H = plant.CalcBiasTerm(pc) - G(pc) + self._damping_np * x[N:]
-        if not self._identity:
-            D, H = self._coords.transform(D, H)
-        Dl, Hl = D.tolist(), H.tolist()
+        H = plant.CalcBiasTerm(pc) - G(pc)
+        if self._identity:
+            Dl = D.tolist()
+            Hl = [h + b * w for h, b, w in zip(H.tolist(), damping, ql[N:])]
+        else:
+            D, H = self._coords.transform(D, H + self._damping_np * x[N:])
+            Dl, Hl = D.tolist(), H.tolist()
         dua, duu, hu = Dl[n][:n], Dl[n][n], Hl[n]
         stol = self.singular_tolerance * abs(duu)
 
