@@ -20,6 +20,9 @@ its steps and measure the fall instead of the loop), unbounded, over the same si
 
 ``--set`` overrides scenario keys as ``eic-drake run --set`` does (e.g.
 ``--set simulator_config.integration_scheme=runge_kutta2`` where the scenario has it).
+``--integrator SCHEME`` applies a Drake ``SimulatorConfig`` (fixed step = the control
+period, no error control) to every simulator of this process, for scenarios that do not
+carry a ``simulator_config`` yet.
 Targets (issue 14): furuta-eic, leg3-peic/neic ≥ 40× real time, cart3-ceic-tuned ≥ 30×,
 each within 3× of the Python-zero floor; controller step ≤ 30 µs (Furuta), ≤ 50 µs
 (3-link, cart). Run it with ``nice`` on an otherwise quiet machine.
@@ -41,6 +44,7 @@ from pydrake.systems.primitives import MatrixGain
 from eic_drake.controllers.base import ControllerBase, ControllerContract, DiagnosticsLayout, StepProfiler
 from eic_drake.experiment import closed_loop_setup, get_experiment, make_scenario
 from eic_drake.motor import DcMotorParameters
+import eic_drake.simulation as simulation
 from eic_drake.simulation import simulate
 
 DEFAULT = ["furuta-eic", "leg3-peic", "leg3-neic", "cart3-ceic-tuned"]
@@ -159,6 +163,42 @@ def measure(name, overrides=None, duration=30.0, repeats=3) -> dict:
     }
 
 
+def use_integrator(scheme: str):
+    """Make every ``Simulator`` that :func:`~eic_drake.simulation.simulate` builds use ``scheme`` at a fixed step.
+
+    The step is the maximum step ``simulate`` sets, the control period; the initial-step
+    request of the error-controlled default is ignored.
+
+    Parameters
+    ----------
+    scheme : str
+        A Drake integration scheme (``runge_kutta2``, ``runge_kutta3``, ...).
+    """
+    from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
+
+    config = SimulatorConfig(integration_scheme=scheme, use_error_control=False)
+
+    class FixedStep:
+        def __init__(self, integrator):
+            self._integrator = integrator
+
+        def request_initial_step_size_target(self, step):
+            pass
+
+        def __getattr__(self, name):
+            return getattr(self._integrator, name)
+
+    class ConfiguredSimulator(Simulator):
+        def __init__(self, diagram, context=None):
+            super().__init__(diagram, context)
+            ApplySimulatorConfig(config, self)
+
+        def get_mutable_integrator(self):
+            return FixedStep(super().get_mutable_integrator())
+
+    simulation.Simulator = ConfiguredSimulator
+
+
 def _overrides(pairs) -> dict:
     out = {}
     for item in pairs:
@@ -179,13 +219,18 @@ def main():
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
+    parser.add_argument("--integrator", help="fixed-step Drake integration scheme at the control period")
     args = parser.parse_args()
     overrides = _overrides(args.set)
+    if args.integrator:
+        use_integrator(args.integrator)
     rows = [measure(name, overrides, args.duration, args.repeats) for name in args.experiments]
     if args.json:
-        print(json.dumps({"duration": args.duration, "overrides": overrides, "rows": rows}, indent=2))
+        print(json.dumps({"duration": args.duration, "overrides": overrides, "integrator": args.integrator,
+                          "rows": rows}, indent=2))
         return
-    print(f"{args.duration:g} s runs, CPU time, medians of {args.repeats} round-robin repeats")
+    print(f"{args.duration:g} s runs, CPU time, medians of {args.repeats} round-robin repeats"
+          + (f", fixed-step {args.integrator}" if args.integrator else ""))
     print(f"{'experiment':<18}{'status':<9}{'CPU s':>7}{'x RT':>7}{'step med':>10}{'p95':>7}"
           f"{'py-zero x RT':>14}{'C++-zero x RT':>15}{'/py-zero':>10}{'/C++-zero':>11}")
     for r in rows:
