@@ -334,13 +334,18 @@ class EicFamilyController(ControllerBase):
         damping = self._damping
         dv = [b * w for b, w in zip(damping, v_p.tolist())]
         plant.SetVelocities(pc, v_p)
-        Tu0 = self._Tu0
         row = self._Tu0_list
         forces = self._forces
         ID, G = plant.CalcInverseDynamics, plant.CalcGravityGeneralizedForces
 
+        q_list = q_p0.tolist()
+        q_buf = q_p0.copy()
+        moved = [(k, q_list[k], c) for k, c in enumerate(self._Tu0_list) if c != 0.0]
+
         def gamma(p):
-            plant.SetPositions(pc, q_p0 + Tu0 * p)
+            for k, q0, c in moved:  # q_p = q_p0 + T⁻¹[:, n] p, only the entries p moves
+                q_buf[k] = q0 + c * p
+            plant.SetPositions(pc, q_buf)
             tau = (ID(pc, vdot_p, forces) - G(pc)).tolist()
             return sum(r * (t + d) for r, t, d in zip(row, tau, dv))
 
