@@ -113,13 +113,17 @@ class FlatCascade(CascadeCore):
         xh = [0.0] * N
         for i in range(m, -1, -1):
             r = A[i]
-            cb = sum(r[k] * xb[k] for k in range(i + 1, N))
-            ch = sum(r[k] * xh[k] for k in range(i + 1, N))
+            cb = ch = 0.0
+            for k in range(i + 1, N):
+                cb += r[k] * xb[k]
+                ch += r[k] * xh[k]
             xb[i] = (r[N + 1] - cb) / r[i]
             xh[i] = (r[N] - ch) / r[i]
         cm = self._C_rows[m]
-        gB = sum(cm[k] * xb[k] for k in range(N))
-        gH = sum(cm[k] * xh[k] for k in range(N))
+        gB = gH = 0.0
+        for k in range(N):
+            gB += cm[k] * xb[k]
+            gH += cm[k] * xh[k]
         lv = A
         tol = self.singular_tolerance * abs(self.flat_gain0)
         tau0, _, damped = damped_divide(gB, v_des[m] + gH, tol)
