@@ -154,11 +154,14 @@ class CeicController(ControllerBase):
             u[:] = self._input_order @ u_new
         else:
             converged = False
-        levels = [x for lev in out["levels"] for x in (lev[0], float(lev[1]), float(lev[2]))]
-        conds = [float(x) for cond in out["conds"] for x in cond]
-        bem_res = max((lev[0] for lev in out["levels"]), default=0.0)
-        diag = np.concatenate([out["bem"][self._bem_model_index], out["e"], out["edot"], out["v_des"],
-                               out["v_int"][law.inv_perm], levels, conds,
-                               (bem_res, float(converged), out["backward_residual"], float(out["damped"]))])
-        diag[~np.isfinite(diag)] = 1e300
-        diagnostics[:] = diag
+        values = (out["bem"][self._bem_model_index].tolist() + out["e"].tolist() + out["edot"].tolist()
+                  + out["v_des"].tolist() + out["v_int"][law.inv_perm].tolist())
+        for lev in out["levels"]:
+            values += (lev[0], float(lev[1]), float(lev[2]))
+        for cond in out["conds"]:
+            values += cond
+        values += (max((lev[0] for lev in out["levels"]), default=0.0), float(converged),
+                   out["backward_residual"], float(out["damped"]))
+        diagnostics[:] = values
+        if not math.isfinite(float(diagnostics @ diagnostics)):
+            diagnostics[~np.isfinite(diagnostics)] = 1e300
