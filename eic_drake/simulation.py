@@ -170,16 +170,16 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
         raise ConfigurationError("initial state is not finite")
     context = loop.create_context(q0, v0)
     controller = loop.controller
-    if bem_guess is not None and hasattr(controller, "initial_bem_guess"):
+    if bem_guess is not None:
         controller.initial_bem_guess(controller.GetMyMutableContextFromRoot(context), bem_guess)
+    controller.profiler.reset()
     if fixed_step:
         config = SimulatorConfig() if simulator_config is None else simulator_config
         simulator_config = SimulatorConfig(**{f.name: getattr(config, f.name) for f in SimulatorConfig.__fields__})
         simulator_config.use_error_control = False
     simulator = make_simulator(loop, context, simulator_config)
 
-    coords = getattr(getattr(controller, "model", None), "coordinates", None)
-    T = coords.T if coords is not None else loop.partition.permutation()
+    T = controller.model.coordinates.T
     n = loop.partition.n
     N = len(loop.partition.joint_names)
     Tu, Ta = T[n:], T[:n]
