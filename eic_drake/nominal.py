@@ -217,6 +217,7 @@ def _table():
     for name, (platform, D, H, unit) in _PRINTED.items():
         Dc, Hc = CONVENTIONS[name].convert(D, H)
         out[name] = (platform, Dc, Hc, unit)
+    for name, (platform, D, H, unit) in _PRINTED.items():
         out[f"{name}-literal"] = (platform, D, H, unit)
     out["leg3_riser"] = ("leg3", leg3_riser_D, leg3_riser_H, "N m")
     return out
