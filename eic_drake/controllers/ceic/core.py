@@ -90,6 +90,10 @@ class CascadeCore:
             self._plant, self._ctx = model.plant, model.plant.CreateDefaultContext()
             self._Pc = model.coordinates.T_inv[:, self.perm]  # q_plant = Pc q_cascade
             self._PcT = self._Pc.T.copy()
+            N = self.N
+            self._P2 = np.zeros((2 * N, 2 * N))
+            self._P2[:N, :N] = self._Pc
+            self._P2[N:, N:] = self._Pc
             self._damping = np.asarray(model.damping, float)
             self._has_damping = bool(np.any(self._damping != 0))
         # Memory: [samples, per BEM level (prev, prev2, jac), reference history (ẍ^d, x⃛^d)].
@@ -122,28 +126,13 @@ class CascadeCore:
         """
         if self._fast:
             ctx = self._ctx if plant_context is None else plant_context
-            self._plant.SetPositions(ctx, self._Pc @ qc)
-            return self.velocity_dynamics(ctx, self._Pc @ vc)
+            x = self._P2 @ np.concatenate((qc, vc))
+            self._plant.SetPositionsAndVelocities(ctx, x)
+            return self._blocks(ctx, x[self.N:])
         ip = self.inv_perm
         D, H = self.model.dynamics(qc[ip], vc[ip], None if acc is None else acc[ip])
         p = self.perm
         return D[p][:, p], H[p]
-
-    def velocity_dynamics(self, ctx, v_plant):
-        """``(D, H)`` in cascade order with the positions already set in ``ctx`` (multibody models).
-
-        Sets the velocities ``v_plant`` (plant order); a caller that keeps them may call
-        :meth:`positions_dynamics` for further candidates.
-
-        Parameters
-        ----------
-        ctx : Context
-            The plant context.
-        v_plant : (N,) ndarray
-            Velocities, plant order.
-        """
-        self._plant.SetVelocities(ctx, v_plant)
-        return self._blocks(ctx, v_plant)
 
     def positions_dynamics(self, ctx, qc, v_plant):
         """``(D, H)`` in cascade order after setting only the positions ``qc`` (velocities kept).
