@@ -20,9 +20,8 @@ its steps and measure the fall instead of the loop), unbounded, over the same si
 
 ``--set`` overrides scenario keys as ``eic-drake run --set`` does (e.g.
 ``--set simulator_config.integration_scheme=runge_kutta2`` where the scenario has it).
-``--integrator SCHEME`` applies a Drake ``SimulatorConfig`` (fixed step = the control
-period, no error control) to every simulator of this process, for scenarios that do not
-carry a ``simulator_config`` yet.
+``--integrator SCHEME`` is the shortcut for a fixed step at the control period:
+``--set simulator_config.integration_scheme=SCHEME --set simulator_config.use_error_control=false``.
 Targets (issue 14): furuta-eic, leg3-peic/neic ≥ 40× real time, cart3-ceic-tuned ≥ 30×,
 each within 3× of the Python-zero floor; controller step ≤ 30 µs (Furuta), ≤ 50 µs
 (3-link, cart). Run it with ``nice`` on an otherwise quiet machine.
@@ -44,7 +43,6 @@ from pydrake.systems.primitives import MatrixGain
 from eic_drake.controllers.base import ControllerBase, ControllerContract, DiagnosticsLayout, StepProfiler
 from eic_drake.experiment import closed_loop_setup, get_experiment, make_scenario
 from eic_drake.motor import DcMotorParameters
-import eic_drake.simulation as simulation
 from eic_drake.simulation import simulate
 
 DEFAULT = ["furuta-eic", "leg3-peic", "leg3-neic", "cart3-ceic-tuned"]
@@ -120,9 +118,10 @@ def _run(name, overrides, duration, variant):
     scenario, setup, bounded = _loop(name, overrides, duration, variant)
     start = time.process_time()
     wall = time.perf_counter()
-    log = simulate(setup.loop, scenario.duration, setup.q0, setup.v0, impact=setup.impact,
+    log = simulate(setup.loop, scenario.duration, setup.q0, setup.v0,
                    unactuated_bound=setup.unactuated_bound if bounded else math.inf,
-                   actuated_bound=setup.actuated_bound if bounded else None, bem_guess=setup.bem_guess)
+                   actuated_bound=setup.actuated_bound if bounded else None, bem_guess=setup.bem_guess,
+                   simulator_config=scenario.simulator_config)
     cpu = time.process_time() - start
     wall = time.perf_counter() - wall
     step = setup.loop.controller.profiler.summary() if variant == "law" else None
@@ -163,42 +162,6 @@ def measure(name, overrides=None, duration=30.0, repeats=3) -> dict:
     }
 
 
-def use_integrator(scheme: str):
-    """Make every ``Simulator`` that :func:`~eic_drake.simulation.simulate` builds use ``scheme`` at a fixed step.
-
-    The step is the maximum step ``simulate`` sets, the control period; the initial-step
-    request of the error-controlled default is ignored.
-
-    Parameters
-    ----------
-    scheme : str
-        A Drake integration scheme (``runge_kutta2``, ``runge_kutta3``, ...).
-    """
-    from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
-
-    config = SimulatorConfig(integration_scheme=scheme, use_error_control=False)
-
-    class FixedStep:
-        def __init__(self, integrator):
-            self._integrator = integrator
-
-        def request_initial_step_size_target(self, step):
-            pass
-
-        def __getattr__(self, name):
-            return getattr(self._integrator, name)
-
-    class ConfiguredSimulator(Simulator):
-        def __init__(self, diagram, context=None):
-            super().__init__(diagram, context)
-            ApplySimulatorConfig(config, self)
-
-        def get_mutable_integrator(self):
-            return FixedStep(super().get_mutable_integrator())
-
-    simulation.Simulator = ConfiguredSimulator
-
-
 def _overrides(pairs) -> dict:
     out = {}
     for item in pairs:
@@ -223,7 +186,8 @@ def main():
     args = parser.parse_args()
     overrides = _overrides(args.set)
     if args.integrator:
-        use_integrator(args.integrator)
+        overrides.setdefault("simulator_config", {}).update(integration_scheme=args.integrator,
+                                                            use_error_control=False)
     rows = [measure(name, overrides, args.duration, args.repeats) for name in args.experiments]
     if args.json:
         print(json.dumps({"duration": args.duration, "overrides": overrides, "integrator": args.integrator,

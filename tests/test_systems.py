@@ -302,8 +302,6 @@ def test_two_same_seed_runs_give_identical_log_arrays_outside_timing():
     assert not np.array_equal(a.arrays["q_est"], c.arrays["q_est"])  # the seed does change the noise
 
 
-@pytest.mark.xfail(strict=False, reason="the controllers' diagnostics carry the measured step time "
-                                        "(eic_drake/controllers, issue 11 item 2, owned by the controller work)")
 def test_two_same_seed_runs_give_identical_log_npz_arrays(tmp_path):
     from eic_drake.experiment import run_experiment
 
