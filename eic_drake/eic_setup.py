@@ -18,7 +18,7 @@ from .errors import ConfigurationError
 from .experiment import Setup, closed_loop_setup
 from .motor import DcMotorParameters
 from .robots import make_plant, partition_of
-from .scenario import Scenario
+from .scenario import Scenario, robot_name
 
 #: Chains of relative joints made absolute by ``coordinates: absolute`` (joint: parent).
 ABSOLUTE_CHAINS = {
@@ -116,7 +116,6 @@ def coordinate_change(scenario: EicScenario, partition):
     names : list of str or None
         Coordinate names (``theta3_abs`` for an absolute angle).
     """
-    from .scenario import robot_name
 
     if scenario.coordinates == "joint":
         return None, None

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .dynamics import ActuatorMap, NominalDynamics
+from .errors import ConfigurationError
 from .robots import Partition
 
 
@@ -123,7 +124,6 @@ def nominal_model(name: str, partition: Partition, coordinate_change=None, coord
     KeyError
         Never: unknown names raise :class:`~eic_drake.errors.ConfigurationError`.
     """
-    from .errors import ConfigurationError
 
     if name not in NOMINAL_MODELS:
         raise ConfigurationError(f"unknown nominal model '{name}': use one of {', '.join(NOMINAL_MODELS)}")

@@ -9,7 +9,12 @@ import numpy as np
 
 from ..experiment import _json_default, check_output_dir
 from ..scenario import Scenario, robot_name, to_dict
-from .faults import SETTLE_THRESHOLD, FaultOutcome, ImpactThreshold
+
+# FaultOutcome and ImpactThreshold (eic_drake.analysis.faults, which imports this module)
+# appear in annotations only, as names.
+
+#: An impact is "recovered" when |e_u| = |q_u − q_u^e| stays below this (rad) afterwards.
+SETTLE_THRESHOLD = 0.05
 
 
 def _num(value, fmt="{:.4g}") -> str:

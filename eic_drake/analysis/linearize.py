@@ -27,6 +27,7 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from ..errors import ConfigurationError
+from ..experiment import get_experiment, make_scenario
 
 
 class StateLayout:
@@ -256,7 +257,6 @@ def analysis_scenario(name: str, overrides: Optional[dict] = None, seed: Optiona
     seed : int, optional
         Seed of the parameter errors.
     """
-    from ..experiment import make_scenario
 
     over = copy.deepcopy(overrides) if overrides else {}
     scenario = make_scenario(name, over, seed=seed)
@@ -290,7 +290,6 @@ def analyze_experiment(name: str, overrides: Optional[dict] = None, seed: Option
         ``spectral_radius``, ``stable``, ``max_real_part``, ``eigenvalues`` (z),
         ``continuous_eigenvalues`` (s), ``state_dimension``, ``period``, ``A``, ...
     """
-    from ..experiment import get_experiment
 
     if not (eps > 0):
         raise ConfigurationError(f"--eps must be positive, got {eps}")

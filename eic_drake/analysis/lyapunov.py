@@ -29,8 +29,8 @@ Checks on the trajectory: the fraction of samples after convergence (``t ≥
 converged_after``, default the scenario's ``steady_window``) with ``‖e‖ ≤ r`` (the paper's
 η for one run), and whether ``V(t) ≤ max(V(0) e^{−γt}, V_r)`` with ``V_r = λmax(P) r²``
 (paper Fig. 3e). Every run's ``metrics.json`` gets a ``lyapunov`` section with these
-numbers (:func:`lyapunov_metrics`, registered at import as a metrics hook of
-:mod:`eic_drake.experiment`) and each saved run gets ``lyapunov.png`` (V and its envelope)
+numbers (:func:`lyapunov_metrics`, a metrics hook named in
+:data:`eic_drake.registry.METRICS_HOOKS`) and each saved run gets ``lyapunov.png`` (V and its envelope)
 and ``error_phase.png`` (the ``‖e_q‖``–``‖ė_q‖`` plane with the ball, paper Fig. 3f).
 """
 
@@ -786,14 +786,3 @@ def plot_report(report: LyapunovReport, out_dir, title: str = "") -> list:
     ax.legend(loc="lower right", fontsize=8)
     paths.append(_finish(fig, out_dir / "error_phase.png"))
     return paths
-
-
-def _register_hooks():
-    from .. import experiment
-
-    if hasattr(experiment, "add_metrics_hook"):
-        experiment.add_metrics_hook(lyapunov_metrics)
-    experiment.add_plot_hook(plot_lyapunov)
-
-
-_register_hooks()

@@ -51,6 +51,9 @@ from typing import Callable, Optional
 import numpy as np
 
 from ..errors import ConfigurationError
+from ..experiment import _json_default, check_output_dir, make_scenario, run_experiment
+from ..plotting import _finish, plt
+from ..robots import make_plant, partition_of
 
 #: Default half-widths of the initial-state box (rad or m).
 DEFAULT_BOX = {"actuated": 0.05, "unactuated": 0.05}
@@ -167,8 +170,6 @@ def plan_runs(name: str, runs: int, *, overrides: Optional[dict] = None, duratio
     variation : callable, optional
         Replaces the experiment's variation.
     """
-    from ..experiment import make_scenario
-    from ..robots import make_plant, partition_of
 
     if not (isinstance(runs, (int, np.integer)) and runs >= 1):
         raise ConfigurationError(f"runs must be a positive integer, got {runs!r}")
@@ -222,7 +223,6 @@ def run_one(task: dict) -> dict:
     start = time.perf_counter()
     record = {"index": int(task["index"]), "seed": int(task["seed"]), "variation": _plain(task["variation"])}
     try:
-        from ..experiment import run_experiment
 
         result = run_experiment(task["name"], task["overrides"], plots=False)
         m = result.metrics
@@ -475,7 +475,6 @@ def write_outputs(result: MonteCarloResult, out_dir) -> list:
     """
     import json
 
-    from ..experiment import _json_default, check_output_dir
 
     path = check_output_dir(out_dir)
     with open(path / "montecarlo.json", "w") as f:
@@ -493,7 +492,6 @@ def plot_monte_carlo(result: MonteCarloResult, out_dir) -> Path:
     out_dir : str or pathlib.Path
         Existing output folder (``montecarlo.png`` is written there).
     """
-    from ..plotting import _finish, plt
 
     s = result.summary
     balanced = [r for r in result.records if r["balanced"]]

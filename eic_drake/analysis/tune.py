@@ -22,8 +22,11 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
+from scipy.optimize import differential_evolution
+
 from ..errors import ConfigurationError
-from .linearize import PeriodMap, analysis_scenario, eigen_report, linearize
+from ..experiment import get_experiment, make_scenario
+from .linearize import PeriodMap, analysis_scenario, analyze_setup, eigen_report, linearize
 
 #: Keys tuned by default: the cascade's gains for CEIC scenarios, else the EIC gains.
 CEIC_KEYS = ("a0", "a1", "a2", "a3", "b0", "b1", "b2", "b3")
@@ -147,7 +150,6 @@ class _Loop:
             pm = self.pm
             self.ctrl.set_gains(self.ctrl.GetMyMutableContextFromRoot(pm.context), scenario.cascade_gains())
             return eigen_report(linearize(pm, self.x_star, self.eps), pm.period)
-        from .linearize import analyze_setup
 
         over = self.overrides
         for k, v in zip(self.keys, values):
@@ -176,7 +178,6 @@ class SpectralRadius:
 
     def __init__(self, name: str, keys: Sequence[str], overrides: Optional[dict] = None, eps: float = 1e-6,
                  seeds: Optional[Sequence[int]] = None, exact: bool = False):
-        from ..experiment import get_experiment
 
         self.name = name
         self.keys = list(keys)
@@ -250,13 +251,11 @@ def tune(name: str, keys: Optional[Sequence[str]] = None, bounds: Optional[Seque
     -------
     TuneResult
     """
-    from scipy.optimize import differential_evolution
 
     if not (spread > 1):
         raise ConfigurationError(f"--spread must be > 1, got {spread}")
     if maxiter < 1 or popsize < 1:
         raise ConfigurationError("--maxiter and --popsize must be >= 1")
-    from ..experiment import make_scenario
 
     base = make_scenario(name, overrides)
     keys = default_keys(base) if not keys else list(keys)
