@@ -29,7 +29,6 @@ from . import registry
 from .closed_loop import ClosedLoop, build_closed_loop
 from .errors import ConfigurationError, PartitionError
 from .metrics import effort, error_stats, steady_mask
-from .plotting import plot_run
 from .robots import TIP_POINTS
 from .scenario import Scenario, apply_overrides, robot_name, to_dict
 from .push import Impact
@@ -555,6 +554,10 @@ def save_result(result: RunResult, out_dir, plots: bool = True) -> list:
     plots : bool
         Also write the PNG plots (and those of registered plot hooks).
     """
+    # Imported here: importing plotting selects matplotlib's file backend (Agg), which must
+    # not happen when a notebook merely imports the run machinery.
+    from .plotting import plot_run
+
     path = check_output_dir(out_dir)
     np.savez_compressed(path / "log.npz", **result.arrays)
     with open(path / "metrics.json", "w") as f:

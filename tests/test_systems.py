@@ -350,3 +350,19 @@ def test_progress_lines_are_one_per_simulated_second(capsys):
     assert log.status == "ok"
     lines = [ln for ln in err.splitlines() if ln.strip().startswith("x t =")]
     assert len(lines) == 3 and "2.5 / 2.5" in lines[-1]
+
+
+def test_simulator_config_keys_are_checked():
+    from eic_drake.errors import ConfigurationError
+    from eic_drake.experiment import make_scenario
+
+    s = make_scenario("furuta-eic", {"simulator_config": {"integration_scheme": "runge_kutta2",
+                                                          "use_error_control": False}})
+    assert s.simulator_config.integration_scheme == "runge_kutta2" and not s.simulator_config.use_error_control
+    assert s.simulator_config.accuracy == SimulatorConfig().accuracy  # unnamed fields keep Drake's defaults
+    with pytest.raises(ConfigurationError, match="integration_scheme 'rk9'"):
+        make_scenario("furuta-eic", {"simulator_config": {"integration_scheme": "rk9"}})
+    with pytest.raises(ConfigurationError, match="unknown"):
+        make_scenario("furuta-eic", {"simulator_config": {"integration_schem": "runge_kutta2"}})
+    with pytest.raises(ConfigurationError, match="wall_limit"):
+        make_scenario("furuta-eic", {"wall_limit": 0})

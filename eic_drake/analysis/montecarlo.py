@@ -52,7 +52,6 @@ import numpy as np
 
 from ..errors import ConfigurationError
 from ..experiment import _json_default, check_output_dir, make_scenario, run_experiment
-from ..plotting import _finish, plt
 from ..robots import make_plant, partition_of
 
 #: Default half-widths of the initial-state box (rad or m).
@@ -492,6 +491,7 @@ def plot_monte_carlo(result: MonteCarloResult, out_dir) -> Path:
     out_dir : str or pathlib.Path
         Existing output folder (``montecarlo.png`` is written there).
     """
+    from ..plotting import _finish, plt  # here: importing plotting selects the Agg backend
 
     s = result.summary
     balanced = [r for r in result.records if r["balanced"]]

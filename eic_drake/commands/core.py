@@ -98,4 +98,6 @@ def cmd_run(args):
                             out_dir=out, progress=not args.quiet, plots=not args.no_plots)
     print_metrics(args.name, result.metrics)
     print(f"wrote {out}/log.npz, {out}/metrics.json" + ("" if args.no_plots else f" and plots in {out}/"))
-    return 0
+    # Ctrl-C ends the simulation with status "interrupted" (its log kept and written);
+    # the exit code stays the one of an interrupted command.
+    return 130 if result.metrics["status"] == "interrupted" else 0
