@@ -19,6 +19,7 @@ def err(result, name):
     return result.metrics["errors"][name]["mean"]
 
 
+@pytest.mark.slow
 def test_furuta_eic_tracks_balances_and_recovers_from_the_impact():
     r = run_experiment("furuta-eic", duration=30.0)  # the issue's 30 s run, impact at 17 s
     assert r.metrics["status"] == "ok"
@@ -31,6 +32,7 @@ def test_furuta_eic_tracks_balances_and_recovers_from_the_impact():
     assert r.metrics["bem_failures"] == 0
 
 
+@pytest.mark.slow
 def test_furuta_bem_feedforward_destabilises():
     """SPEC.md 11: feeding the BEM derivatives forward turns the loop into a large limit cycle."""
     base = run_experiment("furuta-eic", {"disturbance": None}, duration=8.0)
@@ -47,6 +49,7 @@ def test_leg3_eic_drifts_in_the_null_space_and_falls():
     assert ns[-1] > 0.5 and ns[-1] > 5 * early            # V_nᵀ e_a grows (Lemma 1, Fig. 5c)
 
 
+@pytest.mark.slow
 def test_leg3_peic_theta2_balances_within_the_paper_model_row():
     r = run_experiment("leg3-peic", duration=30.0)
     assert r.metrics["status"] == "ok"
@@ -61,6 +64,7 @@ def test_leg3_peic_theta1_fails():
 
 
 @pytest.mark.parametrize("alpha,seed", [(0.5, 1), (1.0, 0), (1.5, 0)])
+@pytest.mark.slow
 def test_leg3_neic_balances_within_the_paper_model_row(alpha, seed):
     # α = 0.5 uses seed 1: with the default seed's parameter draw it falls at ≈ 8 s (7 of 8 draws
     # balance, see the issue note); α = 1 and 1.5 balance for every draw tried.
@@ -69,6 +73,7 @@ def test_leg3_neic_balances_within_the_paper_model_row(alpha, seed):
     assert err(r, "theta1") <= NEIC_MODEL[0] and err(r, "theta2") <= NEIC_MODEL[1]
 
 
+@pytest.mark.slow
 def test_raising_alpha_lowers_the_tracking_error():
     e = [err(run_experiment("leg3-neic", {"alpha": a}, duration=15.0, seed=1), "theta1") for a in (0.5, 1.0)]
     assert e[1] < 0.8 * e[0]

@@ -103,6 +103,7 @@ def furuta_short(tmp_path_factory):
     return out, {o.fault: o for o in outcomes}
 
 
+@pytest.mark.slow
 def test_furuta_short_catalogue_statuses(furuta_short):
     out, rows = furuta_short
     assert list(rows) == [f.name for f in catalogue()]
@@ -118,6 +119,7 @@ def test_furuta_short_catalogue_statuses(furuta_short):
     assert rows["baseline"].peak_unactuated < 0.1
 
 
+@pytest.mark.slow
 def test_furuta_short_catalogue_faults_have_their_effect(furuta_short):
     _, rows = furuta_short
     base = rows["baseline"]
@@ -131,6 +133,7 @@ def test_furuta_short_catalogue_faults_have_their_effect(furuta_short):
     assert base.bem_failures == 0
 
 
+@pytest.mark.slow
 def test_furuta_short_catalogue_logs_are_complete(furuta_short):
     out, rows = furuta_short
     _assert_saved_logs_complete(out, rows.values(), 1 / 400)
@@ -140,6 +143,7 @@ def test_furuta_short_catalogue_logs_are_complete(furuta_short):
     assert "| impact-0.20 |" in md and "diverged" in md and "eic-drake faults furuta-eic" in md
 
 
+@pytest.mark.slow
 def test_leg3_peic_short_catalogue(tmp_path):
     names = ["baseline", "impact-0.05", "impact-0.20", "delay+1", "params-20pct", "coulomb-x2"]
     outcomes = run_faults("leg3-peic", select_faults(names), duration=3.0, out_dir=tmp_path)
@@ -151,6 +155,7 @@ def test_leg3_peic_short_catalogue(tmp_path):
     _assert_saved_logs_complete(tmp_path, outcomes, 1 / 200)
 
 
+@pytest.mark.slow
 def test_impact_threshold_brackets_the_failure():
     """Furuta EIC: 0.10 N s recovers, 0.15 N s does not (SPEC.md 11: 2 N recovers, 3 N drops)."""
     result = impact_threshold("furuta-eic", duration=4.0, resolution=0.02)
@@ -167,6 +172,7 @@ def test_no_impact_threshold_when_the_robot_falls_without_a_push():
     assert "falls without a push" in result.note and "none (" in result.summary()
 
 
+@pytest.mark.slow
 def test_faults_command(tmp_path, capsys):
     out = tmp_path / "report"
     code = cli.main(["faults", "furuta-eic", "--duration", "3", "--only", "baseline,impact-0.20",
@@ -223,6 +229,7 @@ def test_leg3_peic_threshold_below_the_papers_push():
 SMALL_CART_START = {"initial_state": {"x": 0.1, "theta1": 0.02, "theta2": 0.0, "theta3": 0.0}}
 
 
+@pytest.mark.slow
 def test_ceic_short_catalogue(tmp_path):
     """Tuned CEIC on the triple cart: balanced under the quiet faults, falls after a 0.2 N s push."""
     names = ["baseline", "impact-0.05", "impact-0.20", "delay+1", "saturation-half"]

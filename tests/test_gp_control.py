@@ -14,6 +14,9 @@ import pytest
 
 from eic_drake.experiment import run_experiment
 
+#: End-to-end runs: deselected by `pytest -m "not slow"`, run by CI.
+pytestmark = pytest.mark.slow
+
 IMPACT = {"time": 8.0, "impulse": 0.05, "duration": 0.05}
 
 

@@ -99,6 +99,7 @@ def test_bad_queries_and_data_raise(synthetic):
         fit_gp(np.full((10, 2), np.nan), np.zeros((10, 1)))
 
 
+@pytest.mark.slow
 def test_save_load_round_trip_and_file_errors(synthetic, tmp_path):
     gp, _, Xt = synthetic
     path = gp.save(tmp_path / "model.npz")
@@ -158,6 +159,7 @@ def furuta_data():
     return settings, data, nominal, residual_targets(data, nominal)
 
 
+@pytest.mark.slow
 def test_gp_held_out_error_well_below_nominal(furuta_data):
     settings, data, nominal, Y = furuta_data
     train_idx, test_idx = draw(data, 300, seed=0, held_out=1500)
@@ -173,6 +175,7 @@ def test_gp_held_out_error_well_below_nominal(furuta_data):
     assert gp_rmse[1] < 1.05 * nominal_rmse[1]
 
 
+@pytest.mark.slow
 def test_literal_input_makes_the_bem_degenerate(furuta_data):
     settings, data, nominal, Y = furuta_data
     train_idx, _ = draw(data, 200, seed=1)

@@ -35,6 +35,7 @@ def test_wilson_interval_matches_known_values():
     assert all(np.isnan(wilson_interval(0, 0)))
 
 
+@pytest.mark.slow
 def test_runs_are_seeded_variations_in_the_box(two_workers):
     recs = two_workers.records
     assert [r["index"] for r in recs] == list(range(RUNS))
@@ -52,6 +53,7 @@ def test_runs_are_seeded_variations_in_the_box(two_workers):
     assert len(set(e1)) == RUNS
 
 
+@pytest.mark.slow
 def test_same_seeds_identical_with_one_and_two_workers(two_workers):
     one = run_monte_carlo("furuta-eic", RUNS, workers=1, **STUDY)
     assert one.options["executor"] == "ProcessPoolExecutor" and one.options["workers"] == 1
@@ -65,6 +67,7 @@ def test_same_seeds_identical_with_one_and_two_workers(two_workers):
     assert os.getpid() not in one_pids | two_pids
 
 
+@pytest.mark.slow
 def test_dask_distributed_executor_gives_the_same_results(two_workers):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
@@ -81,6 +84,7 @@ def _one_bad_run(scenario, index, seed, rng, box, joints):
     return over
 
 
+@pytest.mark.slow
 def test_a_raising_run_is_recorded_with_seed_and_error(pool):
     result = run_monte_carlo("furuta-eic", 3, executor=pool, variation=_one_bad_run, **STUDY)
     bad = result.records[1]
@@ -92,6 +96,7 @@ def test_a_raising_run_is_recorded_with_seed_and_error(pool):
     assert [r["status"] for r in result.records].count("ok") == 2
 
 
+@pytest.mark.slow
 def test_montecarlo_command_writes_summary_and_plot(tmp_path, capsys):
     code = main(["montecarlo", "furuta-eic", "--runs", "2", "--workers", "1", "--duration", "1",
                  "--set", "steady_window=0.5", "--out", str(tmp_path), "--quiet"])

@@ -13,6 +13,9 @@ from pathlib import Path
 
 import pytest
 
+#: End-to-end runs: deselected by `pytest -m "not slow"`, run by CI.
+pytestmark = pytest.mark.slow
+
 NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
 #: Simulated seconds per run inside the notebooks under test.

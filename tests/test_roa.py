@@ -120,6 +120,7 @@ def test_bad_inputs_are_named():
         roa.certify(unstable)
 
 
+@pytest.mark.slow
 def test_cli_prints_certificate_and_check(capsys):
     code = main(["roa", "--iterations", "0", "--samples", "2", "--rates", "400", "--rays", "0",
                  "--duration", "3", "--json"])
