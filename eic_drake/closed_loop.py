@@ -7,7 +7,11 @@
     plant ──state──► EncoderSensor ──► StateEstimator ──► controller ──u──► Saturation ─┬─► plant
       ▲  (with the reality gap's            (α-β-γ filter)   (periodic)                 │  (or DcMotor ─► plant)
       │   parameter errors)                                                              │
-      └──── friction (SymbolicVectorSystem) ◄── state                                    │
+      ├──── friction (Drake primitives) ◄── state                                        │
+      └──── push (PushForce, when the scenario has a disturbance) ◄── state
+
+Blocks and their equations: docs/architecture.md#blocks-of-a-closed-loop and
+docs/simulation.md.
 
 Loggers (``VectorLogSink``, at the control period): true plant state, estimated state,
 ``u`` after saturation, reference, controller diagnostics.

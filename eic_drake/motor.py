@@ -1,4 +1,4 @@
-"""DC motor with gearbox (Quanser SRV02, SPEC.md section 10).
+"""DC motor with gearbox (Quanser SRV02; docs/simulation.md#motor).
 
 Torque at the joint from the motor voltage and the joint speed,
 

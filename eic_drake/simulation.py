@@ -184,7 +184,7 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
     N = len(loop.partition.joint_names)
     Tu, Ta = T[n:], T[:n]
     plant_context = loop.plant.GetMyContextFromRoot(context)
-    state = {"status": "ok", "reason": "", "next_mark": 1.0}
+    state = {"status": "ok", "reason": "", "next_mark": 1.0, "printed": -1.0}
     start = time.perf_counter()
 
     def stop(status, reason):
@@ -207,6 +207,7 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
             t = root_context.get_time()
             print(f"  {label} t = {t:5.1f} / {duration:g} s  ({wall:5.1f} s wall)", file=sys.stderr, flush=True)
             state["next_mark"] = math.floor(t + 1e-12) + 1.0
+            state["printed"] = t
         return EventStatus.Succeeded()
 
     simulator.set_monitor(monitor)
@@ -224,7 +225,7 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
         state["reason"] = f"non-finite input: {str(exc).strip().splitlines()[0]}"
     wall = time.perf_counter() - start
     stopped = state["status"] != "ok"
-    if progress and not stopped:
+    if progress and not stopped and state["printed"] < duration - 1e-9:
         print(f"  {label} t = {duration:5.1f} / {duration:g} s  ({wall:5.1f} s wall)", file=sys.stderr, flush=True)
     if stopped and state["status"] != "interrupted":
         # Publish the final state so the log reaches the stop time.

@@ -157,7 +157,7 @@ def test_leg3_peic_short_catalogue(tmp_path):
 
 @pytest.mark.slow
 def test_impact_threshold_brackets_the_failure():
-    """Furuta EIC: 0.10 N s recovers, 0.15 N s does not (SPEC.md 11: 2 N recovers, 3 N drops)."""
+    """Furuta EIC: 0.10 N s recovers, 0.15 N s does not (with 50 ms pulses: 2 N recovers, 3 N drops)."""
     result = impact_threshold("furuta-eic", duration=4.0, resolution=0.02)
     assert result.recovered is not None and result.failed is not None
     assert 0.10 <= result.recovered < result.failed <= 0.15
@@ -244,7 +244,7 @@ def test_ceic_short_catalogue(tmp_path):
 
 
 def test_published_ceic_keeps_complete_logs_when_it_falls(tmp_path):
-    """The published cascade falls (SPEC.md 11): each run stops with its time and a complete log."""
+    """The published cascade falls: each run stops with its time and a complete log."""
     outcomes = run_faults("cart3-ceic", select_faults(["baseline", "delay+1"]), duration=2.0, out_dir=tmp_path)
     for o in outcomes:
         assert o.status == "diverged" and 0 < o.diverged_at < 2.0

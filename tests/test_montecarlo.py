@@ -1,4 +1,4 @@
-"""Monte Carlo on parallel workers, process pool and Dask (issue 6 part 3, SPEC.md 6, 9)."""
+"""Monte Carlo on parallel workers, process pool and Dask (issue 6 part 3)."""
 
 import json
 import multiprocessing

@@ -6,7 +6,7 @@ experiment's own scenario so that "×3" means three times *its* value:
 
 ==================  ===============================================================
 ``baseline``        the experiment with its disturbance removed (reference row)
-``impact-X``        a tip push of X N s (1 N for 50 ms = 0.05 N s, SPEC.md 11)
+``impact-X``        a tip push of X N s (1 N for 50 ms = 0.05 N s, the papers')
 ``noise-x3``        three times the position-noise standard deviation (of the
                     ``mild`` preset's 0.5 mrad when the scenario has none)
 ``encoder-div4``    a quarter of the encoder counts, four times the quantisation
@@ -43,7 +43,7 @@ from ..experiment import check_output_dir, make_scenario, run_experiment
 from ..scenario import Scenario, apply_overrides
 from .fault_report import SETTLE_THRESHOLD, _num, write_report
 
-#: The paper's impact: 1 N for 50 ms at the pendulum tip (SPEC.md 11).
+#: The paper's impact: 1 N for 50 ms at the pendulum tip (docs/simulation.md#push).
 BASE_IMPULSE = 0.05
 #: Impact time of the papers' runs (s).
 IMPACT_TIME = 17.0
