@@ -285,34 +285,17 @@ def test_fixed_step_rk2_one_period_error_is_far_below_the_encoder_step():
     assert worst["rk3"] < encoder_step / 1000, worst
 
 
-def test_two_same_seed_runs_give_identical_log_arrays_outside_timing():
-    from eic_drake.experiment import run_experiment
-
-    a = run_experiment("furuta-eic", duration=0.5)
-    b = run_experiment("furuta-eic", duration=0.5)
-    assert set(a.arrays) == set(b.arrays)
-    names = [str(n) for n in a.arrays["diagnostics_names"]]
-    timing = [i for i, n in enumerate(names) if "time" in n]
-    for key in a.arrays:
-        x, y = np.asarray(a.arrays[key]), np.asarray(b.arrays[key])
-        if key == "diagnostics":
-            x, y = np.delete(x, timing, axis=1), np.delete(y, timing, axis=1)
-        assert np.array_equal(x, y), key
-    c = run_experiment("furuta-eic", duration=0.5, seed=1)
-    assert not np.array_equal(a.arrays["q_est"], c.arrays["q_est"])  # the seed does change the noise
-
-
-@pytest.mark.xfail(strict=False, reason="the controllers' diagnostics carry the measured step time "
-                                        "(eic_drake/controllers, issue 11 item 2, owned by the controller work)")
 def test_two_same_seed_runs_give_identical_log_npz_arrays(tmp_path):
     from eic_drake.experiment import run_experiment
 
     run_experiment("furuta-eic", duration=0.3, out_dir=tmp_path / "a", plots=False)
     run_experiment("furuta-eic", duration=0.3, out_dir=tmp_path / "b", plots=False)
-    a, b = np.load(tmp_path / "a" / "log.npz"), np.load(tmp_path / "b" / "log.npz")
+    run_experiment("furuta-eic", duration=0.3, seed=1, out_dir=tmp_path / "c", plots=False)
+    a, b, c = (np.load(tmp_path / k / "log.npz") for k in "abc")
     assert sorted(a.files) == sorted(b.files)
     for key in a.files:
         assert np.array_equal(a[key], b[key]), key
+    assert not np.array_equal(a["q_est"], c["q_est"])  # the seed does change the noise and the gap
 
 
 def test_monitor_stops_at_the_wall_limit_and_keeps_the_log():

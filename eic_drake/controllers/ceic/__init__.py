@@ -109,31 +109,10 @@ core), :mod:`.published` (the paper's law), :mod:`.flat` (ours), :mod:`.system` 
 from ...numerics import damped_solve
 from .core import VARIANTS, CascadeCore
 from .flat import FlatCascade
+from .law import CascadeLaw
 from .published import PublishedCascade
 from .structure import CascadeGains, Level, back_substitute, cascade_sizes, eliminate, rank_report, resolve_order
 from .system import CeicController
-
-
-def CascadeLaw(model, order=None, variant: str = "published", **options):  # noqa: N802 (the law's historic name)
-    """The CEIC law of a variant: :class:`PublishedCascade` or :class:`FlatCascade`.
-
-    Parameters
-    ----------
-    model : DynamicsModel
-        Controller model with ``n < m``.
-    order : sequence of str, optional
-        Elimination order (:func:`resolve_order`).
-    variant : {"published", "flat"}
-        Paper 001 as written, or our flat cascade.
-    **options
-        Passed to the class (``bem_reference``, ``bem_acceleration``, ``bem_velocity``,
-        ``period``, ``singular_tolerance``, ``bem_step_tolerance``).
-    """
-    from ...errors import ConfigurationError
-    if variant not in VARIANTS:
-        raise ConfigurationError(f"CEIC variant must be one of {', '.join(VARIANTS)}, got '{variant}'")
-    cls = FlatCascade if variant == "flat" else PublishedCascade
-    return cls(model, order, **options)
 
 
 __all__ = ["VARIANTS", "CascadeCore", "CascadeGains", "CascadeLaw", "CeicController", "FlatCascade", "Level",

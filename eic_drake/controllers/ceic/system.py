@@ -10,6 +10,7 @@ from pydrake.systems.framework import BasicVector
 
 from ...dynamics import DynamicsModel
 from ..base import ControllerBase, DiagnosticsLayout
+from .law import CascadeLaw
 from .structure import CascadeGains
 
 
@@ -42,7 +43,6 @@ class CeicController(ControllerBase):
     def __init__(self, model: DynamicsModel, gains: CascadeGains, rate: float, order: Optional[Sequence[str]] = None,
                  variant: str = "published", bem_reference: str = "measured", bem_acceleration: str = "zero",
                  bem_velocity: str = "measured", singular_tolerance: float = 1e-6, bem_step_tolerance: float = 1e-4):
-        from . import CascadeLaw
         from ...errors import ConfigurationError
         if not (np.isfinite(rate) and rate > 0):
             raise ConfigurationError(f"control rate must be positive, got {rate}")
