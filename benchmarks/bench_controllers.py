@@ -57,7 +57,7 @@ def _block(name, kind, module):
             sc.controller, physical_model(sc), module.EicGains(g.kp1, g.kd1, g.kp2, g.kd2), sc.rate,
             alpha=getattr(sc, "alpha", 1.0), q_au=getattr(sc, "q_au", None), bem_velocity=sc.bem_velocity,
             bem_feedforward=sc.bem_feedforward)
-    from diagrams.cart3 import cart_model
+    from eic_drake.diagrams.cart3 import cart_model
     gains = sc.cascade_gains()
     return module.CeicController(cart_model(sc), module.CascadeGains(list(gains.a), list(gains.b)), sc.rate,
                                  order=sc.order, variant=sc.variant, bem_reference=sc.bem_reference,

@@ -179,3 +179,16 @@ def test_wheel_installs_only_eic_drake(tmp_path):
     names = zipfile.ZipFile(wheel).namelist()
     assert "eic_drake/diagrams/furuta.py" in names and "eic_drake/urdf/furuta.urdf" in names
     assert any(n.endswith(".dist-info/licenses/LICENSE") or n.endswith(".dist-info/LICENSE") for n in names)
+
+
+def test_tests_benchmarks_and_notebooks_import_experiments_from_the_package():
+    # `diagrams` is only the source folder's name: nothing of that name is installed.
+    import re
+
+    bad = []
+    pattern = re.compile(r"^\s*\"?\s*(from diagrams[ .]|import diagrams\b)", re.M)
+    for folder, suffixes in (("tests", (".py",)), ("benchmarks", (".py",)), ("notebooks", (".ipynb",))):
+        for path in sorted((ROOT / folder).rglob("*")):
+            if path.suffix in suffixes and pattern.search(path.read_text()):
+                bad.append(str(path.relative_to(ROOT)))
+    assert not bad, "import eic_drake.diagrams instead of diagrams in: " + ", ".join(bad)
