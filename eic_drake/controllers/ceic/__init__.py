@@ -102,14 +102,14 @@ built diagram); BEM warm starts, Jacobians and reference history are discrete st
 
 
 Modules: :mod:`.structure` (levels, elimination, gains), :mod:`.core` (the shared cascade
-core), :mod:`.published` (the paper's law), :mod:`.flat` (ours), :mod:`.laws` (the law of a
-variant), :mod:`.system` (the ``LeafSystem``).
+core), :mod:`.published` (the paper's law), :mod:`.flat` (ours), :mod:`.system` (the
+``LeafSystem``).
 """
 
 from ...numerics import damped_solve
 from .core import VARIANTS, CascadeCore
 from .flat import FlatCascade
-from .laws import CascadeLaw
+from .law import CascadeLaw
 from .published import PublishedCascade
 from .structure import CascadeGains, Level, back_substitute, cascade_sizes, eliminate, rank_report, resolve_order
 from .system import CeicController

@@ -11,7 +11,7 @@ from pydrake.systems.framework import BasicVector
 from ...dynamics import DynamicsModel
 from ...errors import ConfigurationError
 from ..base import ControllerBase, DiagnosticsLayout
-from .laws import CascadeLaw
+from .law import CascadeLaw
 from .structure import CascadeGains
 
 

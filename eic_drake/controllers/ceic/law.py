@@ -1,4 +1,4 @@
-"""The CEIC law of a variant (docs/controllers.md#ceic)."""
+"""The CEIC law of a variant by name (published or flat), see docs/controllers.md."""
 
 from __future__ import annotations
 
