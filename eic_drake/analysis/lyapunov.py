@@ -793,6 +793,9 @@ def _register_hooks():
 
     if hasattr(experiment, "add_metrics_hook"):
         experiment.add_metrics_hook(lyapunov_metrics)
+        from .bound import bound_metrics  # the certified bound of the sampled loop, beside Theorem 1
+
+        experiment.add_metrics_hook(bound_metrics)
     experiment.add_plot_hook(plot_lyapunov)
 
 

@@ -1,4 +1,6 @@
-"""Verb ``verify``: run an experiment and print Theorem 1's bound (SPEC.md 6) as a table."""
+"""Verb ``verify``: run an experiment, print Theorem 1's bound as the paper states it and the
+certified bound of the sampled loop, each with its ratio to the observed error
+(docs/bounds.md)."""
 
 from __future__ import annotations
 
@@ -87,6 +89,29 @@ def report_rows(s: dict):
     return rows
 
 
+def bound_rows(b: dict):
+    """Table rows of a ``bound`` summary (:func:`~eic_drake.analysis.bound.certified_bound`).
+
+    Parameters
+    ----------
+    b : dict
+        The ``bound`` section of a run's metrics.
+    """
+    rows = [("norm bounded", b["norm"]),
+            ("spectral radius of the one-period map", b["spectral_radius"]),
+            ("ℓ1 bound b per component (" + ", ".join(b["error_names"]) + ")",
+             ", ".join(f"{x:.4g}" for x, _ in zip(b["b"], b["error_names"]))),
+            ("max ‖e_nom‖ of the deterministic loop", b["deterministic_max"]),
+            ("certified radius", b["radius"]),
+            ("observed max ‖e_q‖ (steady)", b["observed_max"]),
+            ("ratio radius / observed", b["ratio"]),
+            ("samples with every |e_j| ≤ |e_nom,j| + b_j", b["contained_fraction"]),
+            ("samples with ‖e_q‖ ≤ radius", b["inside_fraction"])]
+    for name, w in b["channel_bounds"].items():
+        rows.append((f"|{name}| ≤", w))
+    return rows
+
+
 def cmd_verify(args):
     from ..analysis.lyapunov import report_from_result, section
     from ..experiment import check_output_dir, run_experiment, save_result
@@ -112,17 +137,31 @@ def cmd_verify(args):
         summary = {"available": False, "reason": str(exc)}
     if args.out is not None:
         save_result(result, args.out)
+    bound = m.get("bound") or {"available": False, "reason": "no bound section"}
+    if summary.get("available") and summary.get("r") is not None and summary.get("max_error_after_convergence"):
+        summary["ratio"] = float(summary["r"]) / float(summary["max_error_after_convergence"])
     if args.json:
         print(dump_json({"experiment": args.name, "status": m["status"], "diverged_at": m["diverged_at"],
-                         "lyapunov": summary}))
+                         "lyapunov": summary, "bound": bound}))
         return 0
     status = f"status {m['status']}" + (f" at {m['diverged_at']:.3f} s ({m['reason']})" if m["diverged_at"] else "")
-    print(f"{args.name}: {status}; Theorem 1 (SPEC.md 6) on the logged run, "
-          f"{'true' if args.states == 'true' else 'estimated'} states")
+    print(f"{args.name}: {status}")
+    print("Certified ultimate bound of the sampled loop (docs/bounds.md#certified-bound):")
+    if bound.get("available"):
+        print(format_table(bound_rows(bound), ["quantity", "value"]))
+        for a in bound["assumptions"]:
+            print(f"  assumes: {a}")
+    else:
+        print(f"  no certified bound: {bound.get('reason')}")
+    print(f"Theorem 1 as the paper states it (docs/bounds.md#theorem-1), on the logged run, "
+          f"{'true' if args.states == 'true' else 'estimated'} states:")
     if not summary.get("available", False):
         print(f"no bound: {summary.get('reason')}")
         return 0
-    print(format_table(report_rows(summary), ["quantity", "value"]))
+    rows = report_rows(summary)
+    if summary.get("ratio") is not None:
+        rows.append(("ratio r / observed max ‖e‖ after convergence", summary["ratio"]))
+    print(format_table(rows, ["quantity", "value"]))
     if summary.get("note"):
         print(summary["note"])
     if not summary["denominator_positive"]:
