@@ -285,12 +285,16 @@ def l1_bound(ch: LoopChannels, W: np.ndarray, tol: float = 1e-6, max_steps: int 
     if not rho < 1.0:
         raise EicError(f"linearised sampled loop is not stable (spectral radius {rho:.6f}): no ultimate bound")
     per = np.abs(ch.E_w) * W
+    sq = ch.E_w ** 2
     G = ch.B * W
+    H = ch.B.copy()
     quiet, last, steps = 0, None, 0
     for steps in range(1, max_steps + 1):
         term = np.abs(ch.E_x @ G)
         per += term
+        sq += (ch.E_x @ H) ** 2
         G = ch.A @ G
+        H = ch.A @ H
         s = term.sum()
         quiet = quiet + 1 if s <= tol * max(per.sum(), 1e-300) else 0
         if quiet >= 50:
@@ -298,7 +302,8 @@ def l1_bound(ch: LoopChannels, W: np.ndarray, tol: float = 1e-6, max_steps: int 
             break
     tail = 0.0 if last is None else last * rho / max(1.0 - rho, 1e-12)
     b = per.sum(axis=1) + tail
-    return {"b": b, "per_channel": per, "steps": steps, "tail": float(tail)}
+    return {"b": b, "per_channel": per, "steps": steps, "tail": float(tail),
+            "l2_per_channel": np.sqrt(sq)}
 
 
 def channel_bounds(loop, gap, kappa: float = 4.0) -> tuple:
@@ -329,6 +334,28 @@ def channel_bounds(loop, gap, kappa: float = 4.0) -> tuple:
              "|quantisation error| <= step/2 (exact)",
              f"|noise| <= {kappa:g} sigma (per sample probability {_two_sided_tail(kappa):.1e} of exceeding)"]
     return np.concatenate([fc, enc]), notes
+
+
+def noise_bound(l1: dict, n_joints: int, sigma: float, kappa: float = 4.0) -> np.ndarray:
+    """``κ σ ‖h_j‖₂``: bound of each error component's response to white Gaussian encoder noise.
+
+    The response ``Σ_i h(i) n(k − i)`` to independent ``N(0, σ²)`` samples is Gaussian with
+    standard deviation ``σ (Σ_i Σ_c h_jc(i)²)^½``, so it exceeds ``κ`` of those with
+    probability ``erfc(κ/√2)`` per sample and component.
+
+    Parameters
+    ----------
+    l1 : dict
+        :func:`l1_bound`'s result (its ``l2_per_channel``; encoder channels last).
+    n_joints : int
+        Joints N (the last N channels are the encoders).
+    sigma : float
+        Noise standard deviation.
+    kappa : float
+        Bound in standard deviations.
+    """
+    l2 = l1["l2_per_channel"][:, -n_joints:]
+    return kappa * sigma * np.sqrt(np.sum(l2 ** 2, axis=1))
 
 
 def _two_sided_tail(kappa: float) -> float:
@@ -425,9 +452,17 @@ def certified_bound(result, kappa: float = 4.0, channels: Optional[LoopChannels]
     if channels is None:
         setup = get_experiment(result.name).build(analysis_copy(scenario))
         channels = loop_channels(setup)
-    W, notes = channel_bounds(result.setup.loop, scenario.reality_gap(), kappa)
+    gap = scenario.reality_gap()
+    N = len(channels.error_names)
+    W_worst, notes = channel_bounds(result.setup.loop, gap, kappa)
+    W = W_worst.copy()
+    W[N:] -= kappa * gap.noise_std  # quantisation worst case; the noise is Gaussian (noise_bound)
     l1 = l1_bound(channels, W)
-    b = l1["b"]
+    b_noise = noise_bound(l1, N, gap.noise_std, kappa)
+    b = l1["b"] + b_noise
+    b_worst = l1_bound(channels, W_worst)["b"]
+    notes[-1] = (f"encoder noise white Gaussian: its filtered response within {kappa:g} of its standard "
+                 f"deviation per component (probability {_two_sided_tail(kappa):.1e} per sample of exceeding)")
     t_nom, e_nom, status = _deterministic_errors(result.name, scenario)
     e = error_of_arrays(result.arrays)
     t = result.arrays["t"]
@@ -441,6 +476,7 @@ def certified_bound(result, kappa: float = 4.0, channels: Optional[LoopChannels]
     e_norm = np.linalg.norm(e[:k], axis=1)
     observed = float(e_norm[mask].max())
     contained = np.all(np.abs(e[:k]) <= env * (1 + 1e-9), axis=1)
+    radius_worst = float(np.linalg.norm(np.abs(e_nom[:k]) + b_worst, axis=1)[mask].max())
     assumptions = notes + [
         "deviation from the deterministic loop is first order: the one-period map linearised at the upright "
         f"(spectral radius {channels.spectral_radius:.5f}) describes it",
@@ -456,6 +492,9 @@ def certified_bound(result, kappa: float = 4.0, channels: Optional[LoopChannels]
         "observed_max": observed,
         "b": [float(x) for x in b],
         "b_norm": float(np.linalg.norm(b)),
+        "b_noise": [float(x) for x in b_noise],
+        "radius_worst_case": radius_worst,
+        "ratio_worst_case": radius_worst / observed if observed > 0 else float("inf"),
         "deterministic_max": float(np.linalg.norm(e_nom[:k], axis=1)[mask].max()),
         "contained_fraction": float(np.mean(contained[mask])),
         "inside_fraction": float(np.mean(e_norm[mask] <= radius)),
@@ -464,6 +503,7 @@ def certified_bound(result, kappa: float = 4.0, channels: Optional[LoopChannels]
         "spectral_radius": channels.spectral_radius,
         "impulse_steps": int(l1["steps"]),
         "kappa": float(kappa),
+        "noise_std": float(gap.noise_std),
     }
 
 

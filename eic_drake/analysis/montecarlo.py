@@ -208,6 +208,9 @@ _LYAPUNOV_KEYS = ("available", "reason", "gamma", "r", "d1", "d2", "denominator_
                   "held_after_convergence", "max_error_after_convergence", "envelope_holds", "converged_after")
 
 
+_BOUND_KEYS = ("available", "reason", "radius", "ratio", "observed_max", "inside_fraction", "contained_fraction")
+
+
 def run_one(task: dict) -> dict:
     """Run one task of a study and return its record (plain data; never raises).
 
@@ -236,6 +239,7 @@ def run_one(task: dict) -> dict:
             "errors": {k: v["mean"] for k, v in m["errors"].items()},
             "error_norm": m["error_norm"]["mean"],
             "lyapunov": {k: lyap.get(k) for k in _LYAPUNOV_KEYS if k in lyap},
+            "bound": {k: m.get("bound", {}).get(k) for k in _BOUND_KEYS if k in m.get("bound", {})},
             "error": None,
         })
     except Exception as exc:  # recorded, never lost
@@ -310,6 +314,7 @@ def summarize(records: list) -> dict:
     failed = [r for r in records if r["status"] == "failed"]
     balanced = [r for r in done if r["balanced"]]
     k_held = sum(held(r) for r in done)
+    k_cert = sum(1 for r in done if r.get("balanced") and (r.get("bound") or {}).get("inside_fraction") == 1.0)
     coords = []
     for r in balanced:
         for c in r["errors"]:
@@ -329,6 +334,12 @@ def summarize(records: list) -> dict:
         "eta_interval": list(wilson_interval(k_held, len(done))),
         "eta_successes": int(k_held),
         "runs_without_bound": int(no_bound),
+        # η of the certified bound of the sampled loop (docs/bounds.md#certified-bound): runs whose
+        # every steady sample has ||e_q|| <= the run's certified radius.
+        "eta_certified": k_cert / len(done) if done else None,
+        "eta_certified_interval": list(wilson_interval(k_cert, len(done))),
+        "certified_ratio": _stats([(r.get("bound") or {}).get("ratio") for r in balanced]),
+        "certified_radius": _stats([(r.get("bound") or {}).get("radius") for r in balanced]),
         "runs_bound_unavailable": int(unavailable),
         "mean_abs_error": {c: _stats([r["errors"].get(c) for r in balanced]) for c in coords},
         "error_norm": _stats([r["error_norm"] for r in balanced]),

@@ -89,10 +89,16 @@ def cmd_montecarlo(args):
     rows = [("completed / failed", f"{s['completed']} / {s['failed']}"),
             ("balanced fraction  [95 % Wilson]", frac(s["balanced_fraction"], s["balanced_interval"])),
             ("η: ‖e‖ ≤ r after convergence  [95 % Wilson]", frac(s["eta"], s["eta_interval"])),
+            ("η certified: ‖e_q‖ ≤ certified radius  [95 % Wilson]",
+             frac(s.get("eta_certified"), s.get("eta_certified_interval", [0, 0]))),
             ("balanced runs without a bound (denominator ≤ 0)", str(s["runs_without_bound"]))]
     if s["radius"].get("count"):
         rows.append(("Theorem 1 radius r: median [p05, p95]",
                      f"{s['radius']['median']:.4g} [{s['radius']['p05']:.4g}, {s['radius']['p95']:.4g}]"))
+    cr = s.get("certified_ratio") or {}
+    if cr.get("count"):
+        rows.append(("certified radius / observed max: mean ± std [max]",
+                     f"{cr['mean']:.3g} ± {cr['std']:.2g} [{cr['max']:.3g}]"))
     print(format_table(rows, ["", "value"]))
     erows = [(c, st.get("mean"), st.get("std"), st.get("median"), st.get("p95"), st.get("max"))
              for c, st in s["mean_abs_error"].items() if st.get("count")]
