@@ -47,7 +47,7 @@ from eic_drake.controllers.lqr import LqrController
 from eic_drake.dynamics import DynamicsModel, MultibodyDynamics
 from eic_drake.eic_setup import physical_model
 from eic_drake.errors import ConfigurationError
-from eic_drake.experiment import Experiment, Setup, closed_loop_setup, initial_conditions, register
+from eic_drake.experiment import Experiment, Setup, closed_loop_setup, initial_conditions, reference_terms, register
 from eic_drake.robots import make_plant, partition_of
 from eic_drake.scenario import Gains, Scenario
 from eic_drake.trajectory import SumOfSinusoids
@@ -208,10 +208,13 @@ class Cart3LqrScenario(Cart3Scenario):
         Diagonal state weights (8: ``[x, θ1, θ2, θ3, ẋ, θ̇1, θ̇2, θ̇3]``, controller coordinates).
     lqr_r : list of float
         Input weight (1).
+    lqr_feedforward : str
+        ``regulator`` (output regulation, default) or ``steady_state`` (docs/baselines.md#lqr).
     """
 
     lqr_q: list[float] = dataclasses.field(default_factory=lambda: list(LQR_Q))
     lqr_r: list[float] = dataclasses.field(default_factory=lambda: list(LQR_R))
+    lqr_feedforward: str = "regulator"
     gains: Gains = dataclasses.field(default_factory=lambda: Gains(PAPER_A[0], PAPER_B[0], PAPER_A[3], PAPER_B[3]))
 
 
@@ -287,8 +290,11 @@ def build_lqr(scenario: Cart3LqrScenario) -> Setup:
         The scenario.
     """
     model = cart_model(scenario)
+    terms = reference_terms(scenario, model.partition)
     return _setup(scenario, lambda: LqrController(model, scenario.rate, scenario.lqr_q, scenario.lqr_r,
-                                                  bem_gains=(scenario.gains.kp1, scenario.gains.kd1)), model)
+                                                  bem_gains=(scenario.gains.kp1, scenario.gains.kd1),
+                                                  reference_terms=terms, feedforward=scenario.lqr_feedforward),
+                  model)
 
 
 def cart3_ceic_scenario() -> CeicScenario:

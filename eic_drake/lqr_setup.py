@@ -4,7 +4,7 @@ import dataclasses
 
 from .controllers.lqr import LqrController
 from .eic_setup import physical_model
-from .experiment import Setup, closed_loop_setup
+from .experiment import Setup, closed_loop_setup, reference_terms
 from .motor import DcMotorParameters
 from .scenario import Scenario
 
@@ -19,10 +19,14 @@ class LqrWeights:
         2N state weights, ``[q; q̇]`` in controller coordinates.
     r : list of float
         n input weights.
+    feedforward : str
+        ``regulator`` (output regulation for the reference's frequencies, default) or
+        ``steady_state`` (see docs/baselines.md#lqr).
     """
 
     q: list[float] = dataclasses.field(default_factory=list)
     r: list[float] = dataclasses.field(default_factory=list)
+    feedforward: str = "regulator"
 
 
 @dataclasses.dataclass
@@ -63,6 +67,8 @@ def build_lqr_setup(scenario: LqrScenario, extra=None) -> Setup:
 
     def factory(partition):
         return LqrController(model, scenario.rate, scenario.lqr.q, scenario.lqr.r,
-                             bem_gains=(scenario.gains.kp1, scenario.gains.kd1))
+                             bem_gains=(scenario.gains.kp1, scenario.gains.kd1),
+                             reference_terms=reference_terms(scenario, model.partition),
+                             feedforward=scenario.lqr.feedforward)
 
     return closed_loop_setup(scenario, factory, model, motor=motor, extra=extra)

@@ -447,7 +447,7 @@ def certified_bound(result, kappa: float = 4.0, channels: Optional[LoopChannels]
     from ..metrics import steady_mask
 
     scenario = result.scenario
-    if not steady_mask(result.arrays["t"], scenario.steady_window).any():
+    if not np.any(np.asarray(result.arrays["t"]) >= scenario.steady_window - 1e-12):
         raise EicError(f"no samples after the steady window ({scenario.steady_window:g} s): no bound")
     if channels is None:
         setup = get_experiment(result.name).build(analysis_copy(scenario))

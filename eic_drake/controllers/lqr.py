@@ -1,18 +1,21 @@
-"""LQR tracking baseline: a discrete LQR on the linearised upright plant.
+"""LQR tracking baseline: a discrete LQR on the linearised upright plant (docs/baselines.md#lqr).
 
-Design (:func:`design_lqr`): with the controller's model ``D(q) q̈ + H(q, q̇) = [I; 0] τ``
-and its input map ``τ_a = g ⊙ u − c ⊙ q̇_a`` (a DC motor's, or the identity), the
-continuous dynamics ``ẋ = f(x, u)``, ``x = [q; q̇]`` (controller coordinates), are
-linearised by central differences at the upright ``x* = 0`` with the input ``u*`` that
-holds it (gravity of the actuated links), discretised with a zero-order hold at the control
-period (``scipy.linalg.expm`` of the augmented matrix) and Drake's
-``DiscreteTimeLinearQuadraticRegulator`` gives ``K``.
+Design (:func:`design_lqr`): Drake's ``Linearize`` of the controller model's
+``MultibodyPlant`` at the upright ``x* = 0`` with the input ``u*`` that holds it (gravity of
+the actuated links), composed with the model's input map ``τ_a = g ⊙ u − c ⊙ q̇_a`` (a DC
+motor's, or the identity) in controller coordinates, a zero-order hold at the control
+period, and Drake's ``DiscreteTimeLinearQuadraticRegulator`` for ``K``.
 
-Law (:class:`LqrController`): tracking by the steady-state map — every upright state with
-``q_u = 0`` and any actuated position is an equilibrium of the robots here (free yaw, free
-cart), so the reference state is ``x_ref = [q_a^d; 0; q̇_a^d; 0]`` and
+Law (:class:`LqrController`), two feed-forwards:
 
-    u = u* − K (x − x_ref).
+- ``regulator`` (default): output regulation (Francis 1977). For the reference's
+  frequencies, the exosystem ``w_{k+1} = S w_k``, ``q_a^d = Q_r w`` and the solution
+  ``(Π, Γ)`` of ``Π S = A_d Π + B_d Γ``, ``C Π = Q_r`` (:func:`regulator_feedforward`),
+  ``u = u* + Γ w(t_k) − K (x − Π w(t_k))``: exact tracking on the linear plant unless a
+  reference frequency is a transmission zero (then a :class:`ConfigurationError` says so);
+- ``steady_state``: every upright state with ``q_u = 0`` and any actuated position is an
+  equilibrium of the robots here (free yaw, free cart), so ``x_ref = [q_a^d; 0; q̇_a^d; 0]``
+  and ``u = u* − K (x − x_ref)``.
 
 For comparison with the EIC family the diagnostics also report the BEM the EIC law would
 track under the same actuated error (``v_ext = q̈_a^d − k_p1 e_a − k_d1 ė_a``), so
@@ -26,21 +29,13 @@ import time
 from typing import Optional, Sequence
 
 import numpy as np
-import scipy.linalg
+import scipy.signal
 from pydrake.systems.controllers import DiscreteTimeLinearQuadraticRegulator
 from pydrake.systems.framework import LeafSystem
 
 from ..bem import solve_bem
 from ..dynamics import DynamicsModel
 from ..errors import ConfigurationError
-
-
-def _qdd(model: DynamicsModel, q, v, u):
-    D, H = model.dynamics(q, v)
-    n = model.n
-    tau = np.zeros(n + model.m)
-    tau[:n] = model.force_from_input(u, v[:n])
-    return np.linalg.solve(D, tau - H)
 
 
 def equilibrium_input(model: DynamicsModel) -> np.ndarray:
@@ -65,36 +60,58 @@ def equilibrium_input(model: DynamicsModel) -> np.ndarray:
     return model.input_from_force(H[:model.n], np.zeros(model.n))
 
 
-def linearize_model(model: DynamicsModel, eps: float = 1e-6):
-    """Continuous ``(A, B)`` of ``ẋ = f(x, u)`` at the upright (controller coordinates).
+def linearize_model(model: DynamicsModel):
+    """Continuous ``(A, B, u*)`` at the upright by Drake's ``Linearize`` of the model's plant.
+
+    ``Linearize`` of the model's ``MultibodyPlant`` (actuation input, plant order) at
+    ``x = 0`` with the torque ``τ* = H_a(0, 0)``, composed with the input map
+    ``τ_a = g ⊙ u − c ⊙ q̇_a`` (``A ← A − B_τ diag(c) S_v``, ``B = B_τ diag(g)``) and the
+    constant coordinate change ``x = diag(T, T) x_p`` of the controller's coordinates.
 
     Parameters
     ----------
     model : DynamicsModel
-        The controller's model.
-    eps : float
-        Central-difference step.
+        The controller's model; a :class:`~eic_drake.dynamics.MultibodyDynamics`.
+
+    Raises
+    ------
+    ConfigurationError
+        If the model has no ``MultibodyPlant`` (Drake's ``Linearize`` needs one).
     """
+    from pydrake.systems.primitives import Linearize
+
+    plant = getattr(model, "plant", None)
+    if plant is None:
+        raise ConfigurationError(f"LQR design needs a MultibodyPlant model (Drake's Linearize), got {model.name}")
     n, N = model.n, model.n + model.m
+    c = model.coordinates
     u0 = equilibrium_input(model)
-    A = np.zeros((2 * N, 2 * N))
-    B = np.zeros((2 * N, n))
-    A[:N, N:] = np.eye(N)
-    z = np.zeros(N)
-    for j in range(N):
-        dq = np.zeros(N)
-        dq[j] = eps
-        A[N:, j] = (_qdd(model, dq, z, u0) - _qdd(model, -dq, z, u0)) / (2 * eps)
-        A[N:, N + j] = (_qdd(model, z, dq, u0) - _qdd(model, z, -dq, u0)) / (2 * eps)
-    for k in range(n):
-        du = np.zeros(n)
-        du[k] = eps
-        B[N:, k] = (_qdd(model, z, z, u0 + du) - _qdd(model, z, z, u0 - du)) / (2 * eps)
+    tau_a = model.force_from_input(u0, np.zeros(n))  # controller order
+    ctx = plant.CreateDefaultContext()
+    plant.get_actuation_input_port().FixValue(ctx, c.input_order @ tau_a)
+    lin = Linearize(plant, ctx, input_port_index=plant.get_actuation_input_port().get_index(),
+                    output_port_index=plant.get_state_output_port().get_index())
+    A_p, B_p = np.asarray(lin.A()), np.asarray(lin.B())
+    # Model damping beyond the URDF's (MultibodyDynamics.extra_damping) is not in the plant.
+    from ..robots import joint_damping
+
+    extra = np.asarray(getattr(model, "damping", np.zeros(N)), float) - joint_damping(plant)
+    if np.any(np.abs(extra) > 0):
+        M = plant.CalcMassMatrix(ctx)
+        A_p[N:, N:] -= np.linalg.solve(M, np.diag(extra))
+    Tb = np.kron(np.eye(2), c.T)
+    A = Tb @ A_p @ np.linalg.inv(Tb)
+    B_tau = Tb @ B_p @ c.input_order  # columns in controller input order
+    act = model.actuator
+    S_v = np.zeros((n, 2 * N))
+    S_v[:, N:N + n] = np.eye(n)
+    A = A - B_tau @ np.diag(act.velocity_coefficient) @ S_v
+    B = B_tau @ np.diag(act.gain)
     return A, B, u0
 
 
 def discretize(A, B, period: float):
-    """Zero-order-hold discretisation ``(A_d, B_d)``.
+    """Zero-order-hold discretisation ``(A_d, B_d)`` (``scipy.signal.cont2discrete``).
 
     Parameters
     ----------
@@ -106,15 +123,15 @@ def discretize(A, B, period: float):
         Sampling period (s).
     """
     nx, nu = B.shape
-    M = np.zeros((nx + nu, nx + nu))
-    M[:nx, :nx] = A
-    M[:nx, nx:] = B
-    E = scipy.linalg.expm(M * period)
-    return E[:nx, :nx], E[:nx, nx:]
+    Ad, Bd, _, _, _ = scipy.signal.cont2discrete((A, B, np.eye(nx), np.zeros((nx, nu))), period, method="zoh")
+    return Ad, Bd
 
 
 def design_lqr(model: DynamicsModel, period: float, Q_diag: Sequence[float], R_diag: Sequence[float]):
     """Discrete LQR gain ``K`` (n × 2N) and ``u*`` for a model at a control period.
+
+    Drake's ``Linearize`` (:func:`linearize_model`), a zero-order hold (:func:`discretize`)
+    and Drake's ``DiscreteTimeLinearQuadraticRegulator``.
 
     Parameters
     ----------
@@ -149,6 +166,112 @@ def design_lqr(model: DynamicsModel, period: float, Q_diag: Sequence[float], R_d
     return K, u0, Ad, Bd
 
 
+# ----------------------------------------------------------------------------- output regulation
+
+def reference_exosystem(terms, period: float):
+    """Exosystem ``w_{k+1} = S w_k``, ``q_a^d = Q_r w`` of sum-of-sinusoid references.
+
+    ``w = [sin ω_1 t, cos ω_1 t, sin ω_2 t, ...]`` over the distinct frequencies of all
+    coordinates; ``S`` rotates each pair by ``ω T``.
+
+    Parameters
+    ----------
+    terms : list of list
+        Per actuated coordinate, its ``[A, ω]`` or ``[A, ω, φ]`` terms.
+    period : float
+        Control period (s).
+
+    Returns
+    -------
+    S : (2f, 2f) ndarray
+    Q_r : (n, 2f) ndarray
+    omegas : (f,) ndarray
+    """
+    rows = [[(float(t[0]), float(t[1]), float(t[2]) if len(t) > 2 else 0.0) for t in coord] for coord in terms]
+    omegas = sorted({w for coord in rows for _, w, _ in coord})
+    f = len(omegas)
+    S = np.zeros((2 * f, 2 * f))
+    Q_r = np.zeros((len(rows), 2 * f))
+    for i, w in enumerate(omegas):
+        c, s = np.cos(w * period), np.sin(w * period)
+        S[2 * i:2 * i + 2, 2 * i:2 * i + 2] = [[c, s], [-s, c]]
+    for j, coord in enumerate(rows):
+        for a, w, phi in coord:
+            i = omegas.index(w)
+            Q_r[j, 2 * i] += a * np.cos(phi)
+            Q_r[j, 2 * i + 1] += a * np.sin(phi)
+    return S, Q_r, np.array(omegas)
+
+
+def regulator_feedforward(Ad, Bd, C, S, Q_r, omegas, period: float, tol: float = 1e-9):
+    """Solve the discrete regulator (Francis) equations ``Π S = A_d Π + B_d Γ``, ``C Π = Q_r``.
+
+    With ``u = u* + Γ w − K (x − Π w)`` the output ``C x`` of the linear plant tracks
+    ``Q_r w`` exactly once the transient of ``A_d − B_d K`` has died out.
+
+    Parameters
+    ----------
+    Ad, Bd : ndarray
+        Discrete plant.
+    C : (p, k) ndarray
+        Regulated output (the actuated positions), ``p`` = inputs.
+    S, Q_r, omegas : ndarray
+        The exosystem (:func:`reference_exosystem`).
+    period : float
+        Control period (s).
+    tol : float
+        Relative smallest singular value of the Rosenbrock matrix below which a
+        frequency counts as a transmission zero.
+
+    Returns
+    -------
+    Pi : (k, 2f) ndarray
+    Gamma : (p, 2f) ndarray
+
+    Raises
+    ------
+    ConfigurationError
+        If a reference frequency is a transmission zero of ``(A_d, B_d, C)`` (the
+        equations have no solution), naming it.
+    """
+    nx, nu = Bd.shape
+    p = C.shape[0]
+    if p != nu:
+        raise ConfigurationError(f"output regulation needs as many outputs as inputs, got {p} and {nu}")
+    for w in omegas:
+        z = np.exp(1j * w * period)
+        R = np.block([[Ad - z * np.eye(nx), Bd], [C, np.zeros((p, nu))]])
+        sv = np.linalg.svd(R, compute_uv=False)
+        if sv[-1] <= tol * sv[0]:
+            raise ConfigurationError(
+                f"reference frequency {w:g} rad/s is a transmission zero of the linearised plant: "
+                "output regulation cannot track it")
+    nw = S.shape[0]
+    # Unknowns vec(Π) (nx nw), vec(Γ) (nu nw), column-major.
+    I_w = np.eye(nw)
+    top = np.hstack([np.kron(S.T, np.eye(nx)) - np.kron(I_w, Ad), -np.kron(I_w, Bd)])
+    bottom = np.hstack([np.kron(I_w, C), np.zeros((p * nw, nu * nw))])
+    rhs = np.concatenate([np.zeros(nx * nw), Q_r.reshape(-1, order="F")])
+    sol = np.linalg.solve(np.vstack([top, bottom]), rhs)
+    Pi = sol[:nx * nw].reshape((nx, nw), order="F")
+    Gamma = sol[nx * nw:].reshape((nu, nw), order="F")
+    return Pi, Gamma
+
+
+def exosystem_state(omegas, t: float) -> np.ndarray:
+    """``w(t) = [sin ω_1 t, cos ω_1 t, ...]``.
+
+    Parameters
+    ----------
+    omegas : (f,) array_like
+        Frequencies (rad/s).
+    t : float
+        Time (s).
+    """
+    w = np.asarray(omegas, float) * t
+    return np.column_stack([np.sin(w), np.cos(w)]).ravel()
+
+
 class LqrController(LeafSystem):
     """Discrete LQR tracking controller, periodic at ``rate`` Hz (ports as the EIC family).
 
@@ -162,10 +285,15 @@ class LqrController(LeafSystem):
         LQR weights (see :func:`design_lqr`).
     bem_gains : (kp1, kd1), optional
         Tracking gains of the comparison BEM in the diagnostics (default (10, 3)).
+    reference_terms : list, optional
+        The reference's sinusoid terms per actuated coordinate (needed by the
+        ``regulator`` feed-forward; without them the law falls back to ``steady_state``).
+    feedforward : str
+        ``regulator`` (default) or ``steady_state`` (module docstring).
     """
 
     def __init__(self, model: DynamicsModel, rate: float, Q_diag, R_diag,
-                 bem_gains: Optional[tuple] = None):
+                 bem_gains: Optional[tuple] = None, reference_terms=None, feedforward: str = "regulator"):
         super().__init__()
         if not (np.isfinite(rate) and rate > 0):
             raise ConfigurationError(f"control rate must be positive, got {rate}")
@@ -175,6 +303,18 @@ class LqrController(LeafSystem):
         n, m = model.n, model.m
         self.n, self.m, self.N = n, m, n + m
         self.bem_gains = (10.0, 3.0) if bem_gains is None else tuple(float(g) for g in bem_gains)
+        if feedforward not in ("regulator", "steady_state"):
+            raise ConfigurationError(f"LQR feedforward must be 'regulator' or 'steady_state', got '{feedforward}'")
+        self.omegas = np.zeros(0)
+        self.Pi = np.zeros((2 * self.N, 0))
+        self.Gamma = np.zeros((n, 0))
+        has_terms = reference_terms is not None and any(len(t) for t in reference_terms)
+        self.feedforward = feedforward if has_terms else "steady_state"
+        if self.feedforward == "regulator":
+            S, Q_r, self.omegas = reference_exosystem(reference_terms, self.period)
+            C = np.zeros((n, 2 * self.N))
+            C[:, :n] = np.eye(n)
+            self.Pi, self.Gamma = regulator_feedforward(self.Ad, self.Bd, C, S, Q_r, self.omegas, self.period)
         names = model.coordinate_names
         self.diagnostics_names = ([f"q_bem[{nm}]" for nm in names[n:]] + [f"e_a[{nm}]" for nm in names[:n]]
                                   + [f"e_u[{nm}]" for nm in names[n:]] + ["bem_converged", "step_time_us"])
@@ -196,10 +336,14 @@ class LqrController(LeafSystem):
         x = self.get_input_port(0).Eval(context)
         ref = self.get_input_port(1).Eval(context)
         q, v = c.to_model(x[:N]), c.to_model(x[N:])
-        x_ref = np.zeros(2 * N)
-        x_ref[:n] = ref[:n]
-        x_ref[N:N + n] = ref[n:2 * n]
-        u = self.u_star - self.K @ (np.concatenate([q, v]) - x_ref)
+        if self.feedforward == "regulator":
+            w = exosystem_state(self.omegas, context.get_time())
+            u = self.u_star + self.Gamma @ w - self.K @ (np.concatenate([q, v]) - self.Pi @ w)
+        else:
+            x_ref = np.zeros(2 * N)
+            x_ref[:n] = ref[:n]
+            x_ref[N:N + n] = ref[n:2 * n]
+            u = self.u_star - self.K @ (np.concatenate([q, v]) - x_ref)
         if not math.isfinite(float(u @ u)):
             u = context.get_discrete_state(self._u).CopyToVector()
         # Comparison BEM (not used by the control).
