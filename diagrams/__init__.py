@@ -7,5 +7,6 @@ Importing this package registers every experiment with :mod:`eic_drake.experimen
 from . import furuta, leg3  # noqa: F401
 from . import gp  # noqa: F401  (after furuta and leg3: builds on their scenarios)
 from . import cart3  # noqa: F401
+from . import baselines  # noqa: F401  (after furuta, leg3, cart3: builds on their scenarios)
 
-__all__ = ["furuta", "leg3", "gp", "cart3"]
+__all__ = ["furuta", "leg3", "gp", "cart3", "baselines"]

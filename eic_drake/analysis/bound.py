@@ -447,6 +447,9 @@ def certified_bound(result, kappa: float = 4.0, channels: Optional[LoopChannels]
     from ..metrics import steady_mask
 
     scenario = result.scenario
+    if getattr(result.setup.loop.controller, "feedforward", None) == "trajectory":
+        raise EicError("time-varying controller (TVLQR): the one-period map at the upright is not its "
+                       "linearisation; no certified bound")
     if not np.any(np.asarray(result.arrays["t"]) >= scenario.steady_window - 1e-12):
         raise EicError(f"no samples after the steady window ({scenario.steady_window:g} s): no bound")
     if channels is None:

@@ -303,13 +303,13 @@ class LqrController(LeafSystem):
         n, m = model.n, model.m
         self.n, self.m, self.N = n, m, n + m
         self.bem_gains = (10.0, 3.0) if bem_gains is None else tuple(float(g) for g in bem_gains)
-        if feedforward not in ("regulator", "steady_state"):
+        if feedforward not in ("regulator", "steady_state", "trajectory"):
             raise ConfigurationError(f"LQR feedforward must be 'regulator' or 'steady_state', got '{feedforward}'")
         self.omegas = np.zeros(0)
         self.Pi = np.zeros((2 * self.N, 0))
         self.Gamma = np.zeros((n, 0))
         has_terms = reference_terms is not None and any(len(t) for t in reference_terms)
-        self.feedforward = feedforward if has_terms else "steady_state"
+        self.feedforward = feedforward if (has_terms or feedforward == "trajectory") else "steady_state"
         if self.feedforward == "regulator":
             S, Q_r, self.omegas = reference_exosystem(reference_terms, self.period)
             C = np.zeros((n, 2 * self.N))
@@ -336,7 +336,9 @@ class LqrController(LeafSystem):
         x = self.get_input_port(0).Eval(context)
         ref = self.get_input_port(1).Eval(context)
         q, v = c.to_model(x[:N]), c.to_model(x[N:])
-        if self.feedforward == "regulator":
+        if self.feedforward == "trajectory":
+            u = self._trajectory_law(context.get_time(), x)
+        elif self.feedforward == "regulator":
             w = exosystem_state(self.omegas, context.get_time())
             u = self.u_star + self.Gamma @ w - self.K @ (np.concatenate([q, v]) - self.Pi @ w)
         else:
@@ -368,3 +370,127 @@ class LqrController(LeafSystem):
         """Stored outputs and solver memory are not dynamics."""
         return {int(self._diag): list(range(len(self.diagnostics_names))),
                 int(self._mem): list(range(self.m + self.m * self.m + 1))}
+
+
+# ----------------------------------------------------------------------------- time-varying LQR
+
+def actuated_plant(plant, model: DynamicsModel):
+    """``plant`` behind the model's input map, as one diagram of C++ blocks (AutoDiff-able).
+
+    Input ``u`` (plant actuation order, the model's unit), output the plant state:
+    ``τ = diag(g) u − diag(c) q̇_a`` by a ``Multiplexer`` and a ``MatrixGain``.
+
+    Parameters
+    ----------
+    plant : MultibodyPlant
+        A finalized continuous plant of the model's robot, not yet in a diagram.
+    model : DynamicsModel
+        Its input map (``model.actuator``) and coordinates.
+    """
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import MatrixGain, Multiplexer
+
+    from ..robots import partition_of
+
+    part = partition_of(plant)
+    N, n = len(part.joint_names), part.n
+    order = model.coordinates.input_order
+    g, cv = order @ model.actuator.gain, order @ model.actuator.velocity_coefficient
+    builder = DiagramBuilder()
+    builder.AddNamedSystem("plant", plant)
+    mux = builder.AddNamedSystem("mux", Multiplexer([n, 2 * N]))
+    D = np.zeros((n, n + 2 * N))
+    for row, name in enumerate(part.actuator_joint_order):
+        D[row, row] = g[row]
+        D[row, n + N + plant.GetJointByName(name).velocity_start()] = -cv[row]
+    gain = builder.AddNamedSystem("input_map", MatrixGain(D))
+    builder.Connect(mux.get_output_port(0), gain.get_input_port())
+    builder.Connect(plant.get_state_output_port(), mux.get_input_port(1))
+    builder.Connect(gain.get_output_port(), plant.get_actuation_input_port())
+    builder.ExportInput(mux.get_input_port(0), "u")
+    builder.ExportOutput(plant.get_state_output_port(), "state")
+    return builder.Build()
+
+
+def design_tvlqr(system, t, x0, u0, Q, R, Qf):
+    """Drake's ``FiniteHorizonLinearQuadraticRegulator`` along a sampled trajectory.
+
+    Parameters
+    ----------
+    system : System
+        :func:`actuated_plant` (input ``u``, continuous state ``x``, plant order).
+    t : (k,) ndarray
+        Sample times (s).
+    x0 : (k, 2N) ndarray
+        Nominal state at the samples (first-order hold between them).
+    u0 : (k, n) ndarray
+        Nominal input held over ``[t_i, t_{i+1})``.
+    Q, R, Qf : ndarray
+        Running state and input costs and the final cost (plant coordinates).
+
+    Returns
+    -------
+    K : (k, n, 2N) ndarray
+        ``K(t_i)``: ``u = u0(t) − K(t) (x − x0(t))``.
+    """
+    from pydrake.systems.controllers import (FiniteHorizonLinearQuadraticRegulator,
+                                             FiniteHorizonLinearQuadraticRegulatorOptions)
+    from pydrake.trajectories import PiecewisePolynomial
+
+    options = FiniteHorizonLinearQuadraticRegulatorOptions()
+    options.x0 = PiecewisePolynomial.FirstOrderHold(t, x0.T)
+    options.u0 = PiecewisePolynomial.ZeroOrderHold(t, u0.T)
+    options.Qf = Qf
+    options.use_square_root_method = True  # the plain Riccati integration loses S over long horizons
+    options.simulator_config.accuracy = 1e-3
+    context = system.CreateDefaultContext()
+    result = FiniteHorizonLinearQuadraticRegulator(system, context, float(t[0]), float(t[-1]), Q, R, options)
+    return np.array([result.K.value(float(ti)) for ti in t])
+
+
+class TvlqrController(LqrController):
+    """Time-varying LQR along a dynamically feasible trajectory (docs/baselines.md#tvlqr).
+
+    ``u = u0(t_k) − K(t_k) (x̂ − x0(t_k))`` with ``K`` from :func:`design_tvlqr`; ports,
+    diagnostics and the comparison BEM as :class:`LqrController`.
+
+    Parameters
+    ----------
+    model : DynamicsModel
+        Controller model (its upright LQR gives the final cost).
+    rate : float
+        Control rate (Hz).
+    Q_diag, R_diag : sequence of float
+        Weights (controller coordinates, as :class:`LqrController`).
+    t, x0, u0 : ndarray
+        The nominal trajectory (plant order; ``u0`` in plant actuation order).
+    plant : MultibodyPlant
+        A fresh finalized plant of the model's robot (goes into the design diagram).
+    bem_gains : (kp1, kd1), optional
+        Gains of the comparison BEM in the diagnostics.
+    """
+
+    def __init__(self, model: DynamicsModel, rate: float, Q_diag, R_diag, t, x0, u0, plant,
+                 bem_gains: Optional[tuple] = None):
+        super().__init__(model, rate, Q_diag, R_diag, bem_gains=bem_gains, feedforward="trajectory")
+        from pydrake.systems.controllers import LinearQuadraticRegulator
+
+        c = model.coordinates
+        Tb = np.kron(np.eye(2), c.T)
+        Qc = np.diag(np.asarray(Q_diag, float))
+        Rc = np.diag(np.asarray(R_diag, float))
+        A, B, _ = linearize_model(model)
+        _, Sc = LinearQuadraticRegulator(A, B, Qc, Rc)
+        order = c.input_order
+        Q, Qf = Tb.T @ Qc @ Tb, Tb.T @ Sc @ Tb
+        R = order @ Rc @ order.T
+        self.t_nom = np.asarray(t, float)
+        self.x_nom = np.asarray(x0, float)
+        self.u_nom = np.asarray(u0, float)
+        self.K_nom = design_tvlqr(actuated_plant(plant, model), self.t_nom, self.x_nom, self.u_nom, Q, R, Qf)
+        self._order = order
+
+    def _trajectory_law(self, t: float, x: np.ndarray) -> np.ndarray:
+        i = int(np.clip(np.searchsorted(self.t_nom, t + 1e-9) - 1, 0, len(self.t_nom) - 1))
+        u_p = self.u_nom[i] - self.K_nom[i] @ (x - self.x_nom[i])
+        return self._order.T @ u_p  # controller input order
