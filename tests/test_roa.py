@@ -131,3 +131,16 @@ def test_cli_prints_certificate_and_check(capsys):
     code = main(["roa", "--set", "gap=mild"])
     err = capsys.readouterr().err
     assert code == 2 and "gap" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_sampled_loop_roa_axis_radii_converge_in_simulation():
+    from eic_drake.analysis.roa.sampled import sampled_roa
+
+    r = sampled_roa("furuta-eic", samples=20, bisections=3, check_duration=3.0)
+    assert r["spectral_radius"] < 1 and r["rho"] > 0 and r["failing_level"] > r["rho"]
+    radii = r["axis_radius"]
+    # The pendulum tilt is the tightest direction, and every ±r_i e_i start converges.
+    assert 0 < radii["theta2"] < radii["theta1"]
+    assert r["all_axis_checks_converged"]
+    assert len(r["axis_check"]) == 8

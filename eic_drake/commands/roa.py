@@ -1,4 +1,5 @@
-"""Verb ``roa``: region-of-attraction certificate of the continuous-time Furuta EIC loop."""
+"""Verb ``roa``: region-of-attraction certificate of the continuous-time Furuta EIC loop, or (``--sampled``)
+of the sampled loop of any experiment (docs/bounds.md)."""
 
 from __future__ import annotations
 
@@ -36,6 +37,9 @@ def register(sub):
     p.add_argument("--seed", type=int, default=0, help="seed of the sampled states (default 0)")
     p.add_argument("--drake-check", action="store_true",
                    help="also run Drake's RegionOfAttraction on the final candidate (1-2 min)")
+    p.add_argument("--sampled", action="store_true",
+                   help="region of attraction of the sampled loop instead (its one-period map, any experiment; "
+                        "docs/bounds.md#sampled-roa)")
     p.add_argument("--out", default=None, help="write the full report as JSON to this file")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -68,12 +72,18 @@ def cmd_roa(args):
                 pass
         except OSError as exc:
             raise ConfigurationError(f"cannot write '{args.out}': {exc.strerror or exc}") from None
-    report = analyze_roa(
-        args.name, overrides_of(args), degree=args.degree, solver=args.solver, iterations=args.iterations,
-        multiplier_degree=args.multiplier_degree, input_limit=not args.no_input_limit,
-        tolerance=None if args.no_box else args.tolerance, samples=args.samples, rates=_rates(args.rates),
-        rays=args.rays, duration=args.duration, seed=args.seed, drake_check=args.drake_check,
-        progress=progress)
+    if args.sampled:
+        from ..analysis.roa.sampled import sampled_roa
+
+        report = sampled_roa(args.name, overrides_of(args), samples=max(args.samples, 10) * 6,
+                             check_duration=args.duration, rng_seed=args.seed)
+    else:
+        report = analyze_roa(
+            args.name, overrides_of(args), degree=args.degree, solver=args.solver, iterations=args.iterations,
+            multiplier_degree=args.multiplier_degree, input_limit=not args.no_input_limit,
+            tolerance=None if args.no_box else args.tolerance, samples=args.samples, rates=_rates(args.rates),
+            rays=args.rays, duration=args.duration, seed=args.seed, drake_check=args.drake_check,
+            progress=progress)
     if args.out:
         try:
             with open(args.out, "w") as f:
@@ -83,8 +93,31 @@ def cmd_roa(args):
     if args.json:
         print(dump_json(report))
         return 0
-    print(format_report(report))
+    print(format_sampled(report) if args.sampled else format_report(report))
     return 0
+
+
+def format_sampled(report: dict) -> str:
+    """The human-readable ``eic-drake roa --sampled`` output.
+
+    Parameters
+    ----------
+    report : dict
+        :func:`~eic_drake.analysis.roa.sampled.sampled_roa`'s result.
+    """
+    lines = [f"{report['experiment']}: region of attraction of the sampled loop (one-period map, "
+             f"{report['state_dimension']} states, spectral radius {report['spectral_radius']:.5f})",
+             f"method: {report['method']}",
+             f"level rho = {report['rho']:.6g} (first failing level found {report['failing_level']:.6g}); "
+             f"{report['samples_checked']} samples at the final level: violating mass < "
+             f"{report['violation_mass_bound']:.2%} at 99.9 % confidence"]
+    rows = []
+    for axis, r in report["axis_radius"].items():
+        ok = [c for c in report["axis_check"] if c["axis"] == axis]
+        rows.append((axis, f"±{r:.4g}", ", ".join(f"{c['status']}{'' if c['converged'] else ' (not converged)'}"
+                                                   for c in ok)))
+    lines.append(format_table(rows, ["axis (plant coordinates)", "radius to the boundary", "simulated from ±r"]))
+    return "\n".join(lines)
 
 
 def _fmt_vec(values, names, units):
