@@ -102,3 +102,21 @@ def test_cart_lqr_tracks_the_sinusoid_from_the_small_offset():
     t = r.arrays["t"]
     e_r = np.abs(r.arrays["q_ctrl"][:, 0] - r.arrays["q_ref"][:, 0])
     assert np.max(e_r[t >= 5.0]) <= 0.2
+
+
+def test_tvlqr_reproduces_its_feasible_trajectory_on_the_exact_model():
+    # On the model itself (gap none, no push) TVLQR applies u0(t) and stays on x0(t):
+    # checks the trajectory's timing (u0 held over [t_k, t_k+1)) and the gains' signs.
+    r = run_experiment("furuta-tvlqr", {"gap": "none", "disturbance": None}, duration=3.0, seed=1)
+    assert r.metrics["status"] == "ok"
+    ctrl = r.setup.loop.controller
+    assert ctrl.feedforward == "trajectory" and ctrl.K_nom.shape == (len(ctrl.t_nom), 1, 4)
+    k = min(len(r.arrays["t"]), len(ctrl.t_nom))
+    dev = np.abs(r.arrays["q"][:k] - ctrl.x_nom[:k, :2])
+    # the estimator's start-up transient (its first estimate is not the initial state) kicks
+    # the state off by a few mrad; the time-varying feedback brings it back onto x0(t)
+    assert dev.max() < 0.02
+    assert dev[-400:].max() < 5e-4
+    # the nominal moves: tracking it is not trivial
+    assert np.abs(ctrl.x_nom[:, 0]).max() > 0.2
+    assert r.metrics["bound"]["available"] is False

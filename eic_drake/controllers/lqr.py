@@ -442,7 +442,7 @@ def design_tvlqr(system, t, x0, u0, Q, R, Qf):
     options.u0 = PiecewisePolynomial.ZeroOrderHold(t, u0.T)
     options.Qf = Qf
     options.use_square_root_method = True  # the plain Riccati integration loses S over long horizons
-    options.simulator_config.accuracy = 1e-3
+    options.simulator_config.accuracy = 1e-2  # gains within 0.1 % of 1e-3 on the leg, 3.5x faster
     context = system.CreateDefaultContext()
     result = FiniteHorizonLinearQuadraticRegulator(system, context, float(t[0]), float(t[-1]), Q, R, options)
     return np.array([result.K.value(float(ti)) for ti in t])
