@@ -165,7 +165,7 @@ def loop_channels(setup, eps: float = 1e-6) -> LoopChannels:
     -------
     LoopChannels
     """
-    from .linearize import PeriodMap
+    from .linearize import PeriodMap, linearize, refine_fixed_point
 
     loop = setup.loop
     part = loop.partition
@@ -173,6 +173,7 @@ def loop_channels(setup, eps: float = 1e-6) -> LoopChannels:
     N, n = len(names), part.n
     pm = PeriodMap(loop, np.zeros(N), np.zeros(N))
     x_star = pm.settle(6)
+    x_star = refine_fixed_point(pm, x_star, linearize(pm, x_star, eps))
     layout = pm.layout
     idx = layout.included
     residual = float(np.linalg.norm((pm(x_star) - x_star)[idx]))

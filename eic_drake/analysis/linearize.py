@@ -187,6 +187,45 @@ def linearize(period_map: PeriodMap, x_star: np.ndarray, eps: float = 1e-6) -> n
     return A
 
 
+def refine_fixed_point(period_map: PeriodMap, x: np.ndarray, A: np.ndarray, iterations: int = 4,
+                       tol: float = 1e-10) -> np.ndarray:
+    """Chord-Newton steps ``x ← x − (A − I)⁻¹ (Φ(x) − x)`` on the dynamic states.
+
+    A few settling periods from rest leave a residual on slowly settling loops (the leg:
+    ``‖Φ(x) − x‖ ≈ 0.2`` after 6 periods, mostly estimator accelerations); this removes it.
+
+    Parameters
+    ----------
+    period_map : PeriodMap
+        ``Φ``.
+    x : ndarray
+        Starting point (whole state).
+    A : ndarray
+        ``∂Φ/∂x`` over the dynamic states (:func:`linearize`), near ``x``.
+    iterations : int
+        Most steps.
+    tol : float
+        Stop when the residual's norm is below this.
+    """
+    idx = period_map.layout.included
+    M = A - np.eye(idx.size)
+    if np.linalg.cond(M) > 1e10:  # an eigenvalue at 1 (a drifting loop): no isolated fixed point
+        return x.copy()
+    y = period_map(x)
+    r = y[idx] - x[idx]
+    for _ in range(iterations):
+        if np.linalg.norm(r) < tol:
+            break
+        cand = y.copy()  # excluded states (stored outputs) as the map leaves them
+        cand[idx] = x[idx] - np.linalg.solve(M, r)
+        y_c = period_map(cand)
+        r_c = y_c[idx] - cand[idx]
+        if not np.linalg.norm(r_c) < np.linalg.norm(r):
+            break
+        x, y, r = cand, y_c, r_c
+    return x
+
+
 def eigen_report(A: np.ndarray, period: float) -> dict:
     """Eigenvalues sorted by magnitude, spectral radius, continuous-time real parts.
 

@@ -84,7 +84,7 @@ def sampled_roa(name: str = "furuta-eic", overrides: Optional[dict] = None, *, s
     """
     from ...experiment import get_experiment
     from ...simulation import simulate
-    from ..linearize import PeriodMap, analysis_scenario, linearize
+    from ..linearize import PeriodMap, analysis_scenario, linearize, refine_fixed_point
 
     if samples < 10 or bisections < 1:
         raise ConfigurationError("sampled ROA needs samples >= 10 and bisections >= 1")
@@ -96,7 +96,11 @@ def sampled_roa(name: str = "furuta-eic", overrides: Optional[dict] = None, *, s
     pm = PeriodMap(loop, np.zeros(N), np.zeros(N))
     x_star = pm.settle(6)
     idx = pm.layout.included
+    # The exact fixed point: a residual of Φ(x*) − x*, through V, would dominate the
+    # decrease at small levels.
+    x_star = refine_fixed_point(pm, x_star, linearize(pm, x_star))
     A = linearize(pm, x_star)
+    residual = float(np.linalg.norm(pm(x_star)[idx] - x_star[idx]))
     rho_A = float(np.max(np.abs(np.linalg.eigvals(A))))
     if not rho_A < 1.0:
         raise EicError(f"sampled loop is not locally stable (spectral radius {rho_A:.5f}): no region of attraction")
@@ -164,6 +168,7 @@ def sampled_roa(name: str = "furuta-eic", overrides: Optional[dict] = None, *, s
         "method": "sampled decrease of V = dx' P dx on the exact one-period map (not a proof)",
         "state_dimension": int(idx.size),
         "spectral_radius": rho_A,
+        "fixed_point_residual": residual,
         "rho": float(rho),
         "failing_level": float(hi),
         "samples_checked": int(M),
