@@ -146,6 +146,12 @@ def sampled_roa(name: str = "furuta-eic", overrides: Optional[dict] = None, *, s
     rho = lo
     checked = 2 * samples
     labels = names + [f"d/dt {nm}" for nm in names]
+    off = 0
+    for system, kind, group, size in pm.layout.entries:
+        if system is loop.plant and kind == "continuous":
+            break
+        off += size
+    s_star = x_star[off:off + 2 * N]  # plant state at the fixed point (the leg sags a little)
     radii = {}
     checks = []
     for j, label in enumerate(labels):
@@ -153,12 +159,12 @@ def sampled_roa(name: str = "furuta-eic", overrides: Optional[dict] = None, *, s
         r = float(np.sqrt(rho / quad)) if quad > 0 else float("inf")
         radii[label] = r
         for sign in (1.0, -1.0):
-            s = np.zeros(2 * N)
-            s[j] = sign * r
+            s = s_star.copy()
+            s[j] += sign * r
             log = simulate(loop, check_duration, s[:N], s[N:], unactuated_bound=setup.unactuated_bound,
                            actuated_bound=setup.actuated_bound, bem_guess=setup.bem_guess,
                            label=f"{name} ROA axis check")
-            final = np.abs(log.state[-1]) if len(log.state) else np.full(2 * N, np.inf)
+            final = np.abs(log.state[-1] - s_star) if len(log.state) else np.full(2 * N, np.inf)
             checks.append({"axis": label, "start": float(sign * r), "status": log.status,
                            "final_max_abs_state": float(final.max()),
                            "converged": bool(log.status == "ok" and final.max() < 0.05 * max(r, 1e-3) + 1e-3)})
@@ -174,6 +180,7 @@ def sampled_roa(name: str = "furuta-eic", overrides: Optional[dict] = None, *, s
         "samples_checked": int(M),
         "violation_mass_bound": float(1 - 0.001 ** (1.0 / M)),
         "axis_radius": radii,
+        "fixed_point_plant_state": [float(v) for v in s_star],
         "axis_check": checks,
         "all_axis_checks_converged": bool(all(c["converged"] for c in checks)),
         "scenario_overrides": copy.deepcopy(overrides) if overrides else {},
