@@ -123,6 +123,10 @@ def test_verify_command_prints_table_and_writes_plots(tmp_path, capsys):
     assert (tmp_path / "error_phase.png").stat().st_size > 0
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert m["lyapunov"]["gamma"] > 0
+    # both bounds and their ratios to the observed error
+    assert "Theorem 1 as the paper states it" in out and "ratio r / observed" in out
+    assert "certified radius" in out and "ratio radius / observed" in out
+    assert m["bound"]["available"] and m["bound"]["radius"] >= m["bound"]["observed_max"]
     assert main(["verify", "leg3-peic", "--duration", "1", "--q", "1,2"]) == 2
     assert "--q needs 1 or 6 values" in capsys.readouterr().err
 
