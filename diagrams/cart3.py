@@ -24,7 +24,8 @@ Experiments
 - ``cart3-eic``: plain EIC with the least-squares inverse of the 3×1 ``D_ua`` (paper eq. 4,
   the opt-in ``EicChoice(allow_underactuated=True)``), to show that it fails;
 - ``cart3-lqr``: Drake's ``DiscreteTimeLinearQuadraticRegulator`` on the linearised plant
-  (:class:`~eic_drake.controllers.lqr.LqrController`), tracking by the steady-state map;
+  (:class:`~eic_drake.controllers.lqr.LqrController`), tracking by output regulation
+  (``lqr_feedforward: regulator``, docs/baselines.md#lqr) or the steady-state map;
 - ``cart3-ceic-gp``: the flat cascade on a GP-corrected model (registered when
   :mod:`eic_drake.gp` can train one for the cart).
 
@@ -343,7 +344,7 @@ register(Experiment("cart3-ceic-tuned", "triple cart, our flat cascade (CEIC var
                     cart3_ceic_tuned_scenario, build_ceic, cart3_metrics))
 register(Experiment("cart3-eic", "triple cart, plain EIC (least-squares inverse of D_ua): fails",
                     cart3_eic_scenario, build_eic, cart3_metrics))
-register(Experiment("cart3-lqr", "triple cart, discrete LQR on the linearised plant (baseline)",
+register(Experiment("cart3-lqr", "triple cart, discrete LQR with output-regulation feed-forward (baseline)",
                     cart3_lqr_scenario, build_lqr, cart3_metrics))
 
 

@@ -44,6 +44,6 @@ def furuta_lqr_scenario() -> LqrScenario:
 
 register(Experiment(
     name="furuta-lqr",
-    description="Furuta pendulum, discrete LQR tracking baseline (volts), 400 Hz",
+    description="Furuta pendulum, discrete LQR with output-regulation feed-forward (volts), 400 Hz (baseline)",
     default=furuta_lqr_scenario,
     build=build_lqr_setup))
