@@ -315,6 +315,7 @@ def summarize(records: list) -> dict:
     balanced = [r for r in done if r["balanced"]]
     k_held = sum(held(r) for r in done)
     k_cert = sum(1 for r in done if r.get("balanced") and (r.get("bound") or {}).get("inside_fraction") == 1.0)
+    any_cert = any((r.get("bound") or {}).get("available") for r in done)
     coords = []
     for r in balanced:
         for c in r["errors"]:
@@ -336,7 +337,7 @@ def summarize(records: list) -> dict:
         "runs_without_bound": int(no_bound),
         # η of the certified bound of the sampled loop (docs/bounds.md#certified-bound): runs whose
         # every steady sample has ||e_q|| <= the run's certified radius.
-        "eta_certified": k_cert / len(done) if done else None,
+        "eta_certified": k_cert / len(done) if done and any_cert else None,
         "eta_certified_interval": list(wilson_interval(k_cert, len(done))),
         "certified_ratio": _stats([(r.get("bound") or {}).get("ratio") for r in balanced]),
         "certified_radius": _stats([(r.get("bound") or {}).get("radius") for r in balanced]),
