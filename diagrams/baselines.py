@@ -1,9 +1,11 @@
 """Model-based baselines beside the EIC family (docs/baselines.md).
 
-- ``furuta-tvlqr``, ``leg3-tvlqr``, ``cart3-tvlqr``: Drake's finite-horizon (time-varying)
-  LQR along the model's own rollout of ``furuta-eic``, ``leg3-peic``, ``cart3-lqr`` (gap
-  ``none``, no push): a dynamically feasible trajectory for the reference
-  (:class:`~eic_drake.controllers.lqr.TvlqrController`);
+- ``furuta-tvlqr``, ``leg3-tvlqr``: Drake's finite-horizon (time-varying) LQR along the
+  model's own rollout of ``furuta-eic``, ``leg3-peic`` (gap ``none``, no push): a
+  dynamically feasible trajectory for the reference
+  (:class:`~eic_drake.controllers.lqr.TvlqrController`). On the triple cart the Riccati
+  integration diverges from the final time on (docs/baselines.md#tvlqr), so there is no
+  ``cart3-tvlqr`` yet;
 - ``leg3-lqr``: the discrete LQR with output-regulation feed-forward
   (:class:`~eic_drake.controllers.lqr.LqrController`) on the 3-link leg, same robot, gap,
   reference, coordinates and rate as ``leg3-peic``.
@@ -16,7 +18,6 @@ import dataclasses
 from eic_drake.experiment import Experiment, register
 from eic_drake.lqr_setup import LqrScenario, LqrWeights, TvlqrScenario, build_lqr_setup, build_tvlqr_setup
 
-from .cart3 import LQR_Q, LQR_R, cart3_lqr_scenario
 from .furuta import furuta_lqr_scenario
 from .leg3 import leg3_peic_scenario
 
@@ -57,16 +58,7 @@ def leg3_tvlqr_scenario() -> TvlqrScenario:
     return _tvlqr_from(leg3_peic_scenario(), LEG3_LQR_Q, LEG3_LQR_R, "leg3-peic")
 
 
-def cart3_tvlqr_scenario() -> TvlqrScenario:
-    """Default of ``cart3-tvlqr``: ``cart3-lqr``'s scenario and weights, trajectory from ``cart3-lqr``."""
-    base = cart3_lqr_scenario()
-    s = _tvlqr_from(base, LQR_Q, LQR_R, "cart3-lqr")
-    return s
-
-
 register(Experiment("furuta-tvlqr", "Furuta pendulum, time-varying LQR along the model's rollout (baseline)",
                     furuta_tvlqr_scenario, build_tvlqr_setup))
 register(Experiment("leg3-tvlqr", "3-link leg, time-varying LQR along the model's rollout of PEIC (baseline)",
                     leg3_tvlqr_scenario, build_tvlqr_setup))
-register(Experiment("cart3-tvlqr", "triple cart, time-varying LQR along the model's rollout (baseline)",
-                    cart3_tvlqr_scenario, build_tvlqr_setup))

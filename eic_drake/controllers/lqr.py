@@ -445,7 +445,13 @@ def design_tvlqr(system, t, x0, u0, Q, R, Qf):
     options.simulator_config.accuracy = 1e-2  # gains within 0.1 % of 1e-3 on the leg, 3.5x faster
     context = system.CreateDefaultContext()
     result = FiniteHorizonLinearQuadraticRegulator(system, context, float(t[0]), float(t[-1]), Q, R, options)
-    return np.array([result.K.value(float(ti)) for ti in t])
+    K = np.array([result.K.value(float(ti)) for ti in t])
+    S0 = np.asarray(result.S.value(float(t[0])))
+    if not (np.all(np.isfinite(K)) and np.max(np.abs(S0)) < 1e6 * max(1.0, np.max(np.abs(Qf)))):
+        raise ConfigurationError(
+            f"FiniteHorizonLinearQuadraticRegulator diverged along the trajectory (max |K| = {np.max(np.abs(K)):.3g}); "
+            "no time-varying gains")
+    return K
 
 
 class TvlqrController(LqrController):
