@@ -15,7 +15,7 @@
 
 import dataclasses
 
-from eic_drake.experiment import Experiment, register
+from eic_drake.experiment import Experiment
 from eic_drake.lqr_setup import LqrScenario, LqrWeights, TvlqrScenario, build_lqr_setup, build_tvlqr_setup
 
 from .furuta import furuta_lqr_scenario
@@ -37,8 +37,8 @@ def leg3_lqr_scenario() -> LqrScenario:
     return _lqr_from(leg3_peic_scenario(), LEG3_LQR_Q, LEG3_LQR_R)
 
 
-register(Experiment("leg3-lqr", "3-link leg, discrete LQR with output-regulation feed-forward (baseline)",
-                    leg3_lqr_scenario, build_lqr_setup))
+leg3_lqr = Experiment("leg3-lqr", "3-link leg, discrete LQR with output-regulation feed-forward (baseline)",
+                      leg3_lqr_scenario, build_lqr_setup)
 
 
 def _tvlqr_from(base, q, r, source: str) -> TvlqrScenario:
@@ -58,7 +58,7 @@ def leg3_tvlqr_scenario() -> TvlqrScenario:
     return _tvlqr_from(leg3_peic_scenario(), LEG3_LQR_Q, LEG3_LQR_R, "leg3-peic")
 
 
-register(Experiment("furuta-tvlqr", "Furuta pendulum, time-varying LQR along the model's rollout (baseline)",
-                    furuta_tvlqr_scenario, build_tvlqr_setup))
-register(Experiment("leg3-tvlqr", "3-link leg, time-varying LQR along the model's rollout of PEIC (baseline)",
-                    leg3_tvlqr_scenario, build_tvlqr_setup))
+furuta_tvlqr = Experiment("furuta-tvlqr", "Furuta pendulum, time-varying LQR along the model's rollout (baseline)",
+                          furuta_tvlqr_scenario, build_tvlqr_setup)
+leg3_tvlqr = Experiment("leg3-tvlqr", "3-link leg, time-varying LQR along the model's rollout of PEIC (baseline)",
+                        leg3_tvlqr_scenario, build_tvlqr_setup)

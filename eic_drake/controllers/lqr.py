@@ -36,6 +36,7 @@ from pydrake.systems.framework import LeafSystem
 from ..bem import solve_bem
 from ..dynamics import DynamicsModel
 from ..errors import ConfigurationError
+from .base import ControllerContract, DiagnosticsLayout, StepProfiler
 
 
 def equilibrium_input(model: DynamicsModel) -> np.ndarray:
@@ -272,7 +273,7 @@ def exosystem_state(omegas, t: float) -> np.ndarray:
     return np.column_stack([np.sin(w), np.cos(w)]).ravel()
 
 
-class LqrController(LeafSystem):
+class LqrController(ControllerContract, LeafSystem):
     """Discrete LQR tracking controller, periodic at ``rate`` Hz (ports as the EIC family).
 
     Parameters
@@ -294,11 +295,12 @@ class LqrController(LeafSystem):
 
     def __init__(self, model: DynamicsModel, rate: float, Q_diag, R_diag,
                  bem_gains: Optional[tuple] = None, reference_terms=None, feedforward: str = "regulator"):
-        super().__init__()
+        LeafSystem.__init__(self)
         if not (np.isfinite(rate) and rate > 0):
             raise ConfigurationError(f"control rate must be positive, got {rate}")
         self.model = model
         self.period = 1.0 / rate
+        self.profiler = StepProfiler()
         self.K, self.u_star, self.Ad, self.Bd = design_lqr(model, self.period, Q_diag, R_diag)
         n, m = model.n, model.m
         self.n, self.m, self.N = n, m, n + m
@@ -316,8 +318,8 @@ class LqrController(LeafSystem):
             C[:, :n] = np.eye(n)
             self.Pi, self.Gamma = regulator_feedforward(self.Ad, self.Bd, C, S, Q_r, self.omegas, self.period)
         names = model.coordinate_names
-        self.diagnostics_names = ([f"q_bem[{nm}]" for nm in names[n:]] + [f"e_a[{nm}]" for nm in names[:n]]
-                                  + [f"e_u[{nm}]" for nm in names[n:]] + ["bem_converged", "step_time_us"])
+        self.diagnostics_layout = DiagnosticsLayout([("q_bem", names[n:]), ("e_a", names[:n]), ("e_u", names[n:]),
+                                                     ("bem_converged", None)])
         self._coords = model.coordinates
         self._input_order = self._coords.input_order
         self.DeclareVectorInputPort("estimated_state", 2 * self.N)
@@ -361,7 +363,8 @@ class LqrController(LeafSystem):
         mem[:m] = bem.q_u
         mem[-1] = 1.0
         diag = np.concatenate([bem.q_u, e_a, q[n:] - bem.q_u,
-                               (float(bem.converged), (time.perf_counter() - start) * 1e6)])
+                               (float(bem.converged),)])
+        self.profiler.samples.append(time.perf_counter() - start)
         discrete_state.get_mutable_vector(self._u).SetFromVector(self._input_order @ u)
         discrete_state.get_mutable_vector(self._diag).SetFromVector(diag)
         discrete_state.get_mutable_vector(self._mem).SetFromVector(mem)
