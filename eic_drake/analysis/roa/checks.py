@@ -3,15 +3,12 @@
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Optional
+from typing import Optional
 
 import numpy as np
 
 from ...errors import ConfigurationError
 from .loop import ExactLoop, LoopSpecification, PolynomialLoop, polynomial_closed_loop
-
-if TYPE_CHECKING:  # only for annotations (certificate imports this module)
-    from .certificate import Certificate
 
 
 # ----------------------------------------------------------------------------- checks
