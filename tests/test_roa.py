@@ -134,7 +134,6 @@ def test_cli_prints_certificate_and_check(capsys):
     assert code == 2 and "gap" in err and len(err.strip().splitlines()) == 1
 
 
-@pytest.mark.slow
 def test_sampled_loop_roa_axis_radii_converge_in_simulation():
     from eic_drake.analysis.roa.sampled import sampled_roa
 
