@@ -28,11 +28,15 @@ EXPERIMENTS = {
     "cart3-eic": "eic_drake.diagrams.cart3:cart3_eic",
     "cart3-lqr": "eic_drake.diagrams.cart3:cart3_lqr",
     "cart3-ceic-gp": "eic_drake.diagrams.cart3:cart3_ceic_gp",
+    "leg3-lqr": "eic_drake.diagrams.baselines:leg3_lqr",
+    "furuta-tvlqr": "eic_drake.diagrams.baselines:furuta_tvlqr",
+    "leg3-tvlqr": "eic_drake.diagrams.baselines:leg3_tvlqr",
 }
 
 #: ``hook(result) -> dict`` merged into every run's ``metrics.json`` (in this order).
 METRICS_HOOKS = [
     "eic_drake.analysis.lyapunov:lyapunov_metrics",
+    "eic_drake.analysis.bound:bound_metrics",
 ]
 
 #: ``hook(result, out_dir) -> [paths]`` writing more plots for every saved run.
