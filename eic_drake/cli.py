@@ -3,16 +3,20 @@
 Verbs are contributed by the modules listed in :data:`COMMAND_MODULES`; each defines
 ``register(subparsers)`` adding its sub-commands with ``set_defaults(func=...)``. A
 user error (unknown experiment, unknown key, bad value, unreadable file) prints one line
-naming it and exits 2; a run that diverges is a result (exit 0).
+naming it and exits 2; a run that diverges is a result (exit 0). Exit codes and the
+interrupt and disk-full behaviour are in docs/errors.md#exit-codes.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
+import signal
 import sys
+import threading
 
-from .errors import EicError
+from .errors import DiskFullError, EicError
 
 #: Modules that add verbs to the command line.
 COMMAND_MODULES = [
@@ -28,9 +32,39 @@ COMMAND_MODULES = [
 ]
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose usage errors are one line (``eic-drake: error: ...``), exit 2."""
+
+    def error(self, message):
+        """Print ``message`` on one line and exit 2.
+
+        Parameters
+        ----------
+        message : str
+            argparse's message.
+        """
+        print(f"eic-drake: error: {self.prog.split()[-1]}: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _apply_option_limits(parser: argparse.ArgumentParser):
+    """Give every numeric option named in :data:`~eic_drake.schema.OPTION_LIMITS` its range check."""
+    from .schema import OPTION_LIMITS
+
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in set(action.choices.values()):
+                _apply_option_limits(sub)
+        elif action.dest in OPTION_LIMITS and action.type in (int, float) and action.option_strings:
+            action.type = OPTION_LIMITS[action.dest].parse(action.option_strings[-1])
+
+
 def build_parser() -> argparse.ArgumentParser:
-    """The ``eic-drake`` argument parser with the verbs of every :data:`COMMAND_MODULES` entry."""
-    parser = argparse.ArgumentParser(
+    """The ``eic-drake`` argument parser with the verbs of every :data:`COMMAND_MODULES` entry.
+
+    Numeric options are range-checked from :data:`eic_drake.schema.OPTION_LIMITS`.
+    """
+    parser = OneLineParser(
         prog="eic-drake",
         description="EIC-family balance controllers and GP models in Drake: run the papers' experiments.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -45,7 +79,13 @@ def build_parser() -> argparse.ArgumentParser:
                   file=sys.stderr)
             continue
         module.register(sub)
+    _apply_option_limits(parser)
     return parser
+
+
+def _raise_interrupt(signum, frame):
+    """SIGTERM handler: end the command as Ctrl-C does (a run keeps its log, status interrupted)."""
+    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def main(argv=None) -> int:
@@ -59,19 +99,37 @@ def main(argv=None) -> int:
     Returns
     -------
     int
-        Exit code: 0 done (a diverged run included), 2 a user error, 130 interrupted.
+        Exit code: 0 done (a diverged or wall-limited run included), 1 disk full, 2 a user
+        error, 130 interrupted (SIGINT or SIGTERM; a run's files are written first).
     """
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt) if main_thread else None
     try:
-        code = args.func(args)
+        try:
+            parser = build_parser()
+            args = parser.parse_args(argv)
+        except SystemExit as exc:  # --help (0) or a usage error (2, printed on one line)
+            return int(exc.code or 0)
+        try:
+            code = args.func(args)
+        except DiskFullError as exc:
+            print(f"eic-drake: error: {exc}", file=sys.stderr)
+            return 1
+        except OSError as exc:
+            if exc.errno != errno.ENOSPC:
+                raise
+            print(f"eic-drake: error: disk full: {exc.filename or exc}", file=sys.stderr)
+            return 1
+        return int(code or 0)
     except EicError as exc:
         print(f"eic-drake: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("eic-drake: interrupted", file=sys.stderr)
         return 130
-    return int(code or 0)
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -32,7 +32,7 @@ from .errors import ConfigurationError
 from .estimator import StateEstimator
 from .gap import RealityGap, apply_parameter_errors, friction_system, quantization_steps
 from .motor import DcMotor, DcMotorParameters
-from .robots import Partition, add_robot, partition_of
+from .robots import Partition, add_robot, finalize_plant, partition_of
 from .sensors import EncoderSensor
 from .trajectory import SumOfSinusoids
 
@@ -145,7 +145,7 @@ def build_closed_loop(robot: str, controller_factory: Callable, *, rate: float, 
     builder = DiagramBuilder()
     plant = builder.AddNamedSystem("plant", MultibodyPlant(0.0))
     add_robot(plant, robot)
-    plant.Finalize()
+    finalize_plant(plant, robot)  # reliab: a closed kinematic loop is a one-line error
     partition = partition_of(plant, source=str(robot))
     N, n = len(partition.joint_names), partition.n
 

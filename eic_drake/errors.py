@@ -2,7 +2,9 @@
 
 Every user-facing problem (a bad URDF, a wrong partition, a non-positive gain, a
 corrupted model file, ...) raises a subclass of :class:`EicError` whose message
-names the problem. The command line prints that message on one line and exits 2.
+names the problem. The command line prints that message on one line and exits 2
+(:class:`DiskFullError`: exit 1). Classes, exit codes and run statuses are listed in
+docs/errors.md.
 """
 
 
@@ -28,3 +30,7 @@ class ModelError(EicError):
 
 class ModelFileError(EicError):
     """A saved model file is missing, corrupted or belongs to another platform."""
+
+
+class DiskFullError(EicError):
+    """An output could not be written because the disk is full (``ENOSPC``); partial files are removed."""

@@ -350,7 +350,8 @@ def run_setup(name: str, scenario: Scenario, setup: Setup, progress: bool = Fals
     """
     log = simulate(setup.loop, scenario.duration, setup.q0, setup.v0, impact=setup.impact,
                    unactuated_bound=setup.unactuated_bound, actuated_bound=setup.actuated_bound,
-                   progress=progress, bem_guess=setup.bem_guess, label=name)
+                   progress=progress, bem_guess=setup.bem_guess, label=name,
+                   wall_limit=getattr(scenario, "wall_limit", None))
     arrays = log_arrays(setup.loop, log)
     metrics = compute_metrics(name, scenario, setup, log, arrays)
     result = RunResult(name, scenario, arrays, metrics, setup, log)
@@ -515,6 +516,10 @@ def run_experiment(name: str, overrides: Optional[dict] = None, *, duration: Opt
             over["seed"] = seed
         scenario = apply_overrides(scenario, over)
     path = check_output_dir(out_dir) if out_dir is not None else None
+    if path is not None:
+        from .io import clear_previous_run
+
+        clear_previous_run(path)  # an earlier run's files never sit beside this run's
     setup = experiment.build(scenario)
     result = run_setup(name, scenario, setup, progress, experiment.extra_metrics)
     if path is not None:
@@ -523,7 +528,11 @@ def run_experiment(name: str, overrides: Optional[dict] = None, *, duration: Opt
 
 
 def save_result(result: RunResult, out_dir, plots: bool = True) -> list:
-    """Write ``log.npz``, ``metrics.json`` and (optionally) the PNG plots; return the paths.
+    """Write ``log.npz``, the PNG plots and ``metrics.json`` (last) atomically; return the paths.
+
+    The files are staged in the folder and renamed into place, ``metrics.json`` last with
+    the names and sha256 of the run's files (docs/errors.md#output-folders); an
+    interrupt or a full disk leaves no partial file (:class:`~eic_drake.errors.DiskFullError`).
 
     Parameters
     ----------
@@ -534,18 +543,18 @@ def save_result(result: RunResult, out_dir, plots: bool = True) -> list:
     plots : bool
         Also write the PNG plots (and those of registered plot hooks).
     """
+    from .io import StagedRun
     from .plotting import plot_run
 
     path = check_output_dir(out_dir)
-    np.savez_compressed(path / "log.npz", **result.arrays)
-    with open(path / "metrics.json", "w") as f:
-        json.dump(result.metrics, f, indent=2, default=_json_default)
-    written = [path / "log.npz", path / "metrics.json"]
-    if plots:
-        written += plot_run(result, path)
-        for hook in _PLOT_HOOKS:
-            written += list(hook(result, path) or [])
-    return written
+    with StagedRun(path) as stage:
+        stage.write_npz("log.npz", result.arrays)
+        if plots:
+            stage.adopt(plot_run(result, stage.staging))
+            for hook in _PLOT_HOOKS:
+                stage.adopt(list(hook(result, stage.staging) or []))
+        written = stage.commit("metrics.json", result.metrics)
+    return [written[0], written[-1]] + written[1:-1]
 
 
 #: Functions ``hook(result, out_dir) -> [paths]`` adding plots to every saved run.

@@ -154,8 +154,36 @@ def make_plant(name_or_path: str | os.PathLike, time_step: float = 0.0) -> Multi
     """
     plant = MultibodyPlant(time_step)
     add_robot(plant, name_or_path)
-    plant.Finalize()
+    finalize_plant(plant, name_or_path)
     partition_of(plant, source=str(name_or_path))
+    return plant
+
+
+def finalize_plant(plant: MultibodyPlant, source) -> MultibodyPlant:
+    """``plant.Finalize()`` with its errors (a closed kinematic loop, ...) as one-line errors.
+
+    Parameters
+    ----------
+    plant : MultibodyPlant
+        A plant holding the robot, not finalized.
+    source : str or path
+        Robot name or URDF path (named in the message).
+
+    Raises
+    ------
+    RobotDescriptionError
+        The robot's joints form a loop, or Drake refuses the model for another reason.
+    """
+    name = Path(str(source)).name
+    try:
+        plant.Finalize()
+    except RuntimeError as exc:
+        text = str(exc).strip()
+        if "loops in the system graph" in text:
+            raise RobotDescriptionError(
+                f"{name}: the joints form a closed kinematic loop; MultibodyPlant needs a tree of "
+                "joints (see https://drake.mit.edu/troubleshooting.html#mbp-loops-in-graph)") from None
+        raise RobotDescriptionError(f"cannot use {name}: {text.splitlines()[0] if text else repr(exc)}") from None
     return plant
 
 

@@ -1,9 +1,10 @@
 """Scenarios: an experiment's settings as a dataclass, read and written as YAML.
 
 Every experiment has a default scenario (a dataclass instance); ``--set KEY=VALUE``
-overrides any key with a YAML value, nested keys with dots (``gains.kp1=20``). The merged
-document is checked by Drake's ``yaml_load_typed`` against the dataclass (unknown keys and
-wrong types are errors), then by :meth:`Scenario.validate`.
+overrides any key with a YAML value, nested keys with dots (``gains.kp1=20``). Each
+override is checked against the key's type and range (:mod:`eic_drake.schema`) before it is
+merged; the merged document is checked by Drake's ``yaml_load_typed`` against the
+dataclass, then by :meth:`Scenario.validate` (every key again, then relations between keys).
 
 Keys every experiment has (the public contract): ``robot``, ``duration``, ``seed``,
 ``gap``, ``reference``, ``gains`` (``kp1``, ``kd1``, ``kp2``, ``kd2``), ``initial_state``,
@@ -13,6 +14,7 @@ Keys every experiment has (the public contract): ``robot``, ``duration``, ``seed
 
 import copy
 import dataclasses
+import re
 from typing import Optional
 
 import numpy as np
@@ -21,6 +23,7 @@ from pydrake.common.yaml import yaml_load_typed
 
 from .errors import ConfigurationError
 from .gap import RealityGap, gap_preset
+from .schema import check_overrides, check_scenario
 
 
 @dataclasses.dataclass
@@ -112,6 +115,8 @@ class Scenario:
     unactuated_bound: float = 1.2
     #: Stop when an actuated coordinate exceeds this (null: no bound).
     actuated_bound: Optional[float] = None
+    #: Wall-clock seconds after which a run stops with status ``wall_limit`` (its log kept).
+    wall_limit: float = 600.0
 
     def reality_gap(self) -> RealityGap:
         """The preset named by ``gap`` with ``gap_options`` applied.
@@ -130,7 +135,9 @@ class Scenario:
         return gap.validate()
 
     def validate(self):
-        """Check values that the type check cannot; raise :class:`ConfigurationError`."""
+        """Check every key against the schema (docs/errors.md#validation), then the relations
+        between keys; raise :class:`ConfigurationError`."""
+        check_scenario(self)
         for key in ("duration", "rate", "estimator_bandwidth", "input_limit", "unactuated_bound"):
             value = getattr(self, key)
             if not (np.isfinite(value) and value > 0):
@@ -209,6 +216,7 @@ def parse_overrides(pairs) -> dict:
             value = yaml.safe_load(text) if text.strip() else None
         except yaml.YAMLError as exc:
             raise ConfigurationError(f"--set {key}: value '{text}' is not valid YAML ({exc.problem})") from None
+        value = _yaml11_exponents(value)
         node = tree
         parts = key.split(".")
         for part in parts[:-1]:
@@ -217,6 +225,20 @@ def parse_overrides(pairs) -> dict:
                 raise ConfigurationError(f"--set {key}: '{part}' is set both as a value and a mapping")
         node[parts[-1]] = value
     return tree
+
+
+_EXPONENT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+$")
+
+
+def _yaml11_exponents(value):
+    """``1e9`` is a string in YAML 1.1 (PyYAML); as a ``--set`` value it means the number."""
+    if isinstance(value, str) and _EXPONENT.match(value.strip()):
+        return float(value)
+    if isinstance(value, list):
+        return [_yaml11_exponents(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _yaml11_exponents(v) for k, v in value.items()}
+    return value
 
 
 def _check_keys(tree: dict, schema, path: str = ""):
@@ -228,7 +250,7 @@ def _check_keys(tree: dict, schema, path: str = ""):
                 f"unknown scenario key '{path}{key}' (known: {', '.join(fields)})")
         sub_type = _dataclass_type(schema, key)
         if not isinstance(value, dict) and _wants_mapping(schema, key) and not (
-                value is None and sub_type is not None):
+                value is None and _optional(schema, key)):
             raise ConfigurationError(
                 f"scenario key '{path}{key}' needs a mapping (set its entries as "
                 f"{path}{key}.NAME=VALUE or give {{...}}), got {value!r}")
@@ -237,6 +259,13 @@ def _check_keys(tree: dict, schema, path: str = ""):
                 f"scenario key '{path}{key}' needs a list such as [a, b], got {value!r}")
         if isinstance(value, dict) and sub_type is not None:
             _check_keys(value, sub_type, f"{path}{key}.")
+
+
+def _optional(schema, key) -> bool:
+    import typing
+
+    hint = typing.get_type_hints(schema).get(key)
+    return typing.get_origin(hint) is typing.Union and type(None) in typing.get_args(hint)
 
 
 def _wants_mapping(schema, key) -> bool:
@@ -284,6 +313,7 @@ def apply_overrides(scenario, overrides: dict):
         return copy.deepcopy(scenario).validate()
     schema = type(scenario)
     _check_keys(overrides, schema)
+    check_overrides(overrides, schema)
     # Replace semantics at the given key: mappings given by the user replace the default.
     data = yaml.safe_dump(overrides, default_flow_style=None)
     defaults = copy.deepcopy(scenario)

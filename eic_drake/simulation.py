@@ -28,7 +28,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import EventStatus
 
 from .closed_loop import ClosedLoop
-from .errors import ConfigurationError
+from .schema import check_simulate_inputs
 
 
 @dataclasses.dataclass
@@ -155,12 +155,8 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
     RunLog
         Logs up to the end or to the divergence, with the status.
     """
-    if not (np.isfinite(duration) and duration > 0):
-        raise ConfigurationError(f"duration must be positive, got {duration}")
-    q0 = np.asarray(q0, float)
-    v0 = np.asarray(v0, float)
-    if not (np.all(np.isfinite(q0)) and np.all(np.isfinite(v0))):
-        raise ConfigurationError("initial state is not finite")
+    # reliab: edge validation (lengths, finite values, ranges) before anything reaches C++.
+    q0, v0, bem_guess = check_simulate_inputs(loop, duration, q0, v0, bem_guess, wall_limit)
     context = loop.create_context(q0, v0)
     controller = loop.controller
     if bem_guess is not None and hasattr(controller, "initial_bem_guess"):
@@ -208,10 +204,16 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
         marks = sorted(set(marks + [impact.time, min(impact.time + impact.duration, duration)]))
     force_port = plant.get_applied_spatial_force_input_port()
     force_port.FixValue(plant_context, [])
-    terminated = False
+    terminated = interrupted = False
     for mark in marks:
         try:
             result = simulator.AdvanceTo(mark)
+        except KeyboardInterrupt:
+            # reliab: minimal interrupt catch (SIGINT, or SIGTERM via the CLI's handler) so
+            # the log is kept; arch's Simulator restructure supersedes this block.
+            status["reason"] = "interrupted (SIGINT or SIGTERM)"
+            terminated = interrupted = True
+            break
         except RuntimeError as exc:
             # MultibodyPlant refuses a NaN actuation (or applied force) before the monitor
             # sees it: the run diverged here; keep the log up to this time.
@@ -241,6 +243,6 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
     return RunLog(t=t, state=logs["state"].data().T, estimate=logs["estimate"].data().T,
                   u=logs["u"].data().T, reference=logs["reference"].data().T,
                   diagnostics=logs["diagnostics"].data().T, extra=extra,
-                  status="diverged" if terminated else "ok",
+                  status="interrupted" if interrupted else ("diverged" if terminated else "ok"),
                   diverged_at=float(context.get_time()) if terminated else None,
                   reason=status["reason"], wall_s=wall)

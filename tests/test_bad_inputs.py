@@ -205,7 +205,7 @@ def test_neic_alpha_must_be_positive(alpha):
 
 
 def test_neic_alpha_on_the_command_line(capsys):
-    assert_one_line_error(capsys, ["show", "leg3-neic", "--set", "alpha=0"], "alpha must be > 0")
+    assert_one_line_error(capsys, ["show", "leg3-neic", "--set", "alpha=0"], "alpha must be positive and finite, got 0")
 
 
 @pytest.mark.parametrize("gains,message", [
@@ -221,7 +221,7 @@ def test_gains_must_be_positive_finite(leg3_model, gains, message):
 
 
 @pytest.mark.parametrize("setting,message", [
-    ("gains.kp1=-1", "gain 'kp1' must be positive and finite, got -1.0"),
+    ("gains.kp1=-1", "gain 'kp1' must be positive and finite, got -1 (allowed 0 < gains.kp1 <= 1e+09)"),
     ("gains.kd2=.nan", "gain 'kd2' must be positive and finite, got nan"),
     ("gains.kp2=.inf", "gain 'kp2' must be positive and finite, got inf"),
 ])
@@ -315,7 +315,8 @@ def test_non_finite_initial_state_is_refused(capsys):
     with pytest.raises(ConfigurationError, match="initial state is not finite"):
         simulate(loop, 1.0, [0.0, np.nan], [0.0, 0.0])
     assert_one_line_error(capsys, ["run", "furuta-eic", "--duration", "0.1", "--no-plots", "--quiet",
-                                   "--set", "initial_state.theta2=.nan"], "initial state is not finite")
+                                   "--set", "initial_state.theta2=.nan"],
+                          "'initial_state.theta2' must be finite, got nan (allowed -1000 <= initial_state.theta2")
 
 
 class NanBeyond(MultibodyDynamics):
@@ -409,13 +410,13 @@ def test_bem_not_converging_keeps_last_good_value_and_counts(tmp_path, furuta_pa
     ("gains.kp9=1", "unknown scenario key 'gains.kp9' (known: kp1, kd1, kp2, kd2)"),
     ("disturbance.force=1", "unknown scenario key 'disturbance.force'"),
     ("gap_options.backlash=1", "unknown reality-gap option 'backlash'"),
-    ("duration=abc", "bad scenario value"),
-    ("seed=1.5", "bad scenario value: Expected a <class 'int'> value for 'seed'"),
-    ("input_limit=[1, 2]", "bad scenario value"),
+    ("duration=abc", "scenario key 'duration' needs a number, got 'abc' (allowed 0 < duration <= 100000 s)"),
+    ("seed=1.5", "'seed' needs an integer, got 1.5 (allowed integer 0 <= seed < 4294967296)"),
+    ("input_limit=[1, 2]", "scenario key 'input_limit' needs a number, got [1, 2]"),
     ("gains=5", "scenario key 'gains' needs a mapping"),
     ("reference=5", "scenario key 'reference' needs a mapping"),
     ("disturbance=0.1", "scenario key 'disturbance' needs a mapping"),
-    ("gap_options.noise_std=loud", "bad scenario value"),
+    ("gap_options.noise_std=loud", "scenario key 'gap_options.noise_std' needs a number, got 'loud'"),
     ("novalue", "--set needs KEY=VALUE"),
 ])
 def test_set_key_unknown_or_wrong_type(capsys, setting, message):
@@ -445,7 +446,8 @@ def test_console_script_prints_one_line_and_exits_2(tmp_path):
     proc = subprocess.run([str(script), "show", "furuta-eic", "--set", "gains.kp1=0"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
-    assert proc.stderr.strip() == "eic-drake: error: gain 'kp1' must be positive and finite, got 0.0"
+    assert proc.stderr.strip() == ("eic-drake: error: gain 'kp1' must be positive and finite, got 0 "
+                                   "(allowed 0 < gains.kp1 <= 1e+09)")
     path = two_link_urdf(tmp_path / "none.urdf", actuated=())
     proc = subprocess.run([str(script), "describe", str(path)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "no actuated joint" in proc.stderr

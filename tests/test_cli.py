@@ -50,8 +50,8 @@ def test_run_writes_log_metrics_and_plots(tmp_path, capsys):
 @pytest.mark.parametrize("argv,message", [
     (["run", "no-such-experiment"], "unknown experiment 'no-such-experiment'"),
     (["show", "leg3-neic", "--set", "gains.kpx=1"], "unknown scenario key 'gains.kpx'"),
-    (["show", "leg3-neic", "--set", "alpha=-1"], "alpha must be > 0"),
-    (["show", "furuta-eic", "--set", "duration=abc"], "bad scenario value"),
+    (["show", "leg3-neic", "--set", "alpha=-1"], "alpha must be positive and finite, got -1"),
+    (["show", "furuta-eic", "--set", "duration=abc"], "scenario key 'duration' needs a number, got 'abc'"),
     (["describe", "nowhere/robot.urdf"], "robot file not found"),
     (["show", "furuta-eic", "--set", "gap=lab"], "unknown reality-gap preset 'lab'"),
 ])

@@ -8,7 +8,9 @@ from ..scenario import parse_overrides
 
 
 def add_scenario_arguments(parser, duration=True):
-    """``NAME``, ``--duration``, ``--seed``, ``--set KEY=VALUE`` (repeatable).
+    """``NAME``, ``--duration``, ``--wall-limit``, ``--seed``, ``--set KEY=VALUE`` (repeatable).
+
+    Numeric options are range-checked by the parser (:data:`eic_drake.schema.OPTION_LIMITS`).
 
     Parameters
     ----------
@@ -20,6 +22,9 @@ def add_scenario_arguments(parser, duration=True):
     parser.add_argument("name", metavar="NAME", help="experiment name (see 'eic-drake list')")
     if duration:
         parser.add_argument("--duration", type=float, default=None, help="simulated seconds")
+        parser.add_argument("--wall-limit", type=float, default=None, metavar="SECONDS",
+                            help="wall-clock seconds after which a run stops with status wall_limit, "
+                                 "its log kept (scenario key wall_limit, default 600)")
     parser.add_argument("--seed", type=int, default=None, help="seed of the gap, noise and draws")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a scenario key with a YAML value (nested keys with dots)")
@@ -31,9 +36,12 @@ def overrides_of(args) -> dict:
     Parameters
     ----------
     args : argparse.Namespace
-        Parsed arguments (its ``overrides`` list, if any).
+        Parsed arguments (its ``overrides`` list and ``wall_limit``, if any).
     """
-    return parse_overrides(getattr(args, "overrides", []))
+    tree = parse_overrides(getattr(args, "overrides", []))
+    if getattr(args, "wall_limit", None) is not None:
+        tree["wall_limit"] = args.wall_limit
+    return tree
 
 
 def format_table(rows, headers) -> str:

@@ -188,12 +188,20 @@ def print_metrics(name: str, metrics: dict, out=None):
 
 
 def cmd_run(args):
-    from ..experiment import check_output_dir, run_experiment
+    """``run``: validate everything, then create the folder, simulate and write (docs/errors.md).
+
+    Exit 0 for a result (``ok``, ``diverged``, ``wall_limit``), 130 for ``interrupted``
+    (its log and metrics written first).
+    """
+    from ..experiment import make_scenario, run_experiment
 
     out = Path(args.out) if args.out else Path("results") / args.name
-    check_output_dir(out)
-    result = run_experiment(args.name, overrides_of(args), duration=args.duration, seed=args.seed,
-                            out_dir=out, progress=not args.quiet, plots=not args.no_plots)
+    scenario = make_scenario(args.name, overrides_of(args), args.duration, args.seed)  # before any folder
+    result = run_experiment(args.name, scenario=scenario, out_dir=out, progress=not args.quiet,
+                            plots=not args.no_plots)
     print_metrics(args.name, result.metrics)
     print(f"wrote {out}/log.npz, {out}/metrics.json" + ("" if args.no_plots else f" and plots in {out}/"))
+    if result.metrics["status"] == "interrupted":
+        print("eic-drake: interrupted (the log up to then and its metrics are written)", file=sys.stderr)
+        return 130
     return 0
