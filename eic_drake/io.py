@@ -79,6 +79,17 @@ def json_text(data) -> str:
     return json.dumps(data, indent=2, default=_json_default)
 
 
+def json_line(data) -> str:
+    """Compact one-line JSON of ``data`` (a ``records.jsonl`` line).
+
+    Parameters
+    ----------
+    data : object
+        JSON-serialisable data.
+    """
+    return json.dumps(data, default=_json_default, separators=(",", ":"))
+
+
 def atomic_write(path, write: Callable) -> Path:
     """Write ``path`` through ``write(file)`` to a temporary name beside it, then rename.
 
@@ -342,7 +353,7 @@ class StagedRun:
             out.append(self.folder / p.name)
         return out
 
-    def commit(self, manifest: str, data: dict) -> list:
+    def commit(self, manifest: str, data: dict, existing=()) -> list:
         """Write the manifest (``data`` plus ``files``: name -> bytes, sha256) and rename all into place.
 
         Parameters
@@ -351,6 +362,8 @@ class StagedRun:
             Manifest file name (``metrics.json``), written last.
         data : dict
             Manifest content (a ``files`` key is added to a copy).
+        existing : iterable of str
+            Files already in place in the folder (e.g. ``records.jsonl``) also listed.
 
         Returns
         -------
@@ -362,11 +375,17 @@ class StagedRun:
             p = self.staging / name
             if p.is_file():
                 files[name] = {"bytes": p.stat().st_size, "sha256": sha256_of(p)}
+        for name in existing:
+            p = self.folder / name
+            if p.is_file():
+                files[name] = {"bytes": p.stat().st_size, "sha256": sha256_of(p)}
         content = dict(data)
         content[FILES_KEY] = files
         write_json(self.staging / manifest, content)
         out = []
-        for name in files:
+        for name in self.names:
+            if name not in files:
+                continue
             os.replace(self.staging / name, self.folder / name)
             out.append(self.folder / name)
         os.replace(self.staging / manifest, self.folder / manifest)

@@ -44,7 +44,7 @@ import os
 import sys
 import time
 import traceback
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -380,11 +380,66 @@ def _progress_line(name, done, total, failed, balanced, start, out):
     print(line, file=out, end=end, flush=True)
 
 
+def _worker_init(parent_pid: int):
+    """Initializer of the default pool's workers: the parent handles Ctrl-C, and a worker
+    whose parent has gone (killed, even with SIGKILL) exits instead of lingering."""
+    import signal
+    import threading
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+    def watch():
+        while True:
+            if os.getppid() != parent_pid:
+                os._exit(1)
+            time.sleep(0.5)
+
+    threading.Thread(target=watch, name="eic-drake-parent-watch", daemon=True).start()
+
+
+def stop_pool(executor: ProcessPoolExecutor, timeout: float = 5.0):
+    """Stop a process pool now: cancel queued tasks, terminate its workers, wait for them.
+
+    Parameters
+    ----------
+    executor : ProcessPoolExecutor
+        The pool.
+    timeout : float
+        Seconds to wait for each worker after SIGTERM before SIGKILL.
+    """
+    procs = list((getattr(executor, "_processes", None) or {}).values())
+    for p in procs:
+        with _suppress():
+            p.terminate()
+    executor.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        with _suppress():
+            p.join(timeout)
+            if p.is_alive():
+                p.kill()
+                p.join(timeout)
+
+
+class _suppress:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return exc[0] is not None and issubclass(exc[0], (OSError, ValueError, AttributeError, AssertionError))
+
+
 def run_monte_carlo(name: str, runs: int, executor: Optional[Executor] = None, workers: Optional[int] = None,
                     overrides: Optional[dict] = None, *, duration: Optional[float] = None, base_seed: int = 0,
                     box=None, variation: Optional[Callable] = None, progress: bool = True,
-                    progress_stream=None, start_method: str = "spawn") -> MonteCarloResult:
+                    progress_stream=None, start_method: str = "spawn", records_path=None,
+                    done: Optional[list] = None, health: Optional[Callable] = None) -> MonteCarloResult:
     """Run ``runs`` seeded variations of experiment ``name`` and summarise them.
+
+    Each record is appended to ``records_path`` (one JSON line) as it completes, so an
+    interrupted study keeps every finished run and can be resumed (``done``). Ctrl-C
+    (or SIGTERM through the command line) stops the workers and returns the records so
+    far with ``options["status"] == "interrupted"`` (docs/errors.md#interrupts).
 
     Parameters
     ----------
@@ -394,7 +449,8 @@ def run_monte_carlo(name: str, runs: int, executor: Optional[Executor] = None, w
         Number of runs N.
     executor : concurrent.futures.Executor, optional
         Where the runs go (e.g. a Dask ``Client.get_executor()``). Default: a
-        ``ProcessPoolExecutor(workers)`` created and shut down here.
+        ``ProcessPoolExecutor(workers)`` created and shut down here (its workers ignore
+        Ctrl-C and exit when the parent goes away).
     workers : int, optional
         Worker processes of the default executor (default: CPU count).
     overrides : dict, optional
@@ -414,57 +470,97 @@ def run_monte_carlo(name: str, runs: int, executor: Optional[Executor] = None, w
     start_method : str
         ``multiprocessing`` start method of the default executor (``spawn``: workers
         import Drake afresh).
+    records_path : path, optional
+        Append each record to this JSON-lines file as it completes.
+    done : list of dict, optional
+        Records of an earlier, interrupted study of the same settings (``--resume``):
+        their runs are not run again.
+    health : callable, optional
+        Called about every second while waiting; raises (e.g. the Dask scheduler went
+        away) to end the study, the records so far kept in ``records_path``.
 
     Returns
     -------
     MonteCarloResult
     """
+    from ..io import append_line, json_line
+
     tasks = plan_runs(name, runs, overrides=overrides, duration=duration, base_seed=base_seed, box=box,
                       variation=variation)
+    records = [r for r in (done or []) if 0 <= int(r.get("index", -1)) < len(tasks)]
+    finished = {int(r["index"]) for r in records}
+    pending = [t for t in tasks if t["index"] not in finished]
     out = progress_stream if progress_stream is not None else sys.stderr
-    own = executor is None
+    own = executor is None and bool(pending)
     if own:
         workers = int(workers or os.cpu_count() or 1)
         if workers < 1:
             raise ConfigurationError(f"workers must be >= 1, got {workers}")
-        executor = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context(start_method))
-    kind = type(executor).__name__
+        executor = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context(start_method),
+                                       initializer=_worker_init, initargs=(os.getpid(),))
+    kind = type(executor).__name__ if executor is not None else "none (resumed, all runs done)"
     start = time.perf_counter()
-    records = []
+    status = "complete"
+    futures: dict = {}
     try:
-        futures = {executor.submit(run_one, task): task for task in tasks}
-        n_failed = n_bal = 0
+        futures = {executor.submit(run_one, task): task for task in pending}
+        n_failed = sum(r["status"] == "failed" for r in records)
+        n_bal = sum(bool(r["balanced"]) for r in records)
         last = 0.0
-        for fut in as_completed(futures):
-            task = futures[fut]
-            try:
-                rec = fut.result()
-            except BaseException as exc:  # the worker died or the task could not be sent
-                if isinstance(exc, KeyboardInterrupt):
-                    raise
-                rec = _failed_record(task, exc)
-            records.append(rec)
-            n_failed += rec["status"] == "failed"
-            n_bal += bool(rec["balanced"])
-            now = time.perf_counter()
-            if progress and (now - last > 0.5 or len(records) == len(tasks)):
-                _progress_line(name, len(records), len(tasks), n_failed, n_bal, start, out)
-                last = now
+        waiting = set(futures)
+        while waiting:
+            ready, waiting = wait(waiting, timeout=1.0, return_when=FIRST_COMPLETED)
+            if health is not None:
+                health()
+            for fut in ready:
+                task = futures[fut]
+                try:
+                    rec = fut.result()
+                except BaseException as exc:  # the worker died or the task could not be sent
+                    if isinstance(exc, KeyboardInterrupt):
+                        raise
+                    rec = _failed_record(task, exc)
+                records.append(rec)
+                if records_path is not None:
+                    append_line(records_path, json_line(rec))
+                n_failed += rec["status"] == "failed"
+                n_bal += bool(rec["balanced"])
+                now = time.perf_counter()
+                if progress and (now - last > 0.5 or len(records) == len(tasks)):
+                    _progress_line(name, len(records), len(tasks), n_failed, n_bal, start, out)
+                    last = now
+    except KeyboardInterrupt:
+        status = "interrupted"
+        for fut in futures:
+            fut.cancel()
+        if progress:
+            print(f"montecarlo {name}: interrupted after {len(records)}/{len(tasks)} runs", file=out, flush=True)
     finally:
         if own:
-            executor.shutdown(wait=True, cancel_futures=True)
+            if status == "complete" and len(records) == len(tasks):
+                executor.shutdown(wait=True)
+            else:
+                stop_pool(executor)
     records.sort(key=lambda r: r["index"])
     wall = time.perf_counter() - start
     options = {"runs": int(runs), "base_seed": int(base_seed), "duration": duration,
                "overrides": _plain(overrides or {}), "box": _plain(box if box is not None else DEFAULT_BOX),
                "executor": kind, "workers": workers if own else None, "wall_s": wall,
-               "variation": getattr(variation or _VARIATIONS.get(name, default_variation), "__name__", "custom")}
+               "variation": getattr(variation or _VARIATIONS.get(name, default_variation), "__name__", "custom"),
+               "status": status, "resumed": len(finished)}
     summary = summarize(records)
     return MonteCarloResult(name, records, summary, options)
 
 
+#: Files of a study (removed with an earlier study in the same folder, unless resumed).
+STUDY_FILES = ("montecarlo.json", "montecarlo.png", "records.jsonl", "study.json")
+
+
 def write_outputs(result: MonteCarloResult, out_dir) -> list:
-    """Write ``montecarlo.json`` (options, summary, records) and ``montecarlo.png``.
+    """Write ``montecarlo.json`` (options, summary, records; written last) and ``montecarlo.png``.
+
+    Both are staged and renamed into place; ``montecarlo.json`` names the study's files
+    (``records.jsonl`` if present, ``montecarlo.png``) with their sha256 (docs/errors.md).
 
     Parameters
     ----------
@@ -473,14 +569,16 @@ def write_outputs(result: MonteCarloResult, out_dir) -> list:
     out_dir : str or pathlib.Path
         Output folder (created).
     """
-    import json
-
-    from ..experiment import _json_default, check_output_dir
+    from ..experiment import check_output_dir
+    from ..io import StagedRun
 
     path = check_output_dir(out_dir)
-    with open(path / "montecarlo.json", "w") as f:
-        json.dump(result.to_dict(), f, indent=2, default=_json_default)
-    return [path / "montecarlo.json", plot_monte_carlo(result, path)]
+    with StagedRun(path) as stage:
+        plot = plot_monte_carlo(result, stage.staging)
+        stage.adopt([plot])
+        existing = [n for n in ("records.jsonl", "study.json") if (path / n).is_file()]
+        written = stage.commit("montecarlo.json", result.to_dict(), existing=existing)
+    return [written[-1]] + [p for p in written[:-1] if p.name == "montecarlo.png"]
 
 
 def plot_monte_carlo(result: MonteCarloResult, out_dir) -> Path:

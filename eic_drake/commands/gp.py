@@ -44,6 +44,9 @@ def cmd_train(args):
         raise ConfigurationError(f"--points must be at least 5, got {args.points}")
     settings = default_settings(args.platform, nominal=args.nominal, seed=args.seed, gap=args.gap,
                                 inputs=args.inputs, duration=args.data_duration)
+    from ..experiment import check_output_dir
+
+    check_output_dir(out.parent)  # validated first; an unwritable folder fails before training
     result = train(settings, args.points, progress=not args.json)
     path = result.model.save(out)
     r = result.report

@@ -454,14 +454,15 @@ class GpResidual:
         meta["kind"] = "eic_drake.gp.GpResidual"
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(path.name + ".tmp.npz")
-            np.savez_compressed(tmp, X=self.X, Y=self.Y, length_scales=self.length_scales,
-                                signal_variance=self.signal_variance, noise_variance=self.noise_variance,
-                                x_mean=self.x_mean, x_scale=self.x_scale, y_mean=self.y_mean,
-                                y_scale=self.y_scale, alpha=self.alpha, input_dims=self.input_dims,
-                                input_size=np.array(self.input_size),
-                                metadata=np.array(json.dumps(meta, sort_keys=True, default=str)))
-            tmp.replace(path)
+            # reliab: atomic write (temporary name in the folder, renamed; removed on failure)
+            from ..io import write_npz
+
+            write_npz(path, dict(X=self.X, Y=self.Y, length_scales=self.length_scales,
+                                 signal_variance=self.signal_variance, noise_variance=self.noise_variance,
+                                 x_mean=self.x_mean, x_scale=self.x_scale, y_mean=self.y_mean,
+                                 y_scale=self.y_scale, alpha=self.alpha, input_dims=self.input_dims,
+                                 input_size=np.array(self.input_size),
+                                 metadata=np.array(json.dumps(meta, sort_keys=True, default=str))))
         except OSError as exc:
             raise ConfigurationError(f"cannot write GP model '{path}': {exc.strerror or exc}") from None
         return path
