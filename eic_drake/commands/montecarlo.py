@@ -135,7 +135,11 @@ def _prepare_folder(out: Path, args, settings: dict) -> list:
             raise ConfigurationError(f"--resume: the study in '{out}' has other settings ({', '.join(differ)}): "
                                      f"{', '.join(f'{k}={before.get(k)!r}' for k in differ)}")
         return read_lines(records_file)
-    if records_file.is_file() and not (out / "montecarlo.json").is_file() and not args.force:
+    try:
+        finished = json.loads((out / "montecarlo.json").read_text())["options"].get("status", "complete") == "complete"
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        finished = False
+    if records_file.is_file() and not finished and not args.force:
         n = len(read_lines(records_file))
         raise ConfigurationError(f"'{out}' holds an unfinished study ({n} runs recorded): "
                                  "--resume continues it, --force starts over")

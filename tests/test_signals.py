@@ -1,0 +1,127 @@
+"""Real signals to real ``eic-drake`` processes: interrupts keep the work, workers die with the parent.
+
+Each test starts the installed console script in a subprocess, waits until it is busy
+(progress line or first record), sends SIGINT or SIGTERM, and checks the exit code, the
+files on disk (complete and consistent: ``metrics.json`` / ``montecarlo.json`` checksums)
+and, for ``montecarlo``, that no worker process is left (docs/errors.md#interrupts).
+"""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from eic_drake import cli
+from eic_drake.io import verify_folder
+
+SCRIPT = Path(sys.executable).with_name("eic-drake")
+
+
+def _wait_for(predicate, timeout, proc):
+    end = time.time() + timeout
+    while time.time() < end:
+        if predicate():
+            return True
+        if proc.poll() is not None:
+            return False
+        time.sleep(0.1)
+    return False
+
+
+def _children(pid: int) -> list:
+    """Pids whose parent is ``pid`` (from /proc)."""
+    kids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            if ppid == pid:
+                kids.append(int(entry.name))
+    return kids
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_signal_during_run_keeps_log_and_metrics_and_replaces_the_earlier_run(tmp_path, sig):
+    out = tmp_path / "run"
+    out.mkdir()
+    # An earlier run's files (its manifest lists old.png) and a file of the user's.
+    (out / "old.png").write_bytes(b"old plot")
+    (out / "log.npz").write_bytes(b"an older, truncated log")
+    (out / "metrics.json").write_text(json.dumps({"status": "ok", "files": {"old.png": {}, "log.npz": {}}}))
+    (out / "notes.txt").write_text("mine")
+    err_path = tmp_path / "stderr.txt"
+    with open(err_path, "w") as err:
+        proc = subprocess.Popen([str(SCRIPT), "run", "furuta-eic", "--duration", "20", "--no-plots",
+                                 "--out", str(out)], stdout=subprocess.PIPE, stderr=err, text=True)
+        started = _wait_for(lambda: "t =   1.0" in err_path.read_text(), 120, proc)
+        assert started, err_path.read_text()
+        assert not (out / "old.png").exists() and not (out / "metrics.json").exists()  # removed at the start
+        proc.send_signal(sig)
+        stdout, _ = proc.communicate(timeout=60)
+    stderr = err_path.read_text()
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "interrupted" in stderr.splitlines()[-1]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "interrupted" and "status interrupted" in stdout
+    assert 1.0 <= metrics["final_time"] < 20.0
+    assert verify_folder(out) == []
+    with np.load(out / "log.npz") as log:
+        assert log["t"][-1] == pytest.approx(metrics["final_time"], abs=1e-9)
+        assert len(log["t"]) == metrics["samples"] and np.all(np.isfinite(log["q"]))
+    assert sorted(p.name for p in out.iterdir()) == ["log.npz", "metrics.json", "notes.txt"]
+
+
+def test_sigterm_to_montecarlo_stops_its_workers_keeps_records_and_resumes(tmp_path, capsys):
+    out = tmp_path / "mc"
+    argv = ["montecarlo", "furuta-eic", "--runs", "5", "--workers", "2", "--duration", "1.5", "--out", str(out)]
+    proc = subprocess.Popen([str(SCRIPT), *argv, "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    records = out / "records.jsonl"
+    assert _wait_for(lambda: records.is_file() and records.read_text().count("\n") >= 1, 180, proc), \
+        proc.communicate(timeout=10)[1]
+    workers = _children(proc.pid)
+    assert len(workers) >= 2  # two pool workers (and the resource tracker)
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "--resume continues" in stderr
+    end = time.time() + 15
+    while time.time() < end and any(_alive(p) for p in workers):
+        time.sleep(0.2)
+    assert [p for p in workers if _alive(p)] == [], "worker processes outlived the parent"
+    study = json.loads((out / "montecarlo.json").read_text())
+    assert study["options"]["status"] == "interrupted"
+    kept = [json.loads(line) for line in records.read_text().splitlines()]
+    assert 1 <= len(kept) < 5 and len(study["records"]) == len(kept)
+    assert verify_folder(out, "montecarlo.json") == []
+
+    # Without --resume the unfinished study is not silently thrown away.
+    code = cli.main(argv + ["--quiet"])
+    assert code == 2 and "holds an unfinished study" in capsys.readouterr().err
+    # A different setting cannot resume it.
+    code = cli.main(argv[:-2] + ["--seed", "7", "--out", str(out), "--resume", "--quiet"])
+    assert code == 2 and "other settings (base_seed)" in capsys.readouterr().err
+    code = cli.main(argv + ["--resume", "--quiet", "--workers", "1"])
+    assert code == 0, capsys.readouterr().err
+    final = json.loads((out / "montecarlo.json").read_text())
+    assert final["options"]["status"] == "complete" and final["options"]["resumed"] == len(kept)
+    assert [r["index"] for r in final["records"]] == list(range(5))
+    assert [r["seed"] for r in final["records"]] == list(range(5))
+    lines = records.read_text().splitlines()
+    assert len(lines) == 5 and sorted(json.loads(x)["index"] for x in lines) == list(range(5))
+    assert verify_folder(out, "montecarlo.json") == []
