@@ -515,12 +515,12 @@ def run_experiment(name: str, overrides: Optional[dict] = None, *, duration: Opt
         if seed is not None:
             over["seed"] = seed
         scenario = apply_overrides(scenario, over)
+    setup = experiment.build(scenario)  # a robot or controller that cannot be built creates no folder
     path = check_output_dir(out_dir) if out_dir is not None else None
     if path is not None:
         from .io import clear_previous_run
 
         clear_previous_run(path)  # an earlier run's files never sit beside this run's
-    setup = experiment.build(scenario)
     result = run_setup(name, scenario, setup, progress, experiment.extra_metrics)
     if path is not None:
         save_result(result, path, plots=plots)

@@ -342,33 +342,48 @@ def check_scenario(scenario):
 
 
 def leaf_keys(scenario) -> list:
-    """``[(dotted key, annotation, value)]`` of every number-valued leaf of a scenario.
+    """``[(key, annotation, value)]`` of every number-valued key of a scenario.
 
-    Used by the catalogue test to try each key with a wrong type, out-of-range and
-    non-finite values.
+    Numbers inside lists are given once per list with the key ``NAME.*`` and the whole
+    list as value; ``gap_options`` lists every reality-gap option. The catalogue test
+    tries each key with a wrong type, an out-of-range and a non-finite value.
 
     Parameters
     ----------
     scenario : dataclass instance
         A default scenario.
     """
+    from .gap import RealityGap
+
     out = []
+
+    def numeric_list(hint) -> bool:
+        while typing.get_origin(hint) is list:
+            hint = typing.get_args(hint)[0] if typing.get_args(hint) else None
+        return hint in (int, float)
 
     def walk(path, value, hint):
         origin, args = typing.get_origin(hint), typing.get_args(hint)
         if origin is typing.Union:
             hint = next(a for a in args if a is not type(None))
             if value is None:
-                value = hint() if dataclasses.is_dataclass(hint) else value
+                value = hint() if dataclasses.is_dataclass(hint) else 1.0
+            origin, args = typing.get_origin(hint), typing.get_args(hint)
         if dataclasses.is_dataclass(hint):
             hints = typing.get_type_hints(hint)
             for f in dataclasses.fields(hint):
-                walk(f"{path}.{f.name}" if path else f.name, getattr(value, f.name), hints[f.name])
+                walk(f"{path}.{f.name}", getattr(value, f.name), hints[f.name])
         elif hint in (int, float):
             out.append((path, hint, value))
-        elif (typing.get_origin(hint) is dict) and isinstance(value, dict) and typing.get_args(hint)[1] in (int, float):
+        elif origin is list and numeric_list(hint) and value:
+            out.append((f"{path}.*", hint, value))
+        elif path == "gap_options":
+            gap_hints = typing.get_type_hints(RealityGap)
+            for f in dataclasses.fields(RealityGap):
+                out.append((f"gap_options.{f.name}", gap_hints[f.name], getattr(RealityGap(), f.name)))
+        elif origin is dict and isinstance(value, dict):
             for name, item in value.items():
-                out.append((f"{path}.{name}", typing.get_args(hint)[1], item))
+                walk(f"{path}.{name}", item, args[1])
 
     hints = typing.get_type_hints(type(scenario))
     for f in dataclasses.fields(scenario):

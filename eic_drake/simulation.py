@@ -234,15 +234,19 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
             print(f"  {label} t = {mark:5.1f} / {duration:g} s  ({time.perf_counter() - start:5.1f} s wall)",
                   file=sys.stderr, flush=True)
     wall = time.perf_counter() - start
-    if terminated:
+    if terminated and not interrupted:
         # Publish the final state so the log reaches the termination time.
         loop.diagram.ForcedPublish(context)
     logs = {k: sink.FindLog(context) for k, sink in loop.loggers.items()}
-    t = logs["state"].sample_times()
-    extra = {k: logs[k].data().T for k in logs if k not in ("state", "estimate", "u", "reference", "diagnostics")}
-    return RunLog(t=t, state=logs["state"].data().T, estimate=logs["estimate"].data().T,
-                  u=logs["u"].data().T, reference=logs["reference"].data().T,
-                  diagnostics=logs["diagnostics"].data().T, extra=extra,
+    # reliab: an interrupt can land between two loggers' publishes: keep the common samples.
+    keep = min(log.num_samples() for log in logs.values()) if interrupted else None
+    data = {k: log.data()[:, :keep].T for k, log in logs.items()}
+    t = logs["state"].sample_times()[:keep]
+    extra = {k: data[k] for k in data if k not in ("state", "estimate", "u", "reference", "diagnostics")}
+    return RunLog(t=t, state=data["state"], estimate=data["estimate"],
+                  u=data["u"], reference=data["reference"],
+                  diagnostics=data["diagnostics"], extra=extra,
                   status="interrupted" if interrupted else ("diverged" if terminated else "ok"),
-                  diverged_at=float(context.get_time()) if terminated else None,
+                  diverged_at=(float(t[-1]) if interrupted and len(t) else float(context.get_time()))
+                  if terminated else None,
                   reason=status["reason"], wall_s=wall)

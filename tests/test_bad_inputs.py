@@ -557,3 +557,431 @@ def test_gp_run_far_from_its_data_is_flagged_in_the_log_and_metrics():
     names = [str(x) for x in a["diagnostics_names"]]
     kp1_hat = a["diagnostics"][far, names.index("kp1_hat[theta1]")]
     assert np.all(kp1_hat[1:] > 10.0 + 0.5 * 50 * gp.variance_bound()[0])
+
+
+# ============================================================================= issue 16 catalogue
+# Generated from the schema (eic_drake.schema): every number-valued scenario key of every
+# scenario class × {wrong type, out of range, non-finite}; the reproductions of issue 16;
+# file inputs × {missing, empty, truncated, wrong format, unreadable}; a full disk.
+# Signals are in tests/test_signals.py (real processes).
+
+import errno  # noqa: E402
+
+import eic_drake.io as eio  # noqa: E402
+from eic_drake.errors import DiskFullError  # noqa: E402
+from eic_drake.experiment import experiments  # noqa: E402
+from eic_drake.io import verify_folder  # noqa: E402
+from eic_drake.schema import OPTION_LIMITS, leaf_keys, limit_of  # noqa: E402
+
+
+def _representatives():
+    """One experiment per scenario class (the schema is per class)."""
+    seen = {}
+    for name, exp in sorted(experiments().items()):
+        seen.setdefault(type(exp.default()).__name__, name)
+    return sorted(seen.values())
+
+
+def _bad_out_of_range(lim, hint):
+    if lim is None:
+        return "1e300"
+    if lim.hi is not None:
+        value = lim.hi * 10 if lim.hi > 0 else lim.hi + 1
+        return str(int(value)) if lim.integer or hint is int else repr(float(value))
+    return str(int(lim.lo) - 1) if (lim.integer or hint is int) else repr(float(lim.lo) - 1.0)
+
+
+def _set_text(path, value, bad: str) -> str:
+    """``--set`` text putting ``bad`` at ``path`` (for ``NAME.*``: the first number of the list)."""
+    if not path.endswith(".*"):
+        return f"{path}={bad}"
+    data = json.loads(json.dumps(value))
+    node = data
+    while isinstance(node[0], list):
+        node = node[0]
+    node[0] = "@@"
+    return f"{path[:-2]}={json.dumps(data).replace(chr(34) + '@@' + chr(34), bad)}"
+
+
+def _catalogue_cases():
+    cases = []
+    for name in _representatives():
+        scenario = experiments()[name].default()
+        leaves = leaf_keys(scenario)
+        leaves += [(f"initial_velocity.{j}", float, 0.0) for j in list(scenario.initial_state)[:1]]
+        for path, hint, value in leaves:
+            lim = limit_of(path)
+            key = path[:-2] if path.endswith(".*") else path
+            cases.append((name, key, "wrong type", _set_text(path, value, "abc"), "needs"))
+            cases.append((name, key, "non-finite", _set_text(path, value, ".nan"), "nan"))
+            cases.append((name, key, "out of range", _set_text(path, value, _bad_out_of_range(lim, hint)),
+                          "allowed"))
+    return cases
+
+
+CATALOGUE = _catalogue_cases()
+
+
+def _message_ok(text: str, key: str, fragment: str) -> bool:
+    lines = text.strip().splitlines()
+    return len(lines) == 1 and key.split(".")[-1] in lines[0] and fragment in lines[0]
+
+
+def test_every_scenario_key_rejects_wrong_type_out_of_range_and_non_finite(capsys, tmp_path, monkeypatch):
+    """Each case: one line naming the key (and the range), exit 2, nothing built or written.
+
+    ``furuta-eic``'s cases go through the command line (``run``), the other scenario
+    classes' through :func:`make_scenario` (the same validation, without the parser).
+    """
+    import eic_drake.experiment as experiment
+    from eic_drake.scenario import parse_overrides
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(experiment, "run_setup", lambda *a, **k: pytest.fail("simulated a rejected scenario"))
+    assert len(CATALOGUE) > 900
+    bad = []
+    for name, key, kind, setting, fragment in CATALOGUE:
+        if name == "furuta-eic":
+            code, _, err = run_cli(capsys, "run", name, "--no-plots", "--quiet", "--set", setting)
+            ok = code == 2 and err.startswith("eic-drake: error: ") and _message_ok(err, key, fragment)
+        else:
+            try:
+                make_scenario(name, parse_overrides([setting]))
+                ok, err = False, "accepted"
+            except ConfigurationError as exc:
+                err = str(exc)
+                ok = _message_ok(err, key, fragment)
+        if not ok:
+            bad.append((name, kind, setting, err.strip()[:200]))
+    assert bad == []
+    assert list(tmp_path.iterdir()) == []  # no results/ folder for any rejected run
+
+
+def test_catalogue_messages_name_key_value_and_range(capsys):
+    cases = [
+        (["--set", "actuated_bound=.nan"], "'actuated_bound' must be positive and finite, got nan "
+                                           "(allowed 0 < actuated_bound <= 1e+06)"),
+        (["--set", "actuated_bound=-1"], "'actuated_bound' must be positive and finite, got -1"),
+        (["--duration", "1e9"], "--duration = 1e+09 is too large (allowed 0 < --duration <= 100000 s)"),
+        (["--set", "duration=1e9"], "'duration' = 1e+09 is too large (allowed 0 < duration <= 100000 s)"),
+        (["--seed", "-1"], "--seed must be non-negative and finite, got -1 (allowed integer 0 <= --seed < 4294967296)"),
+        (["--seed", "4294967296"], "--seed = 4294967296 is too large"),
+        (["--set", "seed=true"], "scenario key 'seed' needs an integer, got True"),
+        (["--set", "gains=null"], "scenario key 'gains' needs a mapping"),
+        (["--set", "robot=1"], "scenario key 'robot' needs a string, got 1"),
+        (["--set", "gap_options.encoder_counts=2.5"], "'gap_options.encoder_counts' needs an integer, got 2.5"),
+        (["--wall-limit", "0"], "--wall-limit must be positive and finite, got 0"),
+        (["--wall-limit", "inf"], "--wall-limit must be positive and finite, got inf"),
+    ]
+    for extra, message in cases:
+        assert_one_line_error(capsys, ["show", "furuta-eic", *extra], message)
+    code, out, _ = run_cli(capsys, "show", "furuta-eic", "--wall-limit", "5")
+    assert code == 0 and "wall_limit: 5.0" in out
+
+
+@pytest.mark.parametrize("verb", [
+    ["run", "furuta-eic"], ["montecarlo", "furuta-eic", "--runs", "2"], ["train", "furuta", "--out", "m.npz"],
+    ["reproduce", "table1"], ["roa"]])
+def test_negative_seed_on_every_verb_is_one_line(capsys, tmp_path, monkeypatch, verb):
+    monkeypatch.chdir(tmp_path)
+    assert_one_line_error(capsys, [*verb, "--seed", "-1"], "--seed must be non-negative and finite, got -1")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_every_numeric_option_is_range_checked(capsys):
+    """Every verb's option named in OPTION_LIMITS gets its parser check (none escapes to argparse)."""
+    import argparse
+
+    parser = cli.build_parser()
+    checked = []
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for verb, sub in action.choices.items():
+                for a in sub._actions:
+                    if a.dest in OPTION_LIMITS and a.option_strings:
+                        assert a.type not in (int, float), (verb, a.dest)
+                        checked.append((verb, a.option_strings[-1]))
+    assert ("montecarlo", "--runs") in checked and ("run", "--wall-limit") in checked
+    assert_one_line_error(capsys, ["montecarlo", "furuta-eic", "--runs", "0"], "--runs = 0 is too small")
+    assert_one_line_error(capsys, ["montecarlo", "furuta-eic", "--runs", "2.5"], "--runs needs an integer, got '2.5'")
+    assert_one_line_error(capsys, ["montecarlo", "furuta-eic", "--runs", "2", "--workers", "0"], "--workers")
+    assert_one_line_error(capsys, ["montecarlo", "furuta-eic", "--runs", "2", "--box-actuated", "nan"],
+                          "--box-actuated must be non-negative and finite, got nan")
+    assert_one_line_error(capsys, ["run"], "the following arguments are required: NAME")
+    assert_one_line_error(capsys, ["run", "furuta-eic", "--no-such-option"], "unrecognized arguments")
+
+
+def test_unknown_experiment_creates_no_folder(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert_one_line_error(capsys, ["run", "no-such-exp"], "unknown experiment 'no-such-exp'")
+    assert_one_line_error(capsys, ["montecarlo", "no-such-exp", "--runs", "2"], "unknown experiment")
+    assert_one_line_error(capsys, ["run", "furuta-eic", "--set", "rate=-1"], "'rate' must be positive")
+    assert_one_line_error(capsys, ["montecarlo", "furuta-eic", "--runs", "2", "--set", "rate=-1"],
+                          "'rate' must be positive")
+    assert list(tmp_path.iterdir()) == []
+
+
+# ----------------------------------------------------------------------------- library entry points
+
+@pytest.fixture(scope="module")
+def furuta_loop():
+    scenario = make_scenario("furuta-eic", {"gap": "none", "disturbance": None}, duration=0.05)
+    return experiments()["furuta-eic"].build(scenario).loop
+
+
+@pytest.mark.parametrize("kwargs,message", [
+    (dict(q0=[0, 0, 0], v0=[0, 0]), r"q0 \(initial positions\) needs 2 values \(theta1, theta2\), got 3"),
+    (dict(q0=[0, 0], v0=[0]), r"v0 \(initial velocities\) needs 2 values"),
+    (dict(q0=[[0, 0]], v0=[0, 0]), r"q0 \(initial positions\) needs 2 values"),
+    (dict(q0=["a", 0], v0=[0, 0]), "q0 .* needs 2 numbers"),
+    (dict(q0=[0, np.inf], v0=[0, 0]), "initial state is not finite"),
+    (dict(q0=[0, 0], v0=[0, 0], bem_guess=[np.nan]), r"bem_guess is not finite: \[nan\]"),
+    (dict(q0=[0, 0], v0=[0, 0], bem_guess=[0.0, 0.0]), r"bem_guess needs 1 values \(theta2\), got 2"),
+    (dict(q0=[0, 0], v0=[0, 0], duration=1e9), r"'duration' = 1e\+09 is too large"),
+    (dict(q0=[0, 0], v0=[0, 0], duration=-1.0), "'duration' must be positive"),
+    (dict(q0=[0, 0], v0=[0, 0], wall_limit=float("nan")), "'wall_limit' must be positive and finite"),
+])
+def test_simulate_raises_instead_of_a_drake_abort(furuta_loop, kwargs, message):
+    """Each of these reached a Drake DEMAND (process exit) before; now an exception try/except sees."""
+    kwargs = dict(kwargs)
+    duration = kwargs.pop("duration", 0.01)
+    with pytest.raises(ConfigurationError, match=message):
+        simulate(furuta_loop, duration, **kwargs)
+
+
+def _closed_loop_urdf(path: Path) -> Path:
+    text = '<?xml version="1.0"?><robot name="loop"><link name="world"/>'
+    text += "".join(_LINK.format(name=n, extra="") for n in ("a", "b"))
+    text += _JOINT.format(name="j1", type="revolute", parent="world", child="a", xyz="0 0 0", axis="0 0 1")
+    text += _JOINT.format(name="j2", type="revolute", parent="a", child="b", xyz="0.1 0 0", axis="1 0 0")
+    text += _JOINT.format(name="j3", type="revolute", parent="world", child="b", xyz="0.1 0 0", axis="1 0 0")
+    text += _TRANSMISSION.format(j="j1") + "</robot>"
+    path.write_text(text)
+    return path
+
+
+def test_closed_kinematic_loop_is_one_line_everywhere(tmp_path, capsys, monkeypatch):
+    path = _closed_loop_urdf(tmp_path / "loop.urdf")
+    with pytest.raises(RobotDescriptionError, match="loop.urdf: the joints form a closed kinematic loop"):
+        make_plant(path)
+    with pytest.raises(RobotDescriptionError, match="closed kinematic loop"):
+        build_closed_loop(str(path), lambda p: None, rate=400.0, gap=gap_preset("none"), seed=0,
+                          reference_terms=[[]], input_limit=10.0, estimator_bandwidth=150.0)
+    monkeypatch.chdir(tmp_path)
+    for argv in (["describe", str(path)],
+                 ["run", "furuta-eic", "--no-plots", "--quiet", "--out", "r", "--set", f"robot={path}",
+                  "--set", "reference={}", "--set", "initial_state={}", "--set", "disturbance=null"],
+                 ["montecarlo", "furuta-eic", "--runs", "2", "--out", "m", "--set", f"robot={path}",
+                  "--set", "reference={}", "--set", "initial_state={}", "--set", "disturbance=null"]):
+        assert_one_line_error(capsys, argv, "closed kinematic loop")
+    assert not (tmp_path / "m").exists()
+
+
+def test_dask_bad_scheduler_addresses_fail_in_one_line_within_the_timeout(capsys, tmp_path):
+    """A bad address, a silent TCP server and a garbage-speaking one on 127.0.0.1 (issue 16: hung > 180 s)."""
+    import socket
+    import threading
+    import time as _time
+
+    pytest.importorskip("distributed")
+    servers = {}
+    for mode in ("silent", "garbage"):
+        srv = socket.socket()
+        srv.bind(("127.0.0.1", 0))
+        srv.listen(4)
+        servers[mode] = srv
+
+        def serve(srv=srv, mode=mode):
+            conns = []
+            while True:
+                try:
+                    conn, _ = srv.accept()
+                except OSError:
+                    return
+                conns.append(conn)
+                if mode == "garbage":
+                    conn.sendall(b"HTTP/1.1 200 OK\r\n\r\nnot dask at all" * 64)
+
+        threading.Thread(target=serve, daemon=True).start()
+    base = ["montecarlo", "furuta-eic", "--runs", "2", "--executor", "dask", "--timeout", "3", "--quiet",
+            "--out", str(tmp_path / "mc")]
+    try:
+        assert_one_line_error(capsys, base + ["--scheduler", "garbage-address"],
+                              "cannot connect to the Dask scheduler at 'garbage-address'")
+        t0 = _time.perf_counter()
+        port = servers["silent"].getsockname()[1]
+        assert_one_line_error(capsys, base + ["--scheduler", f"tcp://127.0.0.1:{port}"],
+                              f"no Dask scheduler answered at 'tcp://127.0.0.1:{port}' within 3 s")
+        assert _time.perf_counter() - t0 < 8.0
+        port = servers["garbage"].getsockname()[1]
+        assert_one_line_error(capsys, base + ["--scheduler", f"tcp://127.0.0.1:{port}"], "is not a Dask scheduler")
+        assert_one_line_error(capsys, base[:4] + ["--scheduler", "tcp://127.0.0.1:1"],
+                              "--scheduler needs --executor dask")
+    finally:
+        for srv in servers.values():
+            srv.close()
+    assert not (tmp_path / "mc").exists()
+
+
+# ----------------------------------------------------------------------------- file inputs
+
+def _file_variants(tmp_path: Path, good: bytes, suffix: str) -> dict:
+    """missing, empty, truncated, wrong format, unreadable (a folder: root reads any mode-000 file)."""
+    out = {"missing": tmp_path / f"missing{suffix}"}
+    for kind, content in (("empty", b""), ("truncated", good[: len(good) // 3]),
+                          ("wrong format", b"\x89PNG\r\n\x1a\n" + bytes(range(256)))):
+        p = tmp_path / f"{kind.replace(' ', '_')}{suffix}"
+        p.write_bytes(content)
+        out[kind] = p
+    unreadable = tmp_path / f"unreadable{suffix}"
+    unreadable.mkdir()
+    out["unreadable"] = unreadable
+    return out
+
+
+@pytest.mark.parametrize("kind,message", [
+    ("missing", "robot file not found"), ("empty", "is not valid XML"), ("truncated", "is not valid XML"),
+    ("wrong format", "is not valid XML"), ("unreadable", "robot file not found")])
+def test_urdf_file_inputs(tmp_path, capsys, kind, message):
+    from eic_drake.robots import resolve_robot
+
+    good = resolve_robot("furuta")[1].read_bytes()
+    path = _file_variants(tmp_path, good, ".urdf")[kind]
+    assert_one_line_error(capsys, ["describe", str(path)], message)
+    assert_one_line_error(capsys, ["run", "furuta-eic", "--set", f"robot={path}", "--out", str(tmp_path / "o")],
+                          message)
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("kind,message", [
+    ("missing", "does not exist"), ("empty", "corrupted or not an .npz file"),
+    ("truncated", "corrupted or not an .npz file"), ("wrong format", "corrupted or not an .npz file"),
+    ("unreadable", "does not exist")])
+def test_gp_model_file_inputs(tmp_path, kind, message):
+    from eic_drake.errors import ModelFileError
+    from eic_drake.gp.regression import GpResidual
+
+    good = small_gp().save(tmp_path / "good.npz").read_bytes()
+    path = _file_variants(tmp_path, good, ".npz")[kind]
+    with pytest.raises(ModelFileError, match=message):
+        GpResidual.load(path)
+
+
+@pytest.mark.parametrize("kind", ["missing", "empty", "truncated", "wrong format", "unreadable"])
+def test_resume_study_file_inputs(tmp_path, capsys, kind):
+    """``--resume`` reads study.json: each broken variant is one line, and nothing is run."""
+    out = tmp_path / "mc"
+    out.mkdir()
+    good = json.dumps({"experiment": "furuta-eic", "base_seed": 0, "duration": 0.1, "overrides": {},
+                       "box": {"actuated": 0.05, "unactuated": 0.05}}).encode()
+    variant = _file_variants(tmp_path, good, ".json")[kind]
+    if variant.exists():
+        variant.rename(out / "study.json")
+    assert_one_line_error(capsys, ["montecarlo", "furuta-eic", "--runs", "2", "--duration", "0.1",
+                                   "--out", str(out), "--resume"], "--resume: no study to resume")
+    assert not (out / "records.jsonl").exists()
+
+
+def test_truncated_records_line_is_dropped_on_resume(tmp_path):
+    path = tmp_path / "records.jsonl"
+    eio.append_line(path, json.dumps({"index": 0}))
+    eio.append_line(path, json.dumps({"index": 1}))
+    with open(path, "ab") as f:
+        f.write(b'{"index": 2, "stat')  # a line cut by a kill
+    assert eio.read_lines(path) == [{"index": 0}, {"index": 1}]
+    assert path.read_text().count("\n") == 2 and path.read_text().endswith("\n")
+
+
+# ----------------------------------------------------------------------------- full disk
+
+class _FullDisk:
+    """``io._open`` replacement: the disk fills after ``limit`` bytes written in total."""
+
+    def __init__(self, limit):
+        self.limit = limit
+        self.written = 0
+
+    def __call__(self, path, mode="wb"):
+        outer = self
+        f = open(path, mode)
+
+        class Limited:
+            def write(self, data):
+                room = outer.limit - outer.written
+                if len(data) > room:
+                    f.write(bytes(data)[:max(room, 0)])
+                    outer.written = outer.limit
+                    raise OSError(errno.ENOSPC, "No space left on device", str(path))
+                outer.written += len(data)
+                return f.write(data)
+
+            def __getattr__(self, name):
+                return getattr(f, name)
+
+            def __enter__(self):
+                return self
+
+            def __exit__(self, *exc):
+                f.close()
+
+        return Limited()
+
+
+@pytest.fixture(scope="module")
+def short_run_bytes(tmp_path_factory):
+    """Size of a 0.2 s run's log.npz (to fill the disk inside it or inside metrics.json)."""
+    out = tmp_path_factory.mktemp("full")
+    result = run_experiment("furuta-eic", {"gap": "none"}, duration=0.2, out_dir=out, plots=False)
+    return (out / "log.npz").stat().st_size, result
+
+
+@pytest.mark.parametrize("where", ["at byte 0", "inside log.npz", "inside metrics.json"])
+def test_disk_full_during_run_says_so_and_leaves_no_partial_file(tmp_path, capsys, monkeypatch, short_run_bytes,
+                                                                  where):
+    log_bytes, _ = short_run_bytes
+    limit = {"at byte 0": 0, "inside log.npz": log_bytes // 2, "inside metrics.json": log_bytes + 200}[where]
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    monkeypatch.setattr(eio, "_open", _FullDisk(limit))
+    code, stdout, err = run_cli(capsys, "run", "furuta-eic", "--duration", "0.2", "--no-plots", "--quiet",
+                                "--set", "gap=none", "--out", str(out))
+    assert code == 1, err
+    assert len(err.strip().splitlines()) == 1 and err.startswith("eic-drake: error: disk full: ")
+    assert "partial files removed" in err and "status" not in stdout
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]  # no log.npz, metrics.json, staging, temp
+
+
+def test_disk_full_library_writers(tmp_path, monkeypatch, short_run_bytes):
+    """save_result, the GP model (train: no m.npz.tmp.npz) and the records log under ENOSPC."""
+    _, result = short_run_bytes
+    monkeypatch.setattr(eio, "_open", _FullDisk(5000))
+    with pytest.raises(DiskFullError, match="disk full"):
+        save_result(result, tmp_path / "a", plots=False)
+    assert list((tmp_path / "a").iterdir()) == []
+    with pytest.raises(DiskFullError, match="disk full"):
+        small_gp().save(tmp_path / "m.npz")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a"]
+    records = tmp_path / "records.jsonl"
+    monkeypatch.setattr(eio, "_open", open)
+    eio.append_line(records, json.dumps({"index": 0}))
+    monkeypatch.setattr(eio, "_open", _FullDisk(3))
+    with pytest.raises(DiskFullError):
+        eio.append_line(records, json.dumps({"index": 1, "pad": "x" * 100}))
+    assert records.read_text() == '{"index": 0}\n'  # cut back to the last complete record
+
+
+def test_saved_run_names_its_files_with_checksums(tmp_path, short_run_bytes):
+    """metrics.json is written last and lists log.npz with its sha256; a changed file is detected."""
+    _, result = short_run_bytes
+    paths = save_result(result, tmp_path, plots=False)
+    assert [p.name for p in paths] == ["log.npz", "metrics.json"]
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["files"]["log.npz"]["sha256"] == eio.sha256_of(tmp_path / "log.npz")
+    assert verify_folder(tmp_path) == []
+    with open(tmp_path / "log.npz", "r+b") as f:
+        f.seek(100)
+        f.write(b"\0\0\0\0")
+    assert verify_folder(tmp_path) == ["log.npz does not match its checksum"]
+    (tmp_path / "log.npz").unlink()
+    assert verify_folder(tmp_path) == ["log.npz missing"]

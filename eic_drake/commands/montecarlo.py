@@ -50,15 +50,13 @@ def probe_scheduler(address: str, timeout: float) -> dict:
     """
     import asyncio
 
-    from distributed.comm import connect, parse_address
+    from distributed.comm import connect
 
-    try:
-        scheme, _ = parse_address(address)
-        if scheme not in ("tcp", "tls", "inproc", "ws", "wss", "ucx"):
-            raise ValueError(f"unknown protocol '{scheme}'")
-    except (ValueError, TypeError) as exc:
-        raise ConfigurationError(f"--scheduler '{address}' is not a scheduler address such as "
-                                 f"tcp://127.0.0.1:8786 ({exc})") from None
+    import re
+
+    if not re.match(r"^(tcp|tls|ws|wss)://[^/:\s]+:\d+/?$", str(address)):
+        raise ConfigurationError(f"cannot connect to the Dask scheduler at '{address}': not an address such as "
+                                 "tcp://127.0.0.1:8786")
 
     async def ask():
         comm = await connect(address, timeout=timeout)
