@@ -125,3 +125,40 @@ def test_sigterm_to_montecarlo_stops_its_workers_keeps_records_and_resumes(tmp_p
     lines = records.read_text().splitlines()
     assert len(lines) == 5 and sorted(json.loads(x)["index"] for x in lines) == list(range(5))
     assert verify_folder(out, "montecarlo.json") == []
+
+
+@pytest.mark.slow
+def test_dask_scheduler_going_away_mid_study_keeps_the_records(tmp_path):
+    """A real scheduler and worker on 127.0.0.1; the scheduler is killed after the first record."""
+    pytest.importorskip("distributed")
+    import socket
+
+    dask = Path(sys.executable).with_name("dask")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    address = f"tcp://127.0.0.1:{port}"
+    sched = subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    worker = subprocess.Popen([str(dask), "worker", address, "--nworkers", "1", "--nthreads", "1", "--no-dashboard"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    out = tmp_path / "mc"
+    try:
+        time.sleep(3)
+        proc = subprocess.Popen([str(SCRIPT), "montecarlo", "furuta-eic", "--runs", "6", "--duration", "10",
+                                 "--executor", "dask", "--scheduler", address, "--timeout", "5", "--out", str(out),
+                                 "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert _wait_for(lambda: (out / "records.jsonl").is_file(), 120, proc), proc.communicate(timeout=10)[1]
+        sched.kill()
+        t0 = time.time()
+        _, stderr = proc.communicate(timeout=60)
+        assert time.time() - t0 < 30
+    finally:
+        for p in (sched, worker):
+            p.terminate()
+            p.wait(timeout=30)
+    assert proc.returncode == 2
+    assert stderr.strip().splitlines()[-1].startswith("eic-drake: error: ")
+    assert "records.jsonl (--resume continues)" in stderr
+    kept = [json.loads(line) for line in (out / "records.jsonl").read_text().splitlines()]
+    assert 1 <= len(kept) < 6 and all(r["status"] != "failed" for r in kept)

@@ -248,6 +248,14 @@ def run_one(task: dict) -> dict:
     return _plain(record)
 
 
+def _lost_with_executor(exc: BaseException) -> bool:
+    """A future that ended because its executor went away (Dask scheduler lost, cancelled)."""
+    from concurrent.futures import CancelledError
+
+    return isinstance(exc, CancelledError) or type(exc).__name__ in (
+        "CancelledError", "FutureCancelledError", "CommClosedError")
+
+
 def _failed_record(task: dict, exc: BaseException) -> dict:
     """Record of a task whose future itself failed (worker died, pickling, cancelled)."""
     return {"index": int(task["index"]), "seed": int(task["seed"]), "variation": _plain(task["variation"]),
@@ -507,6 +515,7 @@ def run_monte_carlo(name: str, runs: int, executor: Optional[Executor] = None, w
         n_failed = sum(r["status"] == "failed" for r in records)
         n_bal = sum(bool(r["balanced"]) for r in records)
         last = 0.0
+        lost = 0
         waiting = set(futures)
         while waiting:
             ready, waiting = wait(waiting, timeout=1.0, return_when=FIRST_COMPLETED)
@@ -519,6 +528,9 @@ def run_monte_carlo(name: str, runs: int, executor: Optional[Executor] = None, w
                 except BaseException as exc:  # the worker died or the task could not be sent
                     if isinstance(exc, KeyboardInterrupt):
                         raise
+                    if _lost_with_executor(exc):
+                        lost += 1  # not a result of the run: not recorded, --resume runs it again
+                        continue
                     rec = _failed_record(task, exc)
                 records.append(rec)
                 if records_path is not None:
@@ -529,6 +541,11 @@ def run_monte_carlo(name: str, runs: int, executor: Optional[Executor] = None, w
                 if progress and (now - last > 0.5 or len(records) == len(tasks)):
                     _progress_line(name, len(records), len(tasks), n_failed, n_bal, start, out)
                     last = now
+        if lost:
+            if health is not None:
+                health()
+            raise ConfigurationError(f"{lost} runs were lost with the executor (cancelled or its connection "
+                                     "closed); the records so far are in records.jsonl (--resume continues)")
     except KeyboardInterrupt:
         status = "interrupted"
         for fut in futures:

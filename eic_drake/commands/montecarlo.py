@@ -89,6 +89,10 @@ def _dask_executor(address, workers, timeout: float = 30.0):
         raise ConfigurationError("--executor dask needs the 'distributed' package "
                                  "(pip install 'dask[distributed]')") from None
     if address:
+        import logging
+
+        # Dask logs its reconnection attempts as tracebacks; the command's own line says it.
+        logging.getLogger("distributed").setLevel(logging.CRITICAL)
         probe_scheduler(address, timeout)
         try:
             client = Client(address, timeout=f"{timeout}s")
@@ -99,10 +103,19 @@ def _dask_executor(address, workers, timeout: float = 30.0):
     return Client(cluster), cluster
 
 
-def _dask_health(client):
-    """A ``health`` check for :func:`run_monte_carlo`: raise once the scheduler is gone."""
+def _dask_health(client, timeout: float):
+    """A ``health`` check for :func:`run_monte_carlo`: raise once the scheduler has been
+    unreachable for ``timeout`` seconds (the client reconnecting meanwhile)."""
+    import time
+
+    lost = {"since": None}
+
     def check():
-        if client.status not in ("running", "connecting"):
+        if client.status == "running":
+            lost["since"] = None
+            return
+        lost["since"] = lost["since"] or time.monotonic()
+        if client.status in ("closed", "closing", "failed") or time.monotonic() - lost["since"] > timeout:
             raise ConfigurationError(f"the Dask scheduler went away (client {client.status}); "
                                      "the records so far are in records.jsonl (--resume continues)")
     return check
@@ -175,7 +188,7 @@ def cmd_montecarlo(args):
     if args.executor == "dask":
         client, cluster = _dask_executor(args.scheduler, args.workers, args.timeout)
         executor = client.get_executor()
-        health = _dask_health(client)
+        health = _dask_health(client, args.timeout)
     try:
         done = _prepare_folder(out, args, _study_settings(args, box))
         result = run_monte_carlo(args.name, args.runs, executor=executor, workers=args.workers,
