@@ -43,7 +43,8 @@ class OneLineParser(argparse.ArgumentParser):
         message : str
             argparse's message.
         """
-        print(f"eic-drake: error: {self.prog.split()[-1]}: {message}", file=sys.stderr)
+        verb = self.prog.split()[-1] + ": " if " " in self.prog else ""
+        print(f"eic-drake: error: {verb}{message}", file=sys.stderr)
         raise SystemExit(2)
 
 

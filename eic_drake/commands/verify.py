@@ -89,8 +89,9 @@ def report_rows(s: dict):
 
 def cmd_verify(args):
     from ..analysis.lyapunov import report_from_result, section
-    from ..experiment import check_output_dir, run_experiment, save_result
+    from ..experiment import check_output_dir, make_scenario, run_experiment, save_result
 
+    make_scenario(args.name, overrides_of(args), args.duration, args.seed)  # reliab: validate before any folder
     if args.out is not None:
         check_output_dir(args.out)
     if not (0 < args.quantile < 1):
