@@ -12,10 +12,10 @@ from __future__ import annotations
 import argparse
 import errno
 import importlib
-import signal
 import sys
 import threading
 
+from . import interrupts
 from .errors import DiskFullError, EicError
 
 #: Modules that add verbs to the command line.
@@ -84,11 +84,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _raise_interrupt(signum, frame):
-    """SIGTERM handler: end the command as Ctrl-C does (a run keeps its log, status interrupted)."""
-    raise KeyboardInterrupt(f"signal {signum}")
-
-
 def main(argv=None) -> int:
     """Entry point of the console script.
 
@@ -103,8 +98,7 @@ def main(argv=None) -> int:
         Exit code: 0 done (a diverged or wall-limited run included), 1 disk full, 2 a user
         error, 130 interrupted (SIGINT or SIGTERM; a run's files are written first).
     """
-    main_thread = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, _raise_interrupt) if main_thread else None
+    previous = interrupts.install() if threading.current_thread() is threading.main_thread() else None
     try:
         try:
             parser = build_parser()
@@ -121,6 +115,9 @@ def main(argv=None) -> int:
                 raise
             print(f"eic-drake: error: disk full: {exc.filename or exc}", file=sys.stderr)
             return 1
+        if interrupts.pending() and not code:  # a simulation took the interrupt and the verb went on
+            print("eic-drake: interrupted", file=sys.stderr)
+            return 130
         return int(code or 0)
     except EicError as exc:
         print(f"eic-drake: error: {exc}", file=sys.stderr)
@@ -129,8 +126,8 @@ def main(argv=None) -> int:
         print("eic-drake: interrupted", file=sys.stderr)
         return 130
     finally:
-        if main_thread:
-            signal.signal(signal.SIGTERM, previous)
+        if previous is not None:
+            interrupts.restore(previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -515,6 +515,9 @@ def run_experiment(name: str, overrides: Optional[dict] = None, *, duration: Opt
         if seed is not None:
             over["seed"] = seed
         scenario = apply_overrides(scenario, over)
+    from .interrupts import raise_if_pending
+
+    raise_if_pending()  # the command was interrupted during an earlier run: stop before building
     setup = experiment.build(scenario)  # a robot or controller that cannot be built creates no folder
     path = check_output_dir(out_dir) if out_dir is not None else None
     if path is not None:

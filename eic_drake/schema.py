@@ -444,6 +444,9 @@ def check_simulate_inputs(loop, duration, q0, v0, bem_guess=None, wall_limit=Non
     tuple
         ``(q0, v0, bem_guess)`` as float arrays.
     """
+    from .interrupts import raise_if_pending
+
+    raise_if_pending()  # a command interrupted during an earlier simulation stops here
     SCENARIO_LIMITS["duration"].check("duration", duration)
     if wall_limit is not None:
         SCENARIO_LIMITS["wall_limit"].check("wall_limit", wall_limit)

@@ -88,3 +88,20 @@ def test_console_script_exit_code():
     exe = [sys.executable, "-m", "eic_drake.cli"]
     proc = subprocess.run(exe + ["run", "nope"], capture_output=True, text=True)
     assert proc.returncode == 2 and "unknown experiment" in proc.stderr
+
+
+def test_wall_limit_option_stops_a_long_run_and_keeps_its_log(tmp_path, capsys):
+    """``--wall-limit`` is the scenario's ``wall_limit``: a 1e5 s run stops after ~1 s of wall clock."""
+    import json as _json
+
+    out = tmp_path / "long"
+    from eic_drake import cli
+
+    code = cli.main(["run", "furuta-eic", "--duration", "1e5", "--wall-limit", "1", "--no-plots", "--quiet",
+                     "--out", str(out)])
+    assert code == 0, capsys.readouterr().err
+    metrics = _json.loads((out / "metrics.json").read_text())
+    assert metrics["scenario"]["wall_limit"] == 1.0
+    assert metrics["status"] != "ok" and "wall" in metrics["reason"]
+    assert 0 < metrics["final_time"] < 1e5 and metrics["wall_s"] < 5.0
+    assert (out / "log.npz").is_file()

@@ -162,3 +162,23 @@ def test_dask_scheduler_going_away_mid_study_keeps_the_records(tmp_path):
     assert "records.jsonl (--resume continues)" in stderr
     kept = [json.loads(line) for line in (out / "records.jsonl").read_text().splitlines()]
     assert 1 <= len(kept) < 6 and all(r["status"] != "failed" for r in kept)
+
+
+def test_sigint_during_faults_stops_the_catalogue_at_the_interrupted_run(tmp_path):
+    """The interrupted fault keeps its log; the catalogue does not go on to the next faults."""
+    out = tmp_path / "faults"
+    err_path = tmp_path / "stderr.txt"
+    with open(err_path, "w") as err:
+        proc = subprocess.Popen([str(SCRIPT), "faults", "furuta-eic", "--duration", "3", "--out", str(out)],
+                                stdout=subprocess.PIPE, stderr=err, text=True)
+        assert _wait_for(lambda: "baseline: ok" in err_path.read_text(), 120, proc), err_path.read_text()
+        time.sleep(0.3)
+        proc.send_signal(signal.SIGINT)
+        t0 = time.time()
+        proc.communicate(timeout=60)
+    assert proc.returncode == 130 and time.time() - t0 < 10, err_path.read_text()
+    folders = sorted(p for p in out.iterdir() if p.is_dir())
+    assert 2 <= len(folders) <= 3  # baseline, (maybe one more), the interrupted one; not all 11
+    statuses = [json.loads((p / "metrics.json").read_text())["status"] for p in folders]
+    assert statuses[-1] == "interrupted" or "interrupted" in err_path.read_text()
+    assert all(verify_folder(p) == [] for p in folders)
