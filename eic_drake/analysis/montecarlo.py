@@ -29,7 +29,12 @@ Summary: the balanced fraction, the distribution of mean ``|e|`` per coordinate 
 balanced runs, and the empirical η — the fraction of completed runs in which ``‖e‖ ≤ r``
 held at every sample after convergence, with each run's own Theorem 1 radius ``r``
 (:mod:`eic_drake.analysis.lyapunov`; a run that diverged, or whose bound does not exist,
-counts as not held) — with 95 % Wilson intervals. A run that raises is recorded as
+counts as not held) — with 95 % Wilson intervals.
+
+Nothing is lost: each record is appended to ``records.jsonl`` as it completes; an
+interrupted study returns (and the command writes) the records so far, and ``done``
+(``--resume``) continues it; the default pool's workers never outlive the parent
+(:mod:`eic_drake.analysis.workers`, docs/errors.md#interrupts). A run that raises is recorded as
 ``failed`` with its seed and error and left out of those fractions (it is a software
 failure, not an outcome); it is never lost.
 """
@@ -51,6 +56,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from ..errors import ConfigurationError
+from .workers import stop_pool, worker_init
 
 #: Default half-widths of the initial-state box (rad or m).
 DEFAULT_BOX = {"actuated": 0.05, "unactuated": 0.05}
@@ -388,55 +394,6 @@ def _progress_line(name, done, total, failed, balanced, start, out):
     print(line, file=out, end=end, flush=True)
 
 
-def _worker_init(parent_pid: int):
-    """Initializer of the default pool's workers: the parent handles Ctrl-C, and a worker
-    whose parent has gone (killed, even with SIGKILL) exits instead of lingering."""
-    import signal
-    import threading
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-
-    def watch():
-        while True:
-            if os.getppid() != parent_pid:
-                os._exit(1)
-            time.sleep(0.5)
-
-    threading.Thread(target=watch, name="eic-drake-parent-watch", daemon=True).start()
-
-
-def stop_pool(executor: ProcessPoolExecutor, timeout: float = 5.0):
-    """Stop a process pool now: cancel queued tasks, terminate its workers, wait for them.
-
-    Parameters
-    ----------
-    executor : ProcessPoolExecutor
-        The pool.
-    timeout : float
-        Seconds to wait for each worker after SIGTERM before SIGKILL.
-    """
-    procs = list((getattr(executor, "_processes", None) or {}).values())
-    for p in procs:
-        with _suppress():
-            p.terminate()
-    executor.shutdown(wait=False, cancel_futures=True)
-    for p in procs:
-        with _suppress():
-            p.join(timeout)
-            if p.is_alive():
-                p.kill()
-                p.join(timeout)
-
-
-class _suppress:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return exc[0] is not None and issubclass(exc[0], (OSError, ValueError, AttributeError, AssertionError))
-
-
 def run_monte_carlo(name: str, runs: int, executor: Optional[Executor] = None, workers: Optional[int] = None,
                     overrides: Optional[dict] = None, *, duration: Optional[float] = None, base_seed: int = 0,
                     box=None, variation: Optional[Callable] = None, progress: bool = True,
@@ -505,7 +462,7 @@ def run_monte_carlo(name: str, runs: int, executor: Optional[Executor] = None, w
         if workers < 1:
             raise ConfigurationError(f"workers must be >= 1, got {workers}")
         executor = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context(start_method),
-                                       initializer=_worker_init, initargs=(os.getpid(),))
+                                       initializer=worker_init, initargs=(os.getpid(),))
     kind = type(executor).__name__ if executor is not None else "none (resumed, all runs done)"
     start = time.perf_counter()
     status = "complete"

@@ -48,6 +48,9 @@ def cmd_train(args):
 
     check_output_dir(out.parent)  # validated first; an unwritable folder fails before training
     result = train(settings, args.points, progress=not args.json)
+    from ..interrupts import raise_if_pending
+
+    raise_if_pending()  # a data run was interrupted: no model from partial data (docs/errors.md#interrupts)
     path = result.model.save(out)
     r = result.report
     if args.json:
