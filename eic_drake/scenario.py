@@ -17,7 +17,6 @@ import dataclasses
 import re
 from typing import Optional
 
-import numpy as np
 import yaml
 from pydrake.common.yaml import yaml_load_typed
 
@@ -137,21 +136,7 @@ class Scenario:
     def validate(self):
         """Check every key against the schema (docs/errors.md#validation), then the relations
         between keys; raise :class:`ConfigurationError`."""
-        check_scenario(self)
-        for key in ("duration", "rate", "estimator_bandwidth", "input_limit", "unactuated_bound"):
-            value = getattr(self, key)
-            if not (np.isfinite(value) and value > 0):
-                raise ConfigurationError(f"'{key}' must be positive, got {value}")
-        if self.steady_window < 0:
-            raise ConfigurationError(f"'steady_window' must be >= 0, got {self.steady_window}")
-        for key in ("kp1", "kd1", "kp2", "kd2"):
-            value = getattr(self.gains, key)
-            if not (np.isfinite(value) and value > 0):
-                raise ConfigurationError(f"gain '{key}' must be positive and finite, got {value}")
-        if self.disturbance is not None:
-            d = self.disturbance
-            if not (d.duration > 0 and d.time >= 0 and np.isfinite(d.impulse)):
-                raise ConfigurationError("disturbance needs time >= 0, finite impulse and duration > 0")
+        check_scenario(self)  # types, finiteness and ranges of every key (eic_drake.schema)
         for joint, terms in self.reference.items():
             for term in terms:
                 if len(term) not in (2, 3):
