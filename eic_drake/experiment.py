@@ -321,6 +321,12 @@ def check_output_dir(out_dir) -> Path:
         probe.write_text("ok")
         probe.unlink()
     except OSError as exc:
+        import errno
+
+        if exc.errno == errno.ENOSPC:
+            from .errors import DiskFullError
+
+            raise DiskFullError(f"disk full: output folder '{path}' cannot be written") from None
         raise ConfigurationError(f"output folder '{path}' cannot be written: {exc.strerror or exc}") from None
     return path
 
