@@ -145,8 +145,8 @@ def test_dask_scheduler_going_away_mid_study_keeps_the_records(tmp_path):
     out = tmp_path / "mc"
     try:
         time.sleep(3)
-        proc = subprocess.Popen([str(SCRIPT), "montecarlo", "furuta-eic", "--runs", "6", "--duration", "10",
-                                 "--executor", "dask", "--scheduler", address, "--timeout", "5", "--out", str(out),
+        proc = subprocess.Popen([str(SCRIPT), "montecarlo", "furuta-eic", "--runs", "6", "--duration", "4",
+                                 "--executor", "dask", "--scheduler", address, "--timeout", "3", "--out", str(out),
                                  "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         assert _wait_for(lambda: (out / "records.jsonl").is_file(), 120, proc), proc.communicate(timeout=10)[1]
         sched.kill()
