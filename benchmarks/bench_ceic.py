@@ -3,7 +3,7 @@
 Run: ``python benchmarks/bench_ceic.py``. Two measurements per variant:
 
 1. in the closed loop (``eic-drake run`` machinery, mild gap, x^d = 2 sin 0.8t, 10 s): the
-   ``step_time_us`` diagnostic, timed inside the block's update (ports to state);
+   controller's step profiler (``metrics["controller_step_us"]``, the law's own cost);
 2. the block alone under a ``Simulator`` with slowly moving fixed inputs: wall time per
    periodic update, including Drake's event dispatch.
 
@@ -20,16 +20,15 @@ from pydrake.systems.analysis import Simulator
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from diagrams.cart3 import PUBLISHED_TUNED, SMALL_INITIAL_STATE, CeicScenario, cart_model  # noqa: E402
+from eic_drake.diagrams.cart3 import PUBLISHED_TUNED, SMALL_INITIAL_STATE, CeicScenario, cart_model  # noqa: E402
 from eic_drake.controllers.ceic import CascadeGains, CeicController  # noqa: E402
 from eic_drake.experiment import run_experiment  # noqa: E402
 
 
 def closed_loop(name, overrides):
     r = run_experiment(name, dict(overrides, initial_state=dict(SMALL_INITIAL_STATE)), duration=10.0)
-    names = list(r.arrays["diagnostics_names"])
-    step = r.arrays["diagnostics"][1:, names.index("step_time_us")]
-    return r.metrics["status"], np.median(step), np.percentile(step, 95), r.metrics["realtime_factor"]
+    step = r.metrics["controller_step_us"]
+    return r.metrics["status"], step["median"], step["p95"], r.metrics["realtime_factor"]
 
 
 def standalone(variant, gains, periods=3000):
@@ -47,8 +46,7 @@ def standalone(variant, gains, periods=3000):
     start = time.perf_counter()
     sim.AdvanceTo(0.01 + periods / 500.0)
     per = (time.perf_counter() - start) / periods * 1e6
-    diag = ctrl.GetOutputPort("diagnostics").Eval(ctx)
-    return per, diag[ctrl.diagnostic("step_time_us")]
+    return per, ctrl.profiler.summary()["median"]
 
 
 def main():
@@ -61,7 +59,7 @@ def main():
             ("flat (ours)", "cart3-ceic-tuned", {}, "flat", None)):
         status, med, p95, rtf = closed_loop(name, over)
         if gains is None:
-            from diagrams.cart3 import TUNED_A, TUNED_B
+            from eic_drake.diagrams.cart3 import TUNED_A, TUNED_B
             gains = CascadeGains(list(TUNED_A), list(TUNED_B))
         per, _ = standalone(variant, gains)
         print(f"{label:<28}{med:>17.0f} µs{p95:>7.0f} µs{per:>17.0f} µs{rtf:>7.1f}x   ({status})")

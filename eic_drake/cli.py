@@ -15,7 +15,7 @@ import importlib
 import sys
 import threading
 
-from . import interrupts
+from . import __version__, interrupts
 from .errors import DiskFullError, EicError
 
 #: Modules that add verbs to the command line.
@@ -68,6 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(
         prog="eic-drake",
         description="EIC-family balance controllers and GP models in Drake: run the papers' experiments.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMAND_MODULES:

@@ -32,5 +32,9 @@ class ModelFileError(EicError):
     """A saved model file is missing, corrupted or belongs to another platform."""
 
 
+class SignalError(EicError):
+    """A signal entering a block (e.g. a controller's estimated state) is not finite."""
+
+
 class DiskFullError(EicError):
     """An output could not be written because the disk is full (``ENOSPC``); partial files are removed."""

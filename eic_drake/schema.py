@@ -144,6 +144,10 @@ SCENARIO_LIMITS: dict = {
     "seed": Limit(0, MAX_SEED, hi_open=True, integer=True),
     "duration": Limit(hi=MAX_DURATION, unit="s", **_POS),
     "wall_limit": Limit(hi=1e6, unit="s (wall clock)", **_POS),
+    "simulator_config.max_step_size": Limit(hi=1e3, unit="s", **_POS),
+    "simulator_config.accuracy": Limit(hi=1.0, **_POS),
+    "simulator_config.start_time": Limit(0.0, 0.0, unit="s (runs start at 0)"),
+    "simulator_config.target_realtime_rate": Limit(hi=1e6, **_NONNEG),
     "rate": Limit(hi=1e5, unit="Hz", **_POS),
     "estimator_bandwidth": Limit(hi=1e6, unit="rad/s", **_POS),
     "input_limit": Limit(hi=1e6, **_POS),
@@ -226,12 +230,22 @@ def limit_of(path: str) -> Optional[Limit]:
 
 # ----------------------------------------------------------------------------- scenarios
 
+def _struct_fields(hint):
+    """``{name: type}`` of a dataclass or of a Drake struct bound with ``__fields__`` (SimulatorConfig)."""
+    if dataclasses.is_dataclass(hint):
+        return typing.get_type_hints(hint)
+    fields = getattr(hint, "__fields__", None)
+    if isinstance(hint, type) and isinstance(fields, tuple) and all(hasattr(f, "name") for f in fields):
+        return {f.name: f.type for f in fields}
+    return None
+
+
 def _describe_type(hint) -> str:
     origin, args = typing.get_origin(hint), typing.get_args(hint)
     if origin is typing.Union:
         inner = [a for a in args if a is not type(None)]
         return _describe_type(inner[0]) + " or null"
-    if dataclasses.is_dataclass(hint):
+    if _struct_fields(hint) is not None:
         return "a mapping"
     if origin is dict or hint is dict:
         return "a mapping"
@@ -265,14 +279,14 @@ def check_value(path: str, value, hint):
         extra = f" (allowed {lim.describe(key)})" if lim is not None and hint in (int, float) else ""
         raise ConfigurationError(f"scenario key '{key}' needs {_describe_type(hint)}, got {value!r}{extra}")
 
-    if dataclasses.is_dataclass(hint):
-        if dataclasses.is_dataclass(value):
-            items = {f.name: getattr(value, f.name) for f in dataclasses.fields(value)}
-        elif isinstance(value, dict):
+    hints = _struct_fields(hint)
+    if hints is not None:
+        if isinstance(value, dict):
             items = value
+        elif isinstance(value, hint):
+            items = {name: getattr(value, name) for name in hints}
         else:
             wrong()
-        hints = typing.get_type_hints(hint)
         for name, item in items.items():
             if name in hints:
                 check_value(f"{path}.{name}", item, hints[name])
@@ -369,10 +383,10 @@ def leaf_keys(scenario) -> list:
             if value is None:
                 value = hint() if dataclasses.is_dataclass(hint) else 1.0
             origin, args = typing.get_origin(hint), typing.get_args(hint)
-        if dataclasses.is_dataclass(hint):
-            hints = typing.get_type_hints(hint)
-            for f in dataclasses.fields(hint):
-                walk(f"{path}.{f.name}", getattr(value, f.name), hints[f.name])
+        fields = _struct_fields(hint)
+        if fields is not None:
+            for name, sub in fields.items():
+                walk(f"{path}.{name}", getattr(value, name), sub)
         elif hint in (int, float):
             out.append((path, hint, value))
         elif origin is list and numeric_list(hint) and value:

@@ -111,8 +111,8 @@ from typing import Optional, Sequence
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from ..dynamics import DynamicsModel, MultibodyDynamics
-from ..errors import ConfigurationError, ModelError, PartitionError
+from eic_drake.dynamics import DynamicsModel, MultibodyDynamics
+from eic_drake.errors import ConfigurationError, ModelError, PartitionError
 
 #: Variants of the cascade: the published law and ours (module docstring).
 VARIANTS = ("published", "flat")
