@@ -104,8 +104,10 @@ def main(argv=None) -> int:
         try:
             parser = build_parser()
             args = parser.parse_args(argv)
-        except SystemExit as exc:  # --help (0) or a usage error (2, printed on one line)
-            return int(exc.code or 0)
+        except SystemExit as exc:  # a usage error (2, printed on one line); --help/--version exit as usual
+            if not exc.code:
+                raise
+            return int(exc.code)
         try:
             code = args.func(args)
         except DiskFullError as exc:

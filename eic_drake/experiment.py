@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import json
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -569,7 +568,6 @@ def save_result(result: RunResult, out_dir, plots: bool = True) -> list:
         Also write the PNG plots (and those of registered plot hooks).
     """
     from .io import StagedRun
-    from .plotting import plot_run
 
     path = check_output_dir(out_dir)
     with StagedRun(path) as stage:

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import json
 from typing import Optional, Sequence
 
 import numpy as np
 
-from ..experiment import _json_default, check_output_dir
+from ..experiment import check_output_dir
 from ..scenario import Scenario, robot_name, to_dict
 from .faults import SETTLE_THRESHOLD, FaultOutcome, ImpactThreshold
 
@@ -103,12 +102,12 @@ def write_report(name: str, base: Scenario, outcomes: Sequence[FaultOutcome], ou
     command : str, optional
         The regenerating command (see :func:`format_markdown`).
     """
+    from ..io import write_bytes, write_json
+
     path = check_output_dir(out_dir)
-    md = path / "faults.md"
-    md.write_text(format_markdown(name, base, outcomes, threshold, command))
+    md = write_bytes(path / "faults.md", format_markdown(name, base, outcomes, threshold, command).encode())
     data = {"experiment": name, "duration": base.duration, "seed": base.seed, "command": command,
             "scenario": to_dict(base), "faults": [o.as_dict() for o in outcomes],
             "impact_threshold": threshold.as_dict() if threshold is not None else None}
-    js = path / "faults.json"
-    js.write_text(json.dumps(data, indent=2, default=_json_default))
+    js = write_json(path / "faults.json", data)  # atomic (docs/errors.md#output-folders)
     return [md, js]

@@ -457,6 +457,8 @@ def run_faults(name: str, faults: Optional[Sequence[Fault]] = None, *, overrides
         if progress is not None:
             progress(outcome)
     if path is not None:
+        from .fault_report import write_report  # here: fault_report imports this module
+
         write_report(name, base, outcomes, path)
     return outcomes
 
