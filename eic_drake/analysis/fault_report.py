@@ -8,7 +8,11 @@ import numpy as np
 
 from ..experiment import check_output_dir
 from ..scenario import Scenario, robot_name, to_dict
-from .faults import SETTLE_THRESHOLD, FaultOutcome, ImpactThreshold
+
+#: An impact is "recovered" when |e_u| = |q_u − q_u^e| stays below this (rad) afterwards
+#: (defined here so that the report needs nothing from :mod:`eic_drake.analysis.faults`,
+#: which writes its reports through this module; annotations name its classes).
+SETTLE_THRESHOLD = 0.05
 
 
 def _num(value, fmt="{:.4g}") -> str:

@@ -41,6 +41,7 @@ import numpy as np
 from ..errors import ConfigurationError
 from ..experiment import check_output_dir, make_scenario, run_experiment
 from ..scenario import Scenario, apply_overrides
+from .fault_report import SETTLE_THRESHOLD, write_report  # noqa: F401 (SETTLE_THRESHOLD re-exported)
 
 #: The paper's impact: 1 N for 50 ms at the pendulum tip (SPEC.md 11).
 BASE_IMPULSE = 0.05
@@ -50,8 +51,6 @@ IMPACT_TIME = 17.0
 RECOVERY_TIME = 5.0
 #: Impact sizes of the catalogue (N s).
 CATALOGUE_IMPULSES = (0.05, 0.10, 0.15, 0.20)
-#: An impact is "recovered" when |e_u| = |q_u − q_u^e| stays below this (rad) afterwards.
-SETTLE_THRESHOLD = 0.05
 
 
 @dataclasses.dataclass(frozen=True)
@@ -457,8 +456,6 @@ def run_faults(name: str, faults: Optional[Sequence[Fault]] = None, *, overrides
         if progress is not None:
             progress(outcome)
     if path is not None:
-        from .fault_report import write_report  # here: fault_report imports this module
-
         write_report(name, base, outcomes, path)
     return outcomes
 
