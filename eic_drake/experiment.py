@@ -567,9 +567,10 @@ def save_result(result: RunResult, out_dir, plots: bool = True) -> list:
     plots : bool
         Also write the PNG plots (and those of registered plot hooks).
     """
-    from .io import StagedRun
+    from .io import StagedRun, clear_previous_run
 
     path = check_output_dir(out_dir)
+    clear_previous_run(path)  # an earlier run saved here (e.g. verify --out) is replaced, not mixed in
     with StagedRun(path) as stage:
         stage.write_npz("log.npz", result.arrays)
         if plots:
