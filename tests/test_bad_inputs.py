@@ -976,3 +976,18 @@ def test_saved_run_names_its_files_with_checksums(tmp_path, short_run_bytes):
     assert verify_folder(tmp_path) == ["log.npz does not match its checksum"]
     (tmp_path / "log.npz").unlink()
     assert verify_folder(tmp_path) == ["log.npz missing"]
+
+
+def test_disk_full_during_a_study_keeps_the_complete_records(tmp_path, monkeypatch):
+    """records.jsonl under ENOSPC: the study stops with DiskFullError, every kept line is a whole record."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from eic_drake.analysis.montecarlo import run_monte_carlo
+
+    records = tmp_path / "records.jsonl"
+    monkeypatch.setattr(eio, "_open", _FullDisk(1500))  # room for one or two records, not four
+    with ThreadPoolExecutor(1) as pool, pytest.raises(DiskFullError, match="disk full"):
+        run_monte_carlo("furuta-eic", 4, executor=pool, duration=0.05, progress=False, records_path=records)
+    lines = records.read_text().splitlines()
+    assert 1 <= len(lines) < 4 and records.read_text().endswith("\n")
+    assert [json.loads(line)["status"] for line in lines] == ["ok"] * len(lines)
