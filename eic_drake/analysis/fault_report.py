@@ -9,9 +9,10 @@ import numpy as np
 from ..experiment import check_output_dir
 from ..scenario import Scenario, robot_name, to_dict
 
-#: An impact is "recovered" when |e_u| = |q_u − q_u^e| stays below this (rad) afterwards
-#: (defined here so that the report needs nothing from :mod:`eic_drake.analysis.faults`,
-#: which writes its reports through this module; annotations name its classes).
+# FaultOutcome and ImpactThreshold (eic_drake.analysis.faults, which imports this module)
+# appear in annotations only, as names.
+
+#: An impact is "recovered" when |e_u| = |q_u − q_u^e| stays below this (rad) afterwards.
 SETTLE_THRESHOLD = 0.05
 
 

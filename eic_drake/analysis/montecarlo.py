@@ -56,6 +56,8 @@ from typing import Callable, Optional
 import numpy as np
 
 from ..errors import ConfigurationError
+from ..experiment import check_output_dir, make_scenario, run_experiment
+from ..robots import make_plant, partition_of
 from .workers import stop_pool, worker_init
 
 #: Default half-widths of the initial-state box (rad or m).
@@ -173,8 +175,6 @@ def plan_runs(name: str, runs: int, *, overrides: Optional[dict] = None, duratio
     variation : callable, optional
         Replaces the experiment's variation.
     """
-    from ..experiment import make_scenario
-    from ..robots import make_plant, partition_of
 
     if not (isinstance(runs, (int, np.integer)) and runs >= 1):
         raise ConfigurationError(f"runs must be a positive integer, got {runs!r}")
@@ -228,7 +228,6 @@ def run_one(task: dict) -> dict:
     start = time.perf_counter()
     record = {"index": int(task["index"]), "seed": int(task["seed"]), "variation": _plain(task["variation"])}
     try:
-        from ..experiment import run_experiment
 
         result = run_experiment(task["name"], task["overrides"], plots=False)
         m = result.metrics
@@ -543,7 +542,6 @@ def write_outputs(result: MonteCarloResult, out_dir) -> list:
     out_dir : str or pathlib.Path
         Output folder (created).
     """
-    from ..experiment import check_output_dir
     from ..io import StagedRun
 
     path = check_output_dir(out_dir)
@@ -565,7 +563,7 @@ def plot_monte_carlo(result: MonteCarloResult, out_dir) -> Path:
     out_dir : str or pathlib.Path
         Existing output folder (``montecarlo.png`` is written there).
     """
-    from ..plotting import _finish, plt
+    from ..plotting import _finish, plt  # here: importing plotting selects the Agg backend
 
     s = result.summary
     balanced = [r for r in result.records if r["balanced"]]
