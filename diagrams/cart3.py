@@ -24,7 +24,8 @@ Experiments
 - ``cart3-eic``: plain EIC with the least-squares inverse of the 3×1 ``D_ua`` (paper eq. 4,
   the opt-in ``EicChoice(allow_underactuated=True)``), to show that it fails;
 - ``cart3-lqr``: Drake's ``DiscreteTimeLinearQuadraticRegulator`` on the linearised plant
-  (:class:`~eic_drake.controllers.lqr.LqrController`), tracking by the steady-state map;
+  (:class:`~eic_drake.controllers.lqr.LqrController`), tracking by output regulation
+  (``lqr_feedforward: regulator``, docs/baselines.md#lqr) or the steady-state map;
 - ``cart3-ceic-gp``: the flat cascade on a GP-corrected model (registered when
   :mod:`eic_drake.gp` can train one for the cart).
 
@@ -47,7 +48,7 @@ from eic_drake.controllers.lqr import LqrController
 from eic_drake.dynamics import DynamicsModel, MultibodyDynamics
 from eic_drake.eic_setup import physical_model
 from eic_drake.errors import ConfigurationError
-from eic_drake.experiment import Experiment, Setup, closed_loop_setup, initial_conditions
+from eic_drake.experiment import Experiment, Setup, closed_loop_setup, initial_conditions, reference_terms
 from eic_drake.robots import make_plant, partition_of
 from eic_drake.scenario import Gains, Scenario
 from eic_drake.trajectory import SumOfSinusoids
@@ -208,10 +209,13 @@ class Cart3LqrScenario(Cart3Scenario):
         Diagonal state weights (8: ``[x, θ1, θ2, θ3, ẋ, θ̇1, θ̇2, θ̇3]``, controller coordinates).
     lqr_r : list of float
         Input weight (1).
+    lqr_feedforward : str
+        ``regulator`` (output regulation, default) or ``steady_state`` (docs/baselines.md#lqr).
     """
 
     lqr_q: list[float] = dataclasses.field(default_factory=lambda: list(LQR_Q))
     lqr_r: list[float] = dataclasses.field(default_factory=lambda: list(LQR_R))
+    lqr_feedforward: str = "regulator"
     gains: Gains = dataclasses.field(default_factory=lambda: Gains(PAPER_A[0], PAPER_B[0], PAPER_A[3], PAPER_B[3]))
 
 
@@ -287,8 +291,11 @@ def build_lqr(scenario: Cart3LqrScenario) -> Setup:
         The scenario.
     """
     model = cart_model(scenario)
+    terms = reference_terms(scenario, model.partition)
     return _setup(scenario, lambda: LqrController(model, scenario.rate, scenario.lqr_q, scenario.lqr_r,
-                                                  bem_gains=(scenario.gains.kp1, scenario.gains.kd1)), model)
+                                                  bem_gains=(scenario.gains.kp1, scenario.gains.kd1),
+                                                  reference_terms=terms, feedforward=scenario.lqr_feedforward),
+                  model)
 
 
 def cart3_ceic_scenario() -> CeicScenario:
@@ -337,7 +344,7 @@ cart3_ceic_tuned = Experiment("cart3-ceic-tuned", "triple cart, our flat cascade
                               cart3_ceic_tuned_scenario, build_ceic, cart3_metrics)
 cart3_eic = Experiment("cart3-eic", "triple cart, plain EIC (least-squares inverse of D_ua): fails",
                        cart3_eic_scenario, build_eic, cart3_metrics)
-cart3_lqr = Experiment("cart3-lqr", "triple cart, discrete LQR on the linearised plant (baseline)",
+cart3_lqr = Experiment("cart3-lqr", "triple cart, discrete LQR with output-regulation feed-forward (baseline)",
                        cart3_lqr_scenario, build_lqr, cart3_metrics)
 
 
