@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import json
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -342,6 +341,12 @@ def check_output_dir(out_dir) -> Path:
         probe.write_text("ok")
         probe.unlink()
     except OSError as exc:
+        import errno
+
+        if exc.errno == errno.ENOSPC:
+            from .errors import DiskFullError
+
+            raise DiskFullError(f"disk full: output folder '{path}' cannot be written") from None
         raise ConfigurationError(f"output folder '{path}' cannot be written: {exc.strerror or exc}") from None
     return path
 
@@ -530,8 +535,15 @@ def run_experiment(name: str, overrides: Optional[dict] = None, *, duration: Opt
         if seed is not None:
             over["seed"] = seed
         scenario = apply_overrides(scenario, over)
+    from .interrupts import raise_if_pending
+
+    raise_if_pending()  # the command was interrupted during an earlier run: stop before building
+    setup = experiment.build(scenario)  # a robot or controller that cannot be built creates no folder
     path = check_output_dir(out_dir) if out_dir is not None else None
-    setup = experiment.build(scenario)
+    if path is not None:
+        from .io import clear_previous_run
+
+        clear_previous_run(path)  # an earlier run's files never sit beside this run's
     result = run_setup(name, scenario, setup, progress, experiment.extra_metrics)
     if path is not None:
         save_result(result, path, plots=plots)
@@ -539,7 +551,11 @@ def run_experiment(name: str, overrides: Optional[dict] = None, *, duration: Opt
 
 
 def save_result(result: RunResult, out_dir, plots: bool = True) -> list:
-    """Write ``log.npz``, ``metrics.json`` and (optionally) the PNG plots; return the paths.
+    """Write ``log.npz``, the PNG plots and ``metrics.json`` (last) atomically; return the paths.
+
+    The files are staged in the folder and renamed into place, ``metrics.json`` last with
+    the names and sha256 of the run's files (docs/errors.md#output-folders); an
+    interrupt or a full disk leaves no partial file (:class:`~eic_drake.errors.DiskFullError`).
 
     Parameters
     ----------
@@ -552,18 +568,19 @@ def save_result(result: RunResult, out_dir, plots: bool = True) -> list:
     """
     # Imported here: importing plotting selects matplotlib's file backend (Agg), which must
     # not happen when a notebook merely imports the run machinery.
+    from .io import StagedRun, clear_previous_run
     from .plotting import plot_run
 
     path = check_output_dir(out_dir)
-    np.savez_compressed(path / "log.npz", **result.arrays)
-    with open(path / "metrics.json", "w") as f:
-        json.dump(result.metrics, f, indent=2, default=_json_default)
-    written = [path / "log.npz", path / "metrics.json"]
-    if plots:
-        written += plot_run(result, path)
-        for hook in _hooks(registry.PLOT_HOOKS, _PLOT_HOOKS):
-            written += list(hook(result, path) or [])
-    return written
+    clear_previous_run(path)  # an earlier run saved here (e.g. verify --out) is replaced, not mixed in
+    with StagedRun(path) as stage:
+        stage.write_npz("log.npz", result.arrays)
+        if plots:
+            stage.adopt(plot_run(result, stage.staging))
+            for hook in _hooks(registry.PLOT_HOOKS, _PLOT_HOOKS):
+                stage.adopt(list(hook(result, stage.staging) or []))
+        written = stage.commit("metrics.json", result.metrics)
+    return [written[0], written[-1]] + written[1:-1]
 
 
 #: Functions ``hook(result, out_dir) -> [paths]`` adding plots to every saved run.
