@@ -44,7 +44,7 @@ def main():
     os.environ["EIC_DRAKE_CACHE"] = tempfile.mkdtemp(prefix="eic_gp_bench_")
 
     from eic_drake.gp.data import collect, default_settings, draw, input_dims, nominal_for, residual_targets
-    from eic_drake.gp.regression import fit_gp
+    from eic_drake.gp.fit import fit_gp
 
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; N = {args.points}")
     models = {}

@@ -370,7 +370,8 @@ cart3_lqr = Experiment("cart3-lqr", "triple cart, discrete LQR with output-regul
 try:  # the GP package is optional for the rest of this module
     from eic_drake.gp.data import DitheredController, filter_like_acceleration, input_dims
     from eic_drake.gp.estimator import acceleration_extra, gp_extra
-    from eic_drake.gp.regression import GpResidual, fit_gp
+    from eic_drake.gp.fit import fit_gp
+    from eic_drake.gp.regression import GpResidual
     from eic_drake.gp.training import TRAINING_VERSION, cache_dir
     _HAVE_GP = True
 except ImportError:  # pragma: no cover - registered only when the GP package is there

@@ -22,7 +22,8 @@ from eic_drake.errors import ModelError, ModelFileError
 from eic_drake.gp.data import (collect, default_settings, draw, input_dims, input_names, nominal_for,
                                residual_targets)
 from eic_drake.gp.estimator import GpEstimator
-from eic_drake.gp.regression import GpResidual, fit_gp, log_marginal_likelihood
+from eic_drake.gp.fit import fit_gp, log_marginal_likelihood
+from eic_drake.gp.regression import GpResidual
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,8 @@
 
 from .data import DataSettings, collect, default_settings, residual_targets
 from .estimator import GpEstimator, gp_extra
-from .regression import GpResidual, fit_gp, log_marginal_likelihood
+from .fit import fit_gp, log_marginal_likelihood
+from .regression import GpResidual
 from .training import TrainResult, cached_model, train
 
 __all__ = ["GpResidual", "fit_gp", "log_marginal_likelihood", "GpEstimator", "gp_extra", "DataSettings",

@@ -533,6 +533,3 @@ def _sumsq(v) -> float:
     return float(v @ v)
 
 
-
-# Fitting lives in :mod:`eic_drake.gp.fit` (re-exported here for existing imports).
-from .fit import fit_gp, log_marginal_likelihood  # noqa: E402,F401

@@ -284,12 +284,12 @@ class StructuredGp:
         path = Path(path)
         meta = dict(self.metadata, kind=self.kind, format_version=STRUCTURED_FORMAT)
         try:
+            from ..io import write_npz  # atomic: a temporary name in the folder, renamed
+
             path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(path.name + ".tmp.npz")
-            np.savez_compressed(tmp, X=self.X, Y=self.Y, **{f"h_{k}": v for k, v in self.hyper.items()},
-                                **{f"s_{k}": v for k, v in self.scaling.items()}, alpha=self.alpha,
-                                metadata=np.array(json.dumps(meta, sort_keys=True, default=str)))
-            tmp.replace(path)
+            write_npz(path, dict(X=self.X, Y=self.Y, **{f"h_{k}": v for k, v in self.hyper.items()},
+                                 **{f"s_{k}": v for k, v in self.scaling.items()}, alpha=self.alpha,
+                                 metadata=np.array(json.dumps(meta, sort_keys=True, default=str))))
         except OSError as exc:
             raise ConfigurationError(f"cannot write GP model '{path}': {exc.strerror or exc}") from None
         return path

@@ -27,7 +27,8 @@ import numpy as np
 
 from ..errors import ModelFileError
 from .data import DataSettings, collect, draw, input_dims, input_names, nominal_for, residual_targets
-from .regression import FORMAT_VERSION, GpResidual, fit_gp
+from .fit import fit_gp
+from .regression import FORMAT_VERSION, GpResidual
 from .structured import StructuredGp, fit_structured
 
 #: Bump when the training pipeline changes what a model is (invalidates cached models).
