@@ -19,7 +19,8 @@ physical-model rows. ``ceic-gp``: the flat cascade on the triple cart with and w
 GP. ``∫uᵀu dt`` is not tabulated (the paper's 5.8 is not comparable).
 
 Outputs (:func:`reproduce`): ``table.md`` (rows, paired comparisons, per-seed values, wall
-time) and ``table.json`` (every record).
+time), ``table.json`` (every record) and ``table.png`` (per-seed errors, falls marked;
+:func:`eic_drake.gp.table_plot.plot_table`), each written atomically.
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ from typing import Optional
 import numpy as np
 
 from ..experiment import check_output_dir
+from ..io import write_bytes
+from .table_plot import plot_table
 
 #: Paper values (hardware), SPEC.md 7: coordinate -> (mean, std) in rad, plus effort.
 PAPER_TABLE1 = {
@@ -342,7 +345,7 @@ def reproduce(table: str, out_dir, duration: float = 30.0, seed: int = 0, progre
     finally:
         if own:
             executor.shutdown(wait=True, cancel_futures=True)
-    record["files"] = [str(out / "table.md"), str(out / "table.json")]
+    record["files"] = [str(out / "table.md"), str(out / "table.json"), str(out / "table.png")]
     return record
 
 
@@ -356,11 +359,12 @@ def _write(table, out, rows, duration, seed_list, wall):
             r["paired_e1"] = paired(r, by_label[partner], r["coords"][0])
             r["paired_norm"] = paired(r, by_label[partner], "norm")
     md = markdown(table, rows, duration, seed_list, wall)
-    (out / "table.md").write_text(md)
+    paper = PAPER_TABLE1 if table == "table1" else PAPER_TABLE2 if table == "table2" else {}
     record = {"table": table, "duration": duration, "seeds": seed_list, "rows": rows, "wall_s": wall,
-              "paper": PAPER_TABLE1 if table == "table1" else PAPER_TABLE2 if table == "table2" else {}}
-    with open(out / "table.json", "w") as f:
-        json.dump(record, f, indent=2, default=_json_default)
+              "paper": paper}
+    write_bytes(out / "table.md", md.encode())
+    write_bytes(out / "table.json", json.dumps(record, indent=2, default=_json_default).encode())
+    plot_table(table, rows, paper, out / "table.png")
     record["markdown"] = md
     return record
 
