@@ -111,7 +111,7 @@ class ClosedLoop:
 def build_closed_loop(robot: str, controller_factory: Callable, *, rate: float, gap: RealityGap, seed: int,
                       reference_terms, input_limit, estimator_bandwidth: float,
                       motor: Optional[DcMotorParameters] = None,
-                      extra: Optional[Callable] = None) -> ClosedLoop:
+                      extra: Optional[Callable] = None, weld: str = "") -> ClosedLoop:
     """Build the closed-loop diagram.
 
     Parameters
@@ -137,6 +137,8 @@ def build_closed_loop(robot: str, controller_factory: Callable, *, rate: float, 
     extra : callable, optional
         ``extra(builder, handles) -> dict`` to add and wire more blocks; ``handles`` has
         ``plant``, ``controller``, ``estimator``, ``sensor``, ``reference``.
+    weld : str
+        Link of a floating-base robot welded to the world (docs/robots.md#weld).
     """
     if not (np.isfinite(rate) and rate > 0):
         raise ConfigurationError(f"control rate must be positive, got {rate}")
@@ -144,7 +146,7 @@ def build_closed_loop(robot: str, controller_factory: Callable, *, rate: float, 
     period = 1.0 / rate
     builder = DiagramBuilder()
     plant = builder.AddNamedSystem("plant", MultibodyPlant(0.0))
-    add_robot(plant, robot)
+    add_robot(plant, robot, weld)
     plant.Finalize()
     partition = partition_of(plant, source=str(robot))
     N, n = len(partition.joint_names), partition.n

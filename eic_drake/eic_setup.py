@@ -20,14 +20,6 @@ from .motor import DcMotorParameters
 from .robots import make_plant, partition_of
 from .scenario import Scenario
 
-#: Chains of relative joints made absolute by ``coordinates: absolute`` (joint: parent).
-ABSOLUTE_CHAINS = {
-    "leg3": {"theta3": "theta2"},
-    "leg3_b2": {"theta3": "theta2"},
-    "triple_cart": {"theta2": "theta1", "theta3": "theta2"},
-}
-
-
 @dataclasses.dataclass
 class EicScenario(Scenario):
     """An EIC-family experiment."""
@@ -112,18 +104,19 @@ def coordinate_change(scenario: EicScenario, partition):
     Returns
     -------
     J : (N, N) ndarray or None
-        ``q_p = J q'`` (absolute link angles of :data:`ABSOLUTE_CHAINS`).
+        ``q_p = J q'`` (absolute link angles of the description's ``absolute_chains``).
     names : list of str or None
         Coordinate names (``theta3_abs`` for an absolute angle).
     """
-    from .scenario import robot_name
+    from .robot_description import absolute_chains
 
     if scenario.coordinates == "joint":
         return None, None
-    chains = ABSOLUTE_CHAINS.get(robot_name(scenario.robot))
-    if chains is None:
+    chains = absolute_chains(scenario.robot, getattr(scenario, "description", ""))
+    if not chains:
         raise ConfigurationError(
-            f"coordinates: absolute is defined for {', '.join(ABSOLUTE_CHAINS)}; use 'joint' for this robot")
+            f"coordinates: absolute needs 'absolute_chains' in the robot's description file "
+            f"(docs/robots.md#schema); {scenario.robot} has none: use 'joint'")
     J = absolute_angle_change(partition, chains)
     names = [f"{nm}_abs" if nm in chains else nm for nm in partition.joint_names]
     return J, names
@@ -143,7 +136,9 @@ def physical_model(scenario: EicScenario, motor: Optional[DcMotorParameters] = N
     -------
     MultibodyDynamics
     """
-    plant = make_plant(scenario.robot)
+    from .experiment import robot_weld
+
+    plant = make_plant(scenario.robot, weld=robot_weld(scenario))
     J, names = coordinate_change(scenario, partition_of(plant))
     actuator = motor.actuator_map() if motor is not None else None
     return MultibodyDynamics(plant, J, names, actuator=actuator)

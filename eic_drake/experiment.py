@@ -50,6 +50,9 @@ class Setup:
         Balance is lost when an unactuated coordinate exceeds this (rad).
     actuated_bound : float, optional
         Also stop when an actuated coordinate exceeds this.
+    upright : (N,) ndarray, optional
+        The balanced configuration (plant order) that bounds, analysis and metrics are
+        measured from (docs/robots.md#upright); ``None``: ``q = 0``.
     """
 
     loop: ClosedLoop
@@ -60,6 +63,7 @@ class Setup:
     input_unit: str = "N m"
     unactuated_bound: float = 1.2
     actuated_bound: Optional[float] = None
+    upright: Optional[np.ndarray] = None
 
 
 @dataclasses.dataclass
@@ -190,7 +194,7 @@ class RunResult:
 
 # ----------------------------------------------------------------------------- helpers
 
-def initial_conditions(scenario: Scenario, partition, reference) -> tuple:
+def initial_conditions(scenario: Scenario, partition, reference, upright=None) -> tuple:
     """``(q0, v0)`` in plant order from ``initial_state`` / ``initial_velocity``.
 
     Parameters
@@ -201,9 +205,11 @@ def initial_conditions(scenario: Scenario, partition, reference) -> tuple:
         The robot's joints.
     reference : SumOfSinusoids
         The reference, for the initial actuated velocities.
+    upright : (N,) array_like, optional
+        Positions of joints not in ``initial_state`` (default zeros).
     """
     names = list(partition.joint_names)
-    q0 = np.zeros(len(names))
+    q0 = np.zeros(len(names)) if upright is None else np.array(upright, float)
     v0 = np.zeros(len(names))
     for key, table in (("initial_state", scenario.initial_state), ("initial_velocity", scenario.initial_velocity)):
         for joint, value in table.items():
@@ -238,27 +244,86 @@ def reference_terms(scenario: Scenario, partition) -> list:
     return [scenario.reference.get(joint, []) for joint in partition.actuated_names]
 
 
-def impact_of(scenario: Scenario, robot_key: str) -> Optional[Impact]:
-    """The scenario's disturbance as an :class:`Impact` at the robot's tip.
+def impact_of(scenario: Scenario, robot_key: str, plant=None, partition=None, upright=None) -> Optional[Impact]:
+    """The scenario's disturbance as an :class:`Impact` at the robot's push point.
+
+    The point is the description file's ``push`` (docs/robots.md#push), else the far end
+    of the last unactuated link (:func:`~eic_drake.operating_point.default_push_point`).
 
     Parameters
     ----------
     scenario : Scenario
-        Its ``disturbance`` (``None``: no impact).
+        Its ``disturbance`` (``None``: no impact), ``description`` and optional ``push``.
     robot_key : str
-        Shipped robot name or URDF path (its tip point from ``robots.TIP_POINTS``).
+        Shipped robot name, robot file or ``package://`` URL.
+    plant : MultibodyPlant, optional
+        The finalized robot (built from ``robot_key`` if not given).
+    partition : Partition, optional
+        Its joints.
+    upright : (N,) array_like, optional
+        The upright (default zeros).
     """
-    from .robots import TIP_POINTS
-    from .scenario import robot_name
+    from .operating_point import resolve_push_point
+    from .robot_description import robot_description
+    from .robots import make_plant, partition_of
 
     if scenario.disturbance is None:
         return None
-    name = robot_name(robot_key)
-    if name not in TIP_POINTS:
-        raise ConfigurationError(f"no tip point known for robot '{name}': set disturbance to null")
-    body, point = TIP_POINTS[name]
+    push = getattr(scenario, "push", None) or robot_description(robot_key, getattr(scenario, "description", "")).push
+    if plant is None:
+        plant = make_plant(robot_key, weld=robot_weld(scenario))
+    partition = partition or partition_of(plant)
+    q_up = np.zeros(plant.num_positions()) if upright is None else upright
+    body, point = resolve_push_point(plant, push, partition, q_up)
     d = scenario.disturbance
-    return Impact(d.time, d.impulse, body, point, d.duration)
+    return Impact(d.time, d.impulse, body, tuple(point), d.duration)
+
+
+def robot_weld(scenario: Scenario) -> str:
+    """The link welded to the world: the scenario's ``weld`` key, else the description's.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``robot``, ``description`` and optional ``weld``.
+    """
+    from .robot_description import robot_description
+
+    return getattr(scenario, "weld", "") or robot_description(
+        scenario.robot, getattr(scenario, "description", "")).weld
+
+
+def upright_of(scenario: Scenario, plant, partition, reference=None) -> np.ndarray:
+    """The scenario's upright (plant order): given joints, else found from the model.
+
+    Joints come from the scenario's ``upright`` key (if it has one), then the robot's
+    description file; the others are found by
+    :func:`~eic_drake.operating_point.find_upright` with the actuated joints at the
+    reference's start (docs/robots.md#upright).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``robot``, ``description`` and optional ``upright``.
+    plant : MultibodyPlant
+        The finalized robot.
+    partition : Partition
+        Its joints.
+    reference : SumOfSinusoids, optional
+        The reference (its value at t = 0 places the actuated joints).
+    """
+    from .operating_point import find_upright
+    from .robot_description import robot_description
+
+    given = dict(robot_description(scenario.robot, getattr(scenario, "description", "")).upright)
+    given.update(getattr(scenario, "upright", None) or {})
+    start = np.zeros(plant.num_positions())
+    if reference is not None:
+        qd, _, _ = reference.evaluate(0.0)
+        for k, joint in enumerate(partition.actuated_names):
+            if joint not in given:
+                start[partition.joint_names.index(joint)] = qd[k]
+    return find_upright(plant, partition, start, given)
 
 
 def closed_loop_setup(scenario: Scenario, controller_factory: Callable, model, *, motor=None, extra=None,
@@ -294,12 +359,20 @@ def closed_loop_setup(scenario: Scenario, controller_factory: Callable, model, *
     terms = reference_terms(scenario, model.partition)
     loop = build_closed_loop(scenario.robot, controller_factory, rate=scenario.rate, gap=scenario.reality_gap(),
                              seed=scenario.seed, reference_terms=terms, input_limit=scenario.input_limit,
-                             estimator_bandwidth=scenario.estimator_bandwidth, motor=motor, extra=extra)
-    q0, v0 = initial_conditions(scenario, loop.partition, SumOfSinusoids(terms))
+                             estimator_bandwidth=scenario.estimator_bandwidth, motor=motor, extra=extra,
+                             weld=robot_weld(scenario))
+    reference = SumOfSinusoids(terms)
+    q_up = upright_of(scenario, loop.plant, loop.partition, reference)
+    q0, v0 = initial_conditions(scenario, loop.partition, reference, q_up)
     if input_unit is None:
         input_unit = "V" if motor is not None else model.actuator.unit
-    return Setup(loop=loop, q0=q0, v0=v0, impact=impact_of(scenario, scenario.robot), input_unit=input_unit,
-                 unactuated_bound=scenario.unactuated_bound, actuated_bound=scenario.actuated_bound)
+    coords = getattr(model, "coordinates", None)
+    T = coords.T if coords is not None else loop.partition.permutation()
+    n = loop.partition.n
+    bem_guess = (T @ q_up)[n:] if np.any(q_up != 0) else None
+    return Setup(loop=loop, q0=q0, v0=v0, impact=impact_of(scenario, scenario.robot, loop.plant, loop.partition, q_up),
+                 input_unit=input_unit, unactuated_bound=scenario.unactuated_bound,
+                 actuated_bound=scenario.actuated_bound, upright=q_up, bem_guess=bem_guess)
 
 
 def check_output_dir(out_dir) -> Path:
@@ -350,7 +423,7 @@ def run_setup(name: str, scenario: Scenario, setup: Setup, progress: bool = Fals
     """
     log = simulate(setup.loop, scenario.duration, setup.q0, setup.v0, impact=setup.impact,
                    unactuated_bound=setup.unactuated_bound, actuated_bound=setup.actuated_bound,
-                   progress=progress, bem_guess=setup.bem_guess, label=name)
+                   progress=progress, bem_guess=setup.bem_guess, label=name, upright=setup.upright)
     arrays = log_arrays(setup.loop, log)
     metrics = compute_metrics(name, scenario, setup, log, arrays)
     result = RunResult(name, scenario, arrays, metrics, setup, log)

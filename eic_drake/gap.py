@@ -15,7 +15,8 @@ Each option is named, seeded and switchable (:class:`RealityGap`):
 - ``delay_steps``: control periods of measurement delay.
 
 Presets ``none``, ``mild``, ``hardware`` (:func:`gap_preset`); the default of every
-experiment is ``mild``. Friction magnitudes are per robot, listed in ``_FRICTION``.
+experiment is ``mild``. Friction magnitudes are per robot, read from its description file
+(``friction``, docs/robots.md#schema; generic defaults for a robot without one).
 """
 
 from __future__ import annotations
@@ -90,24 +91,10 @@ class RealityGap:
                    ("coulomb_actuated", "coulomb_unactuated", "viscous_actuated", "viscous_unactuated"))
 
 
-# Per-robot friction of the presets: (coulomb actuated, coulomb unactuated, viscous actuated,
-# viscous unactuated) in N m (N for the cart), N m s/rad. "mild" uses a quarter of "hardware".
-# Calibration: "hardware" is meant to be a lab robot on which the papers' model-based
-# controllers still balance but visibly suffer (the papers' physical-model rows balanced on
-# hardware). For the leg, twice these friction values made model-based PEIC and NEIC fall
-# within 1.3 s (together with the ±20 % parameter errors), so the leg's values were halved.
-_FRICTION = {
-    "furuta": (0.02, 0.0008, 0.002, 0.0005),
-    "leg3": (0.025, 0.0015, 0.005, 0.0005),
-    "leg3_b2": (0.025, 0.0015, 0.005, 0.0005),
-    "triple_cart": (1.0, 0.005, 0.5, 0.001),
-}
-_DEFAULT_FRICTION = (0.02, 0.001, 0.005, 0.0005)
-
 PRESETS = ("none", "mild", "hardware")
 
 
-def gap_preset(name: str, robot: str = "") -> RealityGap:
+def gap_preset(name: str, robot: str = "", description: str = "") -> RealityGap:
     """A named preset for a robot.
 
     ``none``: identical plant and model, exact sensing.
@@ -121,13 +108,22 @@ def gap_preset(name: str, robot: str = "") -> RealityGap:
     name : str
         ``none``, ``mild`` or ``hardware``.
     robot : str
-        Shipped robot name (selects its friction magnitudes; others get a default).
+        Shipped robot name, robot file or ``package://`` URL: its description file's
+        ``friction`` (calibration notes there); empty or no description: the generic values
+        :data:`eic_drake.robot_description.GENERIC_FRICTION`.
+    description : str
+        Explicit description file (scenario key ``description``).
 
     Returns
     -------
     RealityGap
     """
-    fc_a, fc_u, b_a, b_u = _FRICTION.get(robot, _DEFAULT_FRICTION)
+    from .robot_description import GENERIC_FRICTION, robot_description
+
+    if name not in PRESETS:
+        raise ConfigurationError(f"unknown reality-gap preset '{name}': use one of {', '.join(PRESETS)}")
+    values = robot_description(robot, description).friction_values() if robot else GENERIC_FRICTION
+    fc_a, fc_u, b_a, b_u = values
     if name == "none":
         return RealityGap()
     if name == "mild":

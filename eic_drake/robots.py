@@ -4,6 +4,11 @@ The shipped robots live in the top-level ``urdf/`` folder of the source tree and
 installed as package data (``eic_drake/urdf``). A robot is named either by a shipped
 name (``furuta``, ``leg3``, ``leg3_b2``, ``triple_cart``) or by a path to a URDF file.
 
+A robot is named by a shipped name, a file path, or a ``package://`` URL resolved through
+Drake's ``PackageMap`` (``package://drake/examples/acrobot/Acrobot.urdf``). Facts about a
+robot that the file does not hold (upright, push point, friction, input, gains) come from
+its description file beside it (:mod:`eic_drake.robot_description`, docs/robots.md).
+
 The actuated/unactuated partition is read from the plant's actuators (the joints
 with a ``<transmission>``), never from a hard-coded list: see :class:`Partition`.
 """
@@ -31,14 +36,6 @@ SHIPPED_ROBOTS = {
     "triple_cart": ("triple_cart.urdf", "triple inverted pendulum on a cart: x actuated, theta1..3"),
 }
 
-#: Where an impact disturbance acts on each shipped robot: (body name, point in body frame).
-TIP_POINTS = {
-    "furuta": ("pendulum", (0.0, 0.0, 0.337)),
-    "leg3": ("link3", (0.0, 0.0, 0.25)),
-    "leg3_b2": ("link3", (0.0, 0.0, 0.25)),
-    "triple_cart": ("link3", (0.0, 0.0, 0.720)),
-}
-
 _SUPPORTED_JOINTS = ("revolute", "prismatic")
 
 
@@ -61,12 +58,14 @@ def urdf_directory() -> Path:
 
 
 def resolve_robot(name_or_path: str | os.PathLike) -> tuple[str, Path]:
-    """Return ``(robot_name, urdf_path)`` for a shipped robot name or a URDF path.
+    """Return ``(robot_name, urdf_path)`` for a shipped robot name, a file path or a package URL.
 
     Parameters
     ----------
     name_or_path : str or os.PathLike
-        A shipped robot name (``eic-drake robots``) or a path to a URDF file.
+        A shipped robot name (``eic-drake robots``), a path to a URDF/SDF file, or a
+        ``package://PACKAGE/PATH`` URL (Drake's ``PackageMap``: ``drake`` and the packages
+        of ``ROS_PACKAGE_PATH``).
 
     Raises
     ------
@@ -74,6 +73,18 @@ def resolve_robot(name_or_path: str | os.PathLike) -> tuple[str, Path]:
         If the name is not shipped and no such file exists.
     """
     text = str(name_or_path)
+    if text.startswith("package://"):
+        from pydrake.multibody.parsing import PackageMap
+
+        package_map = PackageMap()
+        package_map.PopulateFromRosPackagePath()
+        try:
+            resolved = Path(package_map.ResolveUrl(text))
+        except RuntimeError as exc:
+            raise RobotDescriptionError(f"cannot resolve '{text}': {str(exc).strip().splitlines()[0]}") from None
+        if not resolved.is_file():
+            raise RobotDescriptionError(f"robot file not found: {text} -> {resolved}")
+        return resolved.stem, resolved
     if text in SHIPPED_ROBOTS:
         return text, urdf_directory() / SHIPPED_ROBOTS[text][0]
     path = Path(text).expanduser()
@@ -105,7 +116,7 @@ def _check_packages(path: Path, package_map) -> None:
                         f"(known: {', '.join(sorted(package_map.GetPackageNames()))})")
 
 
-def add_robot(plant: MultibodyPlant, name_or_path: str | os.PathLike):
+def add_robot(plant: MultibodyPlant, name_or_path: str | os.PathLike, weld: str = ""):
     """Parse a robot into ``plant`` (not finalized) and return its model instance.
 
     Parameters
@@ -113,7 +124,10 @@ def add_robot(plant: MultibodyPlant, name_or_path: str | os.PathLike):
     plant : MultibodyPlant
         The plant to add the robot to.
     name_or_path : str or path
-        Shipped robot name or URDF path.
+        Shipped robot name, URDF/SDF path or ``package://`` URL.
+    weld : str
+        Name of a link to weld to the world (the root of a floating-base model,
+        ``--set weld=LINK``); empty: none.
 
     Returns
     -------
@@ -136,10 +150,15 @@ def add_robot(plant: MultibodyPlant, name_or_path: str | os.PathLike):
         raise RobotDescriptionError(f"cannot load {path.name}: {message}") from None
     if len(instances) != 1:
         raise RobotDescriptionError(f"{path.name} must hold exactly one model, found {len(instances)}")
+    if weld:
+        if not plant.HasBodyNamed(weld, instances[0]):
+            bodies = [plant.get_body(i).name() for i in plant.GetBodyIndices(instances[0])]
+            raise RobotDescriptionError(f"weld: {path.name} has no link '{weld}' (links: {', '.join(bodies)})")
+        plant.WeldFrames(plant.world_frame(), plant.GetBodyByName(weld, instances[0]).body_frame())
     return instances[0]
 
 
-def make_plant(name_or_path: str | os.PathLike, time_step: float = 0.0) -> MultibodyPlant:
+def make_plant(name_or_path: str | os.PathLike, time_step: float = 0.0, weld: str = "") -> MultibodyPlant:
     """A finalized, stand-alone ``MultibodyPlant`` holding one robot.
 
     The partition of the finalized plant is checked (see :func:`partition_of`), so an
@@ -151,9 +170,11 @@ def make_plant(name_or_path: str | os.PathLike, time_step: float = 0.0) -> Multi
         A shipped robot name or a URDF path.
     time_step : float
         Plant time step (s); 0 (default) is a continuous plant.
+    weld : str
+        Link welded to the world (see :func:`add_robot`).
     """
     plant = MultibodyPlant(time_step)
-    add_robot(plant, name_or_path)
+    add_robot(plant, name_or_path, weld)
     plant.Finalize()
     partition_of(plant, source=str(name_or_path))
     return plant
@@ -259,10 +280,17 @@ def partition_of(plant: MultibodyPlant, source: str = "robot") -> Partition:
     PartitionError
         No actuated joint, or every joint actuated (no balance problem).
     """
+    floating = [plant.get_body(i).name() for i in plant.GetFloatingBaseBodies()] \
+        if hasattr(plant, "GetFloatingBaseBodies") else []
+    if floating:
+        raise RobotDescriptionError(
+            f"{source}: link '{floating[0]}' is a floating base (no joint to the world); weld it "
+            f"to the world with --set weld={floating[0]} (only fixed-base robots with "
+            "revolute/prismatic joints are supported)")
     if plant.num_positions() != plant.num_velocities():
         raise RobotDescriptionError(
             f"{source}: has a floating base or quaternion joint; only fixed-base robots "
-            "with revolute/prismatic joints are supported")
+            "with revolute/prismatic joints are supported (weld a floating root with --set weld=LINK)")
     joints = []
     for index in plant.GetJointIndices():
         joint = plant.get_joint(index)
@@ -278,7 +306,8 @@ def partition_of(plant: MultibodyPlant, source: str = "robot") -> Partition:
         floating = body.is_floating_base_body() if hasattr(body, 'is_floating_base_body') else body.is_floating()
         if floating:
             raise RobotDescriptionError(
-                f"{source}: body '{body.name()}' is floating (not attached to the world by joints)")
+                f"{source}: body '{body.name()}' is floating (not attached to the world by joints); "
+                f"weld it with --set weld={body.name()}")
     joints.sort(key=lambda j: j.position_start())
     names = tuple(j.name() for j in joints)
     actuator_joints = tuple(

@@ -85,6 +85,8 @@ class Scenario:
     """
 
     robot: str = "furuta"
+    #: Robot description file (docs/robots.md#schema); empty: ``STEM.yaml`` beside the robot file.
+    description: str = ""
     duration: float = 30.0
     seed: int = 0
     gap: str = "mild"
@@ -121,7 +123,7 @@ class Scenario:
         RealityGap
             Validated; an unknown option raises :class:`ConfigurationError`.
         """
-        gap = gap_preset(self.gap, robot_name(self.robot))
+        gap = gap_preset(self.gap, self.robot, self.description)
         fields = {f.name for f in dataclasses.fields(RealityGap)}
         for key, value in self.gap_options.items():
             if key not in fields:
@@ -283,6 +285,7 @@ def apply_overrides(scenario, overrides: dict):
     if not overrides:
         return copy.deepcopy(scenario).validate()
     schema = type(scenario)
+    overrides = _auto_gains(overrides, schema)
     _check_keys(overrides, schema)
     # Replace semantics at the given key: mappings given by the user replace the default.
     data = yaml.safe_dump(overrides, default_flow_style=None)
@@ -293,6 +296,19 @@ def apply_overrides(scenario, overrides: dict):
     except (RuntimeError, ValueError, TypeError) as exc:
         raise ConfigurationError(f"bad scenario value: {str(exc).splitlines()[0]}") from None
     return merged.validate()
+
+
+def _auto_gains(overrides: dict, schema) -> dict:
+    """``gains: auto`` -> ``gains_auto: true``; given gains -> ``gains_auto: false`` (docs/robots.md#auto-gains)."""
+    if "gains_auto" not in {f.name for f in dataclasses.fields(schema)} or "gains" not in overrides:
+        return overrides
+    overrides = dict(overrides)
+    if overrides["gains"] == "auto":
+        del overrides["gains"]
+        overrides.setdefault("gains_auto", True)
+    else:
+        overrides.setdefault("gains_auto", False)
+    return overrides
 
 
 def _clear_replaced_maps(obj, overrides: dict):

@@ -121,7 +121,7 @@ def _impact_force(loop: ClosedLoop, context, impact: Impact):
 def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impact] = None,
              unactuated_bound: float = 1.2, actuated_bound: Optional[float] = None,
              wall_limit: Optional[float] = None, progress: bool = False,
-             bem_guess=None, label: str = "", fixed_step: bool = False) -> RunLog:
+             bem_guess=None, label: str = "", fixed_step: bool = False, upright=None) -> RunLog:
     """Simulate ``duration`` seconds from ``(q0, v0)`` (plant order) and return the log.
 
     Parameters
@@ -149,6 +149,8 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
     fixed_step : bool
         Run the integrator in fixed-step mode (one step per control period) instead of
         error control.
+    upright : (N,) array_like, optional
+        The balanced configuration (plant order) the bounds are measured from (default 0).
 
     Returns
     -------
@@ -183,16 +185,17 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
 
     Tu = T[n:]
     Ta = T[:n]
+    q_up = np.zeros(N) if upright is None else np.asarray(upright, float)
 
     def monitor(root_context):
         x = plant_context.get_continuous_state_vector().CopyToVector()
         if not math.isfinite(float(x @ x)):
             status["reason"] = "non-finite plant state"
             return EventStatus.ReachedTermination(loop.diagram, status["reason"])
-        if np.abs(Tu @ x[:N]).max() > unactuated_bound:
-            status["reason"] = f"balance lost: |q_u| > {unactuated_bound} rad"
+        if np.abs(Tu @ (x[:N] - q_up)).max() > unactuated_bound:
+            status["reason"] = f"balance lost: |q_u - upright| > {unactuated_bound} rad"
             return EventStatus.ReachedTermination(loop.diagram, status["reason"])
-        if actuated_bound is not None and np.abs(Ta @ x[:N]).max() > actuated_bound:
+        if actuated_bound is not None and np.abs(Ta @ (x[:N] - q_up)).max() > actuated_bound:
             status["reason"] = f"actuated coordinate beyond {actuated_bound}"
             return EventStatus.ReachedTermination(loop.diagram, status["reason"])
         if time.perf_counter() - start > wall_limit:

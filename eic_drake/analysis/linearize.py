@@ -234,7 +234,8 @@ def analyze_setup(setup, eps: float = 1e-6) -> dict:
         :func:`eigen_report` plus ``fixed_point_residual`` and the Jacobian ``A``.
     """
     N = len(setup.loop.partition.joint_names)
-    pm = PeriodMap(setup.loop, np.zeros(N), np.zeros(N))
+    q_star = np.zeros(N) if getattr(setup, "upright", None) is None else setup.upright  # docs/robots.md#upright
+    pm = PeriodMap(setup.loop, q_star, np.zeros(N), setup.bem_guess)
     x_star = pm.settle(6)
     drift = np.linalg.norm(pm(x_star) - x_star)
     A = linearize(pm, x_star, eps)

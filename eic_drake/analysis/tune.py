@@ -135,7 +135,8 @@ class _Loop:
             and hasattr(self.scenario, "cascade_gains")
         if self.fast:
             N = len(setup.loop.partition.joint_names)
-            self.pm = PeriodMap(setup.loop, np.zeros(N), np.zeros(N))
+            q_star = np.zeros(N) if setup.upright is None else setup.upright
+            self.pm = PeriodMap(setup.loop, q_star, np.zeros(N), setup.bem_guess)
             self.ctrl = ctrl
             self.x_star = self.pm.settle(6)
 

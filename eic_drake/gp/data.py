@@ -68,7 +68,6 @@ from ..closed_loop import build_closed_loop
 from ..controllers.eic import EicGains, make_eic_family_controller
 from ..controllers.lqr import design_lqr
 from ..dynamics import DynamicsModel, MultibodyDynamics
-from ..eic_setup import ABSOLUTE_CHAINS
 from ..errors import ConfigurationError
 from ..estimator import observer_matrices
 from ..gap import gap_preset
@@ -328,7 +327,9 @@ def coordinate_change_of(settings: DataSettings, partition):
 
     if settings.coordinates == "joint":
         return None, None
-    chains = ABSOLUTE_CHAINS[robot_name(settings.robot)]
+    from ..robot_description import absolute_chains
+
+    chains = absolute_chains(settings.robot)
     J = absolute_angle_change(partition, chains)
     return J, [f"{nm}_abs" if nm in chains else nm for nm in partition.joint_names]
 

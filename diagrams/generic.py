@@ -1,0 +1,220 @@
+"""Generic EIC-family experiments for any fixed-base robot: ``eic``, ``peic``, ``neic``, ``ceic``.
+
+``eic-drake run eic --set robot=PATH_OR_PACKAGE_URL`` balances a robot nobody tuned
+(docs/robots.md#generic-experiments). What the file does not say comes from its
+description file (docs/robots.md#schema) or, without one, from generic defaults:
+
+- the upright is found from the model (docs/robots.md#upright), or ``--set upright={J: V}``;
+- the input is direct joint effort (N m on revolute, N on prismatic joints), limited by
+  the URDF's effort limit or :data:`~eic_drake.robot_description.GENERIC_INPUT_LIMIT`;
+- the reference is :data:`DEFAULT_REFERENCE` on each actuated joint;
+- ``gains: auto`` designs the gains from the linearised sampled loop
+  (:mod:`eic_drake.auto_gains`, docs/robots.md#auto-gains).
+
+The family's conditions are checked first: ``n >= m`` for EIC/PEIC/NEIC, ``n < m`` for
+CEIC, and ``rank D_ua`` at the upright, with a one-line error naming the right family.
+The default robot is Drake's own cart-pole.
+"""
+
+import copy
+import dataclasses
+from typing import Optional
+
+import numpy as np
+
+from eic_drake.eic_setup import EicScenario, build_eic_setup
+from eic_drake.errors import ConfigurationError, PartitionError
+from eic_drake.experiment import Experiment, register, robot_weld, upright_of
+from eic_drake.robot_description import GENERIC_INPUT_LIMIT, PushPoint, robot_description
+from eic_drake.robots import make_plant, partition_of
+from eic_drake.trajectory import SumOfSinusoids
+
+#: Drake's cart-pole (the default robot of the generic experiments).
+CART_POLE = "package://drake/examples/multibody/cart_pole/cart_pole.sdf"
+#: Drake's acrobot.
+ACROBOT = "package://drake/examples/acrobot/Acrobot.urdf"
+#: Reference on each actuated joint of a robot when ``reference`` is empty: 0.1 rad (or m) at 0.5 rad/s.
+DEFAULT_REFERENCE = [[0.1, 0.5]]
+
+
+@dataclasses.dataclass
+class GenericScenario(EicScenario):
+    """An EIC-family experiment on any robot (docs/robots.md#generic-experiments).
+
+    Attributes
+    ----------
+    robot : str
+        Shipped name, robot file or ``package://`` URL (default: Drake's cart-pole).
+    input_limit : float or None
+        ``None``: the description's, else the URDF's effort limit, else a generic limit.
+    motor : bool or None
+        ``None``: the description's ``input.kind`` (no motor without a description).
+    upright : dict
+        Joint -> value of the balanced configuration; others are found from the model.
+    weld : str
+        Link of a floating-base model welded to the world (empty: the description's).
+    gains_auto : bool or None
+        Design the gains at build time; ``None``: when the description gives no gains.
+        ``--set gains=auto`` sets it, ``--set gains={...}`` clears it.
+    push : PushPoint or None
+        Where ``disturbance`` pushes (``None``: the description's, else the far end of the
+        last unactuated link).
+    q_au : list of str
+        PEIC's balancing actuated joints (empty: the last m actuated joints).
+    alpha : float
+        NEIC's null-space weight.
+    """
+
+    robot: str = CART_POLE
+    duration: float = 20.0
+    rate: float = 200.0
+    estimator_bandwidth: float = 50.0
+    input_limit: Optional[float] = None
+    motor: Optional[bool] = None
+    upright: dict[str, float] = dataclasses.field(default_factory=dict)
+    weld: str = ""
+    gains_auto: Optional[bool] = None
+    push: Optional[PushPoint] = None
+    q_au: list[str] = dataclasses.field(default_factory=list)
+    alpha: float = 1.0
+
+    def validate(self):
+        probe = copy.copy(self)
+        if probe.input_limit is None:
+            probe.input_limit = 1.0
+        if self.controller not in ("eic", "peic", "neic", "ceic"):
+            raise ConfigurationError(f"controller must be eic, peic, neic or ceic, got '{self.controller}'")
+        probe.controller = "eic"
+        EicScenario.validate(probe)
+        if self.input_limit is not None and not (np.isfinite(self.input_limit) and self.input_limit > 0):
+            raise ConfigurationError(f"'input_limit' must be positive, got {self.input_limit}")
+        if not (np.isfinite(self.alpha) and self.alpha > 0):
+            raise ConfigurationError(f"alpha must be > 0, got {self.alpha}")
+        return self
+
+
+def check_family(controller: str, partition, plant, q_up) -> None:
+    """Raise a one-line :class:`PartitionError` naming the right family if ``controller`` does not apply.
+
+    Parameters
+    ----------
+    controller : str
+        ``eic``, ``peic``, ``neic`` or ``ceic``.
+    partition : Partition
+        The robot's joints.
+    plant : MultibodyPlant
+        The robot (for ``D_ua`` at the upright).
+    q_up : (N,) array_like
+        The upright.
+    """
+    n, m = partition.n, partition.m
+    if controller in ("eic", "peic", "neic") and n < m:
+        raise PartitionError(f"{controller} needs n >= m, this robot has n = {n} actuated and m = {m} "
+                             "unactuated joints: use the ceic experiment")
+    if controller == "ceic" and n >= m:
+        raise PartitionError(f"ceic is for n < m, this robot has n = {n} actuated and m = {m} unactuated "
+                             f"joints: use {'eic' if n == m else 'peic or neic'}")
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, np.asarray(q_up, float))
+    P = partition.permutation()
+    D = P @ plant.CalcMassMatrix(context) @ P.T
+    rank = np.linalg.matrix_rank(D[n:, :n], tol=1e-9)
+    if rank < min(n, m):
+        raise PartitionError(f"D_ua has rank {rank} < {min(n, m)} at the upright: the actuated joints do not "
+                             "move the unactuated ones, no EIC-family controller applies")
+
+
+def resolved_scenario(scenario: GenericScenario) -> tuple:
+    """``(scenario, facts)``: a copy with every ``None``/empty default filled from the robot.
+
+    Parameters
+    ----------
+    scenario : GenericScenario
+        As given.
+
+    Returns
+    -------
+    scenario : GenericScenario
+        Concrete ``input_limit``, ``motor``, ``reference``, ``q_au``, ``gains_auto``.
+    facts : dict
+        ``plant``, ``partition``, ``upright`` (plant order), ``description``.
+    """
+    s = copy.deepcopy(scenario)
+    desc = robot_description(s.robot, s.description)
+    plant = make_plant(s.robot, weld=robot_weld(s))
+    part = partition_of(plant, source=s.robot)
+    if not s.reference:
+        s.reference = {joint: [list(t) for t in DEFAULT_REFERENCE] for joint in part.actuated_names}
+    if s.motor is None:
+        s.motor = desc.input.kind == "motor"
+    if s.input_limit is None:
+        limits = [plant.get_joint_actuator(i).effort_limit() for i in plant.GetJointActuatorIndices()]
+        finite = [x for x in limits if np.isfinite(x) and x > 0]
+        s.input_limit = float(desc.input.limit if desc.input.limit is not None
+                              else (min(finite) if finite else GENERIC_INPUT_LIMIT))
+    if s.gains_auto is None:
+        s.gains_auto = desc.gains is None
+        if desc.gains is not None:
+            g = desc.gains
+            s.gains.kp1, s.gains.kd1, s.gains.kp2, s.gains.kd2 = g.kp1, g.kd1, g.kp2, g.kd2
+    if s.controller == "peic" and not s.q_au:
+        s.q_au = list(part.actuated_names[-part.m:])
+    terms = [s.reference.get(j, []) for j in part.actuated_names]
+    q_up = upright_of(s, plant, part, SumOfSinusoids(terms))
+    return s, dict(plant=plant, partition=part, upright=q_up, description=desc)
+
+
+def build_generic(scenario: GenericScenario):
+    """Closed loop of a generic experiment (family checked, defaults resolved, auto gains designed).
+
+    Parameters
+    ----------
+    scenario : GenericScenario
+        The scenario (``controller``: ``eic``, ``peic``, ``neic`` or ``ceic``).
+
+    Returns
+    -------
+    Setup
+        With ``gains_report`` (the designed gains and spectral radius) when ``gains_auto``.
+    """
+    s, facts = resolved_scenario(scenario)
+    check_family(s.controller, facts["partition"], facts["plant"], facts["upright"])
+    if s.controller == "ceic":
+        from .generic_ceic import build_generic_ceic
+
+        return build_generic_ceic(s, facts)
+    report = None
+    if s.gains_auto:
+        from eic_drake.auto_gains import design_gains
+
+        report = design_gains(s, facts, build_eic_setup)
+        s.gains.kp1, s.gains.kd1, s.gains.kp2, s.gains.kd2 = report["gains"]
+    setup = build_eic_setup(s)
+    setup.gains_report = report
+    setup.resolved_scenario = s
+    return setup
+
+
+def _scenario(controller: str):
+    def default() -> GenericScenario:
+        if controller == "ceic":
+            return GenericScenario(controller="ceic", robot="triple_cart", rate=500.0, estimator_bandwidth=100.0,
+                                   coordinates="absolute", disturbance=None).validate()
+        return GenericScenario(controller=controller, disturbance=None).validate()
+    default.__doc__ = f"Default scenario of the generic ``{controller}`` experiment."
+    return default
+
+
+def _extra_metrics(result) -> dict:
+    report = getattr(result.setup, "gains_report", None)
+    out = {"upright": dict(zip(result.setup.loop.partition.joint_names, map(float, result.setup.upright)))}
+    if report is not None:
+        out["auto_gains"] = {k: v for k, v in report.items() if not k.startswith("_")}
+    return out
+
+
+for _name, _text in (("eic", "any robot (n = m, or n > m): EIC, upright and gains from the model"),
+                     ("peic", "any robot with n > m: PEIC (q_au: the last m actuated joints by default)"),
+                     ("neic", "any robot with n > m: NEIC (alpha)"),
+                     ("ceic", "any robot with n < m: CEIC, flat cascade")):
+    register(Experiment(_name, _text, _scenario(_name), build_generic, extra_metrics=_extra_metrics))
