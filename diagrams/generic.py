@@ -66,6 +66,9 @@ class GenericScenario(EicScenario):
     """
 
     robot: str = CART_POLE
+    #: Actuated joint -> sinusoid terms; ``null`` (default): :data:`DEFAULT_REFERENCE` on each
+    #: actuated joint; ``{}``: no reference.
+    reference: Optional[dict[str, list[list[float]]]] = None
     duration: float = 20.0
     rate: float = 200.0
     estimator_bandwidth: float = 50.0
@@ -85,6 +88,7 @@ class GenericScenario(EicScenario):
         if self.controller not in ("eic", "peic", "neic", "ceic"):
             raise ConfigurationError(f"controller must be eic, peic, neic or ceic, got '{self.controller}'")
         probe.controller = "eic"
+        probe.reference = self.reference or {}
         EicScenario.validate(probe)
         if self.input_limit is not None and not (np.isfinite(self.input_limit) and self.input_limit > 0):
             raise ConfigurationError(f"'input_limit' must be positive, got {self.input_limit}")
@@ -143,7 +147,7 @@ def resolved_scenario(scenario: GenericScenario) -> tuple:
     desc = robot_description(s.robot, s.description)
     plant = make_plant(s.robot, weld=robot_weld(s))
     part = partition_of(plant, source=s.robot)
-    if not s.reference:
+    if s.reference is None:
         s.reference = {joint: [list(t) for t in DEFAULT_REFERENCE] for joint in part.actuated_names}
     if s.motor is None:
         s.motor = desc.input.kind == "motor"
