@@ -210,10 +210,19 @@ def _scenario(controller: str):
 
 
 def _extra_metrics(result) -> dict:
-    report = getattr(result.setup, "gains_report", None)
-    out = {"upright": dict(zip(result.setup.loop.partition.joint_names, map(float, result.setup.upright)))}
+    setup = result.setup
+    report = getattr(setup, "gains_report", None)
+    upright = dict(zip(setup.loop.partition.joint_names, map(float, setup.upright)))
+    g = setup.resolved_scenario.gains
+    lines = [("upright", ", ".join(f"{k} = {v:.4g}" for k, v in upright.items())),
+             ("gains" + (" (auto)" if report else ""), f"kp1 {g.kp1:.3g}, kd1 {g.kd1:.3g}, kp2 {g.kp2:.3g}, "
+                                                       f"kd2 {g.kd2:.3g}")]
+    out = {"upright": upright, "gains_used": dataclasses.asdict(g)}
     if report is not None:
-        out["auto_gains"] = {k: v for k, v in report.items() if not k.startswith("_")}
+        out["auto_gains"] = dict(report)
+        lines.append(("spectral radius (auto gains)", f"{report['spectral_radius']:.5f}"
+                      + (" (cached)" if report.get("cached") else "")))
+    out["summary_lines"] = lines
     return out
 
 

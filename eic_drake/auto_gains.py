@@ -192,3 +192,19 @@ def design_gains(scenario, facts, build, use_cache: bool = True) -> dict:
         except OSError:
             pass
     return report
+
+
+def scaled_bounds_for(scenario) -> list:
+    """:func:`scaled_bounds` of a scenario's robot at its upright (``eic-drake tune``'s default).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``robot``, ``description``, ``weld`` and ``upright``.
+    """
+    from .experiment import robot_weld, upright_of
+    from .robots import make_plant, partition_of
+
+    plant = make_plant(scenario.robot, weld=robot_weld(scenario))
+    part = partition_of(plant, source=scenario.robot)
+    return scaled_bounds(unstable_rate(plant, part, upright_of(scenario, plant, part)))

@@ -519,7 +519,7 @@ def compute_metrics(name: str, scenario: Scenario, setup: Setup, log: RunLog, ar
 
     metrics = {
         "experiment": name,
-        "status": log.status,
+        "status": log.status,  # replaced below by the balance verdict (docs/robots.md#status)
         "diverged_at": log.diverged_at,
         "reason": log.reason,
         "errors": errors,
@@ -551,8 +551,26 @@ def compute_metrics(name: str, scenario: Scenario, setup: Setup, log: RunLog, ar
     metrics["max_abs_u"] = float(np.max(np.abs(arrays["u"]))) if len(t) else 0.0
     metrics["saturated_fraction"] = float(np.mean(np.any(
         np.abs(arrays["u"]) >= setup.loop.input_limit * (1 - 1e-9), axis=1))) if len(t) else 0.0
+    metrics.update(_verdict(scenario, setup, log, arrays))
     metrics["scenario"] = to_dict(scenario)
     return metrics
+
+
+def _verdict(scenario: Scenario, setup: Setup, log: RunLog, arrays: dict) -> dict:
+    """Status by the balance criterion (:func:`~eic_drake.metrics.balance_verdict`), plus ``simulation_status``."""
+    from .metrics import balance_verdict, tracking_bounds
+
+    part = setup.loop.partition
+    coords = getattr(getattr(setup.loop.controller, "model", None), "coordinates", None)
+    T = coords.T if coords is not None else part.permutation()
+    up = np.zeros(len(part.joint_names)) if setup.upright is None else setup.upright
+    bound = getattr(scenario, "tracking_bound", None)
+    resolved = getattr(setup, "resolved_scenario", None) or scenario
+    bounds = tracking_bounds(reference_terms(resolved, part)) if bound is None else bound
+    out = balance_verdict(log.status, log.reason, arrays["q_ctrl"], arrays["q_ref"], T @ up,
+                          setup.unactuated_bound, bounds)
+    out["simulation_status"] = log.status
+    return out
 
 
 def run_experiment(name: str, overrides: Optional[dict] = None, *, duration: Optional[float] = None,

@@ -67,3 +67,71 @@ def effort(t: np.ndarray, u: np.ndarray) -> float:
     dt = np.diff(t)
     uu = np.sum(np.asarray(u)[:-1] ** 2, axis=1)
     return float(np.sum(uu * dt))
+
+
+def tracking_bounds(reference_terms, floor: float = 1.0, factor: float = 3.0) -> np.ndarray:
+    """Default bound on each actuated error: ``max(floor, factor · Σ|A_k|)`` of its reference.
+
+    Parameters
+    ----------
+    reference_terms : list
+        Sum-of-sinusoid terms per actuated coordinate (``[[A, ω], ...]``).
+    floor : float
+        Smallest bound (rad or m).
+    factor : float
+        Multiple of the reference's peak.
+    """
+    return np.array([max(floor, factor * sum(abs(float(t[0])) for t in terms)) for terms in reference_terms])
+
+
+def balance_verdict(simulation_status: str, reason: str, q_ctrl: np.ndarray, q_ref: np.ndarray, upright_ctrl,
+                    unactuated_bound: float, actuated_bounds) -> dict:
+    """The run's status by what "balanced" means (docs/robots.md#status).
+
+    ``ok`` only if the simulation ran to the end, every unactuated coordinate stayed within
+    ``unactuated_bound`` of the upright and every actuated error within its bound;
+    ``diverged`` when the simulation stopped (its reason); ``unbalanced`` otherwise.
+
+    Parameters
+    ----------
+    simulation_status : str
+        The simulator's status (``ok`` when it reached the end).
+    reason : str
+        Why the simulation stopped (empty when it did not).
+    q_ctrl : (T, N) ndarray
+        True state in controller coordinates (actuated first).
+    q_ref : (T, n) ndarray
+        Actuated references.
+    upright_ctrl : (N,) array_like
+        The upright in controller coordinates.
+    unactuated_bound : float
+        Bound on ``|q_u − q_u*|`` (rad).
+    actuated_bounds : (n,) array_like
+        Bound on each ``|q_a − q_a^d|``.
+
+    Returns
+    -------
+    dict
+        ``status``, ``status_criterion`` (which test decided) and ``balance`` (the maxima
+        and bounds).
+    """
+    n = q_ref.shape[1]
+    up = np.asarray(upright_ctrl, float)
+    dev_u = np.abs(q_ctrl[:, n:] - up[n:]).max(axis=0) if len(q_ctrl) else np.zeros(q_ctrl.shape[1] - n)
+    err_a = np.abs(q_ctrl[:, :n] - q_ref).max(axis=0) if len(q_ctrl) else np.zeros(n)
+    bounds = np.broadcast_to(np.asarray(actuated_bounds, float), (n,))
+    balance = {"max_unactuated_deviation": dev_u.tolist(), "unactuated_bound": float(unactuated_bound),
+               "max_actuated_error": err_a.tolist(), "actuated_error_bound": bounds.tolist(),
+               "upright": up.tolist()}
+    if simulation_status != "ok":
+        return {"status": simulation_status, "status_criterion": f"simulation stopped: {reason}", "balance": balance}
+    if np.any(~np.isfinite(dev_u)) or np.any(dev_u > unactuated_bound):
+        return {"status": "unbalanced", "balance": balance,
+                "status_criterion": f"unactuated coordinate {float(dev_u.max()):.3g} rad from the upright "
+                                    f"(bound {unactuated_bound:g})"}
+    if np.any(~np.isfinite(err_a)) or np.any(err_a > bounds):
+        k = int(np.argmax(err_a / bounds))
+        return {"status": "unbalanced", "balance": balance,
+                "status_criterion": f"actuated error {float(err_a[k]):.3g} beyond its bound {float(bounds[k]):.3g}"}
+    return {"status": "ok", "balance": balance,
+            "status_criterion": f"balanced: |q_u - upright| <= {unactuated_bound:g} rad, actuated errors in bounds"}

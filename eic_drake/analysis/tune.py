@@ -229,7 +229,9 @@ def tune(name: str, keys: Optional[Sequence[str]] = None, bounds: Optional[Seque
     keys : sequence of str, optional
         Keys to tune (default: :func:`default_keys`).
     bounds : sequence of (low, high), optional
-        Bounds per key (positive); default ``[v / spread, v · spread]`` around each default.
+        Bounds per key (positive); default: for the generic experiments the bounds scaled by
+        the robot's falling rate (:func:`eic_drake.auto_gains.scaled_bounds`), else
+        ``[v / spread, v · spread]`` around each default.
     overrides : dict, optional
         Fixed scenario overrides (as from ``--set``).
     seed : int
@@ -262,6 +264,10 @@ def tune(name: str, keys: Optional[Sequence[str]] = None, bounds: Optional[Seque
     base = make_scenario(name, overrides)
     keys = default_keys(base) if not keys else list(keys)
     f = SpectralRadius(name, keys, overrides, eps, seeds, exact)
+    if bounds is None and hasattr(base, "gains_auto") and list(keys) == list(EIC_KEYS):
+        from ..auto_gains import scaled_bounds_for
+
+        bounds = scaled_bounds_for(base)  # the robot's own time scale (docs/robots.md#auto-gains)
     if bounds is None:
         bounds = [(v / spread, v * spread) for v in f.start]
     bounds = [(float(lo), float(hi)) for lo, hi in bounds]

@@ -19,6 +19,7 @@ def register(sub):
     p.add_argument("robot", metavar="ROBOT_OR_URDF_PATH")
     p.add_argument("--q", default=None, help="comma-separated joint positions (plant order); default zeros")
     p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.add_argument("--weld", default="", help="link of a floating-base model to weld to the world")
     p.set_defaults(func=cmd_describe)
 
     p = sub.add_parser("list", help="list the experiments")
@@ -47,7 +48,7 @@ def cmd_robots(args):
     return 0
 
 
-def describe(robot: str, q=None) -> dict:
+def describe(robot: str, q=None, weld: str = "") -> dict:
     """The ``describe`` report as a dictionary (keys of ``--json``).
 
     Parameters
@@ -57,16 +58,23 @@ def describe(robot: str, q=None) -> dict:
     q : (N,) array_like, optional
         Joint positions (plant order) at which ``D``, the singular values of ``D_ua`` and
         ``G`` are evaluated (default zeros).
+    weld : str
+        Link welded to the world (a floating-base model).
 
     Returns
     -------
     dict
         ``robot``, ``urdf``, ``joints``, ``actuated``, ``n``, ``m``, ``family``, ``q``,
-        ``mass_matrix``, ``d_ua_singular_values``, ``gravity``, ``damping``.
+        ``mass_matrix``, ``d_ua_singular_values``, ``gravity``, ``damping``; and
+        ``upright`` (plant order, docs/robots.md#upright), ``zero_is_hanging``,
+        ``falling_rate`` (1/s), ``description`` (the description file or "generic defaults").
     """
+    from ..operating_point import find_upright, is_hanging, unstable_rate
+    from ..robot_description import robot_description
     from ..robots import make_plant, partition_of, resolve_robot
 
-    plant = make_plant(robot)
+    desc = robot_description(robot)
+    plant = make_plant(robot, weld=weld or desc.weld)
     part = partition_of(plant, source=str(robot))
     N = plant.num_positions()
     q = np.zeros(N) if q is None else np.asarray(q, float)
@@ -80,6 +88,7 @@ def describe(robot: str, q=None) -> dict:
     Dp = P @ D @ P.T
     n = part.n
     sv = np.linalg.svd(Dp[n:, :n], compute_uv=False)
+    up = find_upright(plant, part, given=desc.upright)
     return {
         "robot": str(robot),
         "urdf": str(resolve_robot(robot)[1]),
@@ -93,6 +102,10 @@ def describe(robot: str, q=None) -> dict:
         "d_ua_singular_values": sv.tolist(),
         "gravity": g.tolist(),
         "damping": [float(b) for b in __import__("eic_drake.robots", fromlist=["joint_damping"]).joint_damping(plant)],
+        "upright": up.tolist(),
+        "zero_is_hanging": is_hanging(plant, part, np.zeros(N)),
+        "falling_rate": unstable_rate(plant, part, up),
+        "description": desc.source,
     }
 
 
@@ -103,7 +116,7 @@ def cmd_describe(args):
             q = [float(s) for s in args.q.split(",") if s.strip()]
         except ValueError:
             raise ConfigurationError(f"--q must be comma-separated numbers, got '{args.q}'") from None
-    report = describe(args.robot, q)
+    report = describe(args.robot, q, args.weld)
     if args.json:
         print(dump_json(report))
         return 0
@@ -117,6 +130,12 @@ def cmd_describe(args):
     print(np.array2string(np.array(report["mass_matrix"]), precision=6, suppress_small=True))
     print(f"singular values of D_ua: {np.round(report['d_ua_singular_values'], 8).tolist()}")
     print(f"G(q) (generalized gravity force, right-hand side): {np.round(report['gravity'], 6).tolist()}")
+    up = ", ".join(f"{j} = {v:.6g}" for j, v in zip(report["joints"], report["upright"]))
+    print(f"upright (maximum of the potential over the unactuated joints): {up}; falls at "
+          f"{report['falling_rate']:.4g} 1/s with the actuated joints locked")
+    if report["zero_is_hanging"]:
+        print("note: q = 0 is a hanging equilibrium (potential minimum); experiments start at the upright above")
+    print(f"description: {report['description']}")
     return 0
 
 
@@ -182,6 +201,8 @@ def print_metrics(name: str, metrics: dict, out=None):
     if "null_space" in metrics:
         extra.append(("null-space |V_nᵀ e_a|", f"steady mean {metrics['null_space']['mean_steady']:.4g}, "
                                                f"max {metrics['null_space']['max']:.4g} rad"))
+    if "status_criterion" in metrics:
+        extra.append(("status decided by", metrics["status_criterion"]))
     for key, value in metrics.get("summary_lines", []):
         extra.append((key, value))
     print(format_table(extra, ["", "value"]), file=out)
