@@ -184,8 +184,6 @@ def build_generic(scenario: GenericScenario):
     s, facts = resolved_scenario(scenario)
     check_family(s.controller, facts["partition"], facts["plant"], facts["upright"])
     if s.controller == "ceic":
-        from .generic_ceic import build_generic_ceic
-
         return build_generic_ceic(s, facts)
     report = None
     if s.gains_auto:
@@ -199,11 +197,72 @@ def build_generic(scenario: GenericScenario):
     return setup
 
 
+#: Flat-cascade level bandwidths of generic CEIC in units of the falling rate λ: tracking
+#: level first, then the balance levels spread from the second to the last value, damping
+#: ratio 0.7 (the cart3-ceic-tuned gains are this rule for the triple cart, λ = 15.5 1/s).
+CEIC_BANDWIDTHS = (0.077, 0.32, 0.71)
+CEIC_DAMPING = 0.7
+
+
+def ceic_gains(lam: float, levels: int, given=None) -> tuple:
+    """``(a, b)`` of a flat cascade with ``levels`` levels (docs/robots.md#generic-experiments).
+
+    Parameters
+    ----------
+    lam : float
+        Falling rate λ (1/s).
+    levels : int
+        Cascade levels (``len(cascade_sizes(n, m))``).
+    given : Gains, optional
+        Given gains: ``kp1, kd1`` are level 0, ``kp2, kd2`` the last level, the levels between
+        are interpolated geometrically.
+    """
+    if given is not None:
+        a = np.geomspace(given.kp1, given.kp2, levels) if levels > 1 else np.array([given.kp1])
+        a[1:-1] = np.geomspace(max(given.kp1, given.kp2 / 8), given.kp2, levels)[1:-1]
+        b = np.geomspace(given.kd1, given.kd2, levels)
+        return list(map(float, a)), list(map(float, b))
+    w = np.concatenate([[CEIC_BANDWIDTHS[0]], np.linspace(CEIC_BANDWIDTHS[1], CEIC_BANDWIDTHS[2], levels - 1)]) * lam
+    return list(map(float, w ** 2)), list(map(float, 2 * CEIC_DAMPING * w))
+
+
+def build_generic_ceic(s: GenericScenario, facts: dict):
+    """Closed loop of generic CEIC: the flat cascade on the physical model (docs/robots.md#generic-experiments).
+
+    Parameters
+    ----------
+    s : GenericScenario
+        Resolved scenario (``controller: ceic``).
+    facts : dict
+        ``plant``, ``partition``, ``upright`` from :func:`resolved_scenario`.
+    """
+    from eic_drake.controllers.ceic import CascadeGains, CeicController, cascade_sizes
+    from eic_drake.eic_setup import physical_model
+    from eic_drake.experiment import closed_loop_setup
+    from eic_drake.operating_point import unstable_rate
+
+    part = facts["partition"]
+    levels = len(cascade_sizes(part.n, part.m))
+    lam = unstable_rate(facts["plant"], part, facts["upright"]) or 1.0
+    a, b = ceic_gains(lam, levels, None if s.gains_auto else s.gains)
+    s.gains.kp1, s.gains.kd1, s.gains.kp2, s.gains.kd2 = a[0], b[0], a[-1], b[-1]
+    model = physical_model(s)
+    controller = CeicController(model, CascadeGains(a, b), s.rate, variant="flat", bem_velocity=s.bem_velocity)
+    setup = closed_loop_setup(s, lambda partition: controller, model)
+    setup.gains_report = {"gains": [a[0], b[0], a[-1], b[-1]], "cascade_a": a, "cascade_b": b,
+                          "falling_rate": float(lam), "spectral_radius": float("nan"),
+                          "design": "flat-cascade bandwidth rule (docs/robots.md#generic-experiments)"} \
+        if s.gains_auto else None
+    setup.resolved_scenario = s
+    return setup
+
+
 def _scenario(controller: str):
     def default() -> GenericScenario:
         if controller == "ceic":
             return GenericScenario(controller="ceic", robot="triple_cart", rate=500.0, estimator_bandwidth=100.0,
-                                   coordinates="absolute", disturbance=None).validate()
+                                   coordinates="absolute", disturbance=None, gains_auto=True,
+                                   initial_state={"x": 0.1, "theta1": 0.02}).validate()
         return GenericScenario(controller=controller, disturbance=None).validate()
     default.__doc__ = f"Default scenario of the generic ``{controller}`` experiment."
     return default
@@ -220,8 +279,9 @@ def _extra_metrics(result) -> dict:
     out = {"upright": upright, "gains_used": dataclasses.asdict(g)}
     if report is not None:
         out["auto_gains"] = dict(report)
-        lines.append(("spectral radius (auto gains)", f"{report['spectral_radius']:.5f}"
-                      + (" (cached)" if report.get("cached") else "")))
+        if np.isfinite(report["spectral_radius"]):
+            lines.append(("spectral radius (auto gains)", f"{report['spectral_radius']:.5f}"
+                          + (" (cached)" if report.get("cached") else "")))
     out["summary_lines"] = lines
     return out
 
