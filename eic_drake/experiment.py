@@ -480,6 +480,12 @@ def log_arrays(loop: ClosedLoop, log: RunLog) -> dict:
         "diagnostics": log.diagnostics,
         "diagnostics_names": np.array(diag_names),
     }
+    from .metrics import joint_units
+
+    units = joint_units(loop.plant, part.joint_names)
+    arrays["joint_units"] = np.array(units)
+    arrays["coordinate_units"] = np.array([units[part.joint_names.index(nm)] if nm in part.joint_names
+                                           else "rad" for nm in names])
     for key, value in log.extra.items():
         arrays[key] = value
     return arrays
@@ -531,6 +537,8 @@ def compute_metrics(name: str, scenario: Scenario, setup: Setup, log: RunLog, ar
         "final_time": float(t[-1]) if len(t) else 0.0,
         "samples": int(len(t)),
         "input_unit": setup.input_unit,
+        "units": {"t": "s", "q": [str(x) for x in arrays.get("joint_units", [])],
+                  "coordinates": [str(x) for x in arrays.get("coordinate_units", [])], "u": setup.input_unit},
     }
     conv = diag_col("bem_converged")
     if conv is not None:

@@ -135,3 +135,16 @@ def balance_verdict(simulation_status: str, reason: str, q_ctrl: np.ndarray, q_r
                 "status_criterion": f"actuated error {float(err_a[k]):.3g} beyond its bound {float(bounds[k]):.3g}"}
     return {"status": "ok", "balance": balance,
             "status_criterion": f"balanced: |q_u - upright| <= {unactuated_bound:g} rad, actuated errors in bounds"}
+
+
+def joint_units(plant, joint_names) -> list:
+    """Unit of each joint's position: ``rad`` (revolute) or ``m`` (prismatic), from the joint type.
+
+    Parameters
+    ----------
+    plant : MultibodyPlant
+        The robot.
+    joint_names : sequence of str
+        Joints (plant order).
+    """
+    return ["m" if plant.GetJointByName(nm).type_name() == "prismatic" else "rad" for nm in joint_names]

@@ -18,6 +18,18 @@ def _finish(fig, path: Path):
     return path
 
 
+def _smooth(t, x, window: float = 0.1):
+    """Centred moving mean of ``x`` over ``window`` seconds (NaN-safe)."""
+    x = np.asarray(x, float)
+    if len(t) < 3:
+        return x
+    k = max(1, int(round(window / max(float(np.median(np.diff(t))), 1e-12))))
+    ok = np.isfinite(x)
+    num = np.convolve(np.where(ok, x, 0.0), np.ones(k), "same")
+    den = np.convolve(ok.astype(float), np.ones(k), "same")
+    return np.where(den > 0, num / np.maximum(den, 1), np.nan)
+
+
 def plot_run(result, out_dir: Path) -> list:
     """Write ``tracking.png``, ``bem.png``, ``null_space.png`` (n > m) and ``input.png``.
 
@@ -37,6 +49,7 @@ def plot_run(result, out_dir: Path) -> list:
     d = result.arrays
     t = d["t"]
     names = list(d["coordinate_names"])
+    units = [str(x) for x in d["coordinate_units"]] if "coordinate_units" in d else ["rad"] * len(names)
     n = int(np.sum(d["actuated"]))
     paths = []
     title = f"{result.name}: {result.metrics['status']}"
@@ -48,22 +61,32 @@ def plot_run(result, out_dir: Path) -> list:
         ax = axes[i, 0]
         ax.plot(t, d["q_ctrl"][:, i], label=f"{names[i]}")
         ax.plot(t, d["q_ref"][:, i], "--", label=f"{names[i]} reference")
-        ax.set_ylabel("rad" if "x" != names[i] else "m")
+        ax.set_ylabel(f"{names[i]} ({units[i]})")
         ax.legend(loc="upper right", fontsize=8)
     axes[0, 0].set_title(title + " — tracking")
     axes[-1, 0].set_xlabel("t (s)")
     paths.append(_finish(fig, out_dir / "tracking.png"))
 
     m = d["q_bem"].shape[1]
-    fig, axes = plt.subplots(m, 1, figsize=(8, 2.4 * m), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(m, 2, figsize=(11, 2.4 * m), sharex=True, squeeze=False)
+    tb = t[1:]  # the first sample is logged before the first BEM solve
     for j in range(m):
-        ax = axes[j, 0]
-        ax.plot(t, d["q_ctrl"][:, n + j], label=names[n + j])
-        ax.plot(t, d["q_bem"][:, j], "--", label=f"BEM {names[n + j]}")
-        ax.set_ylabel("rad")
+        ax, ex = axes[j, 0], axes[j, 1]
+        bem = d["q_bem"][1:, j]
+        q = d["q_ctrl"][1:, n + j]
+        ax.plot(tb, bem, color="0.6", lw=0.6, alpha=0.5, label=f"BEM {names[n + j]} (raw)")
+        ax.plot(tb, _smooth(tb, bem), "--", color="C1", label=f"BEM {names[n + j]} (0.1 s mean)")
+        ax.plot(tb, q, color="C0", label=names[n + j])
+        ax.set_ylabel(f"{names[n + j]} ({units[n + j]})")
         ax.legend(loc="upper right", fontsize=8)
+        ex.plot(tb, q - bem, color="0.6", lw=0.6, alpha=0.5, label="raw")
+        ex.plot(tb, _smooth(tb, q - bem), color="C3", label="0.1 s mean")
+        ex.set_ylabel(f"{names[n + j]} − BEM ({units[n + j]})")
+        ex.legend(loc="upper right", fontsize=8)
     axes[0, 0].set_title(title + " — balance")
+    axes[0, 1].set_title("balance error")
     axes[-1, 0].set_xlabel("t (s)")
+    axes[-1, 1].set_xlabel("t (s)")
     paths.append(_finish(fig, out_dir / "bem.png"))
 
     if d["null_space"].shape[1]:
@@ -75,7 +98,11 @@ def plot_run(result, out_dir: Path) -> list:
         paths.append(_finish(fig, out_dir / "null_space.png"))
 
     fig, ax = plt.subplots(figsize=(8, 2.8))
-    ax.plot(t, d["u"])
+    joints = [str(nm) for nm, a in zip(d["joint_names"], d["actuated"]) if a]
+    for k in range(d["u"].shape[1]):
+        ax.plot(t, d["u"][:, k], label=f"u {joints[k] if k < len(joints) else k}")
+    if d["u"].shape[1] > 1:
+        ax.legend(loc="upper right", fontsize=8)
     ax.set_ylabel(f"u ({result.input_unit})")
     ax.set_xlabel("t (s)")
     ax.set_title(title + " — applied input")
