@@ -25,6 +25,7 @@ COMMAND_MODULES = [
     "eic_drake.commands.ceic",
     "eic_drake.commands.gp",
     "eic_drake.commands.roa",
+    "eic_drake.commands.export",
 ]
 
 

@@ -186,6 +186,8 @@ class RunResult:
     metrics: dict
     setup: Setup
     log: RunLog
+    #: Files :func:`save_result` wrote for this run.
+    written: list = dataclasses.field(default_factory=list)
 
     @property
     def input_unit(self) -> str:
@@ -574,7 +576,8 @@ def _verdict(scenario: Scenario, setup: Setup, log: RunLog, arrays: dict) -> dic
     up = np.zeros(len(part.joint_names)) if setup.upright is None else setup.upright
     bound = getattr(scenario, "tracking_bound", None)
     resolved = getattr(setup, "resolved_scenario", None) or scenario
-    bounds = tracking_bounds(reference_terms(resolved, part)) if bound is None else bound
+    units = [str(u) for u in arrays.get("coordinate_units", [])][:part.n] or None
+    bounds = tracking_bounds(reference_terms(resolved, part), units) if bound is None else bound
     out = balance_verdict(log.status, log.reason, arrays["q_ctrl"], arrays["q_ref"], T @ up,
                           setup.unactuated_bound, bounds)
     out["simulation_status"] = log.status
@@ -644,7 +647,40 @@ def save_result(result: RunResult, out_dir, plots: bool = True) -> list:
         written += plot_run(result, path)
         for hook in _PLOT_HOOKS:
             written += list(hook(result, path) or [])
+    result.written = list(written)
     return written
+
+
+#: Files a run writes into its ``--out`` folder (the only ones :func:`remove_stale_outputs` removes).
+OUTPUT_PATTERNS = ("*.png", "log.npz", "metrics.json", "log.csv", "animation.html")
+
+
+def remove_stale_outputs(out_dir, written) -> list:
+    """Delete output files (:data:`OUTPUT_PATTERNS`) in ``out_dir`` that this run did not write.
+
+    A reused ``--out`` folder then holds only this run's results; other files are kept.
+
+    Parameters
+    ----------
+    out_dir : str or pathlib.Path
+        The run's output folder.
+    written : iterable of path
+        Files the run wrote.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files removed.
+    """
+    path = Path(out_dir)
+    keep = {Path(p).resolve() for p in written}
+    removed = []
+    for pattern in OUTPUT_PATTERNS:
+        for f in path.glob(pattern):
+            if f.is_file() and f.resolve() not in keep:
+                f.unlink()
+                removed.append(f)
+    return removed
 
 
 #: Functions ``hook(result, out_dir) -> [paths]`` adding plots to every saved run.

@@ -69,19 +69,28 @@ def effort(t: np.ndarray, u: np.ndarray) -> float:
     return float(np.sum(uu * dt))
 
 
-def tracking_bounds(reference_terms, floor: float = 1.0, factor: float = 3.0) -> np.ndarray:
+#: Smallest default tracking bound per unit: one turn for a revolute joint, 2 m for a prismatic one.
+TRACKING_FLOOR = {"rad": 2 * np.pi, "m": 2.0}
+
+
+def tracking_bounds(reference_terms, units=None, factor: float = 5.0) -> np.ndarray:
     """Default bound on each actuated error: ``max(floor, factor · Σ|A_k|)`` of its reference.
+
+    The bound tells a runaway from a recovery (an arm may swing 3 rad to catch a push):
+    the floor is :data:`TRACKING_FLOOR` of the joint's unit.
 
     Parameters
     ----------
     reference_terms : list
         Sum-of-sinusoid terms per actuated coordinate (``[[A, ω], ...]``).
-    floor : float
-        Smallest bound (rad or m).
+    units : sequence of str, optional
+        ``rad`` or ``m`` per actuated coordinate (default ``rad``).
     factor : float
         Multiple of the reference's peak.
     """
-    return np.array([max(floor, factor * sum(abs(float(t[0])) for t in terms)) for terms in reference_terms])
+    units = list(units) if units is not None else ["rad"] * len(reference_terms)
+    return np.array([max(TRACKING_FLOOR.get(u, 2 * np.pi), factor * sum(abs(float(t[0])) for t in terms))
+                     for terms, u in zip(reference_terms, units)])
 
 
 def balance_verdict(simulation_status: str, reason: str, q_ctrl: np.ndarray, q_ref: np.ndarray, upright_ctrl,

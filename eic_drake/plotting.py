@@ -18,6 +18,15 @@ def _finish(fig, path: Path):
     return path
 
 
+def _push_marker(axes, result, t):
+    """A vertical line at the push, only when it falls inside the run."""
+    d = getattr(result.scenario, "disturbance", None)
+    if d is None or not len(t) or not (t[0] <= d.time <= t[-1]):
+        return
+    for ax in np.ravel(axes):
+        ax.axvline(d.time, color="r", lw=0.8, alpha=0.5)
+
+
 def _smooth(t, x, window: float = 0.1):
     """Centred moving mean of ``x`` over ``window`` seconds (NaN-safe)."""
     x = np.asarray(x, float)
@@ -63,6 +72,7 @@ def plot_run(result, out_dir: Path) -> list:
         ax.plot(t, d["q_ref"][:, i], "--", label=f"{names[i]} reference")
         ax.set_ylabel(f"{names[i]} ({units[i]})")
         ax.legend(loc="upper right", fontsize=8)
+    _push_marker(axes, result, t)
     axes[0, 0].set_title(title + " — tracking")
     axes[-1, 0].set_xlabel("t (s)")
     paths.append(_finish(fig, out_dir / "tracking.png"))
@@ -83,6 +93,7 @@ def plot_run(result, out_dir: Path) -> list:
         ex.plot(tb, _smooth(tb, q - bem), color="C3", label="0.1 s mean")
         ex.set_ylabel(f"{names[n + j]} − BEM ({units[n + j]})")
         ex.legend(loc="upper right", fontsize=8)
+    _push_marker(axes, result, t)
     axes[0, 0].set_title(title + " — balance")
     axes[0, 1].set_title("balance error")
     axes[-1, 0].set_xlabel("t (s)")

@@ -114,8 +114,8 @@ class Scenario:
     unactuated_bound: float = 1.2
     #: Stop when an actuated coordinate exceeds this (null: no bound).
     actuated_bound: Optional[float] = None
-    #: A run is ``unbalanced`` when an actuated error exceeds this (null: 3 × the reference's
-    #: peak, at least 1; docs/robots.md#status).
+    #: A run is ``unbalanced`` when an actuated error exceeds this (null: 5 × the reference's
+    #: peak, at least 2π rad or 2 m; docs/robots.md#status).
     tracking_bound: Optional[float] = None
 
     def reality_gap(self) -> RealityGap:

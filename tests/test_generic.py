@@ -157,3 +157,59 @@ def test_acrobot_20s_small_elbow_reference_balances():
     result = run_experiment("eic", {"robot": ACROBOT}, duration=20.0)
     assert result.metrics["status"] == "ok", result.metrics["status_criterion"]
     assert result.metrics["errors"]["shoulder"]["mean"] < 0.1
+
+
+FIXED = {"gains": {"kp1": 1.0, "kd1": 1.5, "kp2": 100.0, "kd2": 20.0}}
+
+
+def test_units_in_logs_and_tidy_csv_export(tmp_path):
+    import csv
+
+    from eic_drake.commands.export import export_csv
+    from eic_drake.experiment import save_result
+
+    result = run_experiment("eic", FIXED, duration=0.5)
+    save_result(result, tmp_path, plots=False)
+    with np.load(tmp_path / "log.npz") as d:
+        assert list(d["joint_units"]) == ["m", "rad"] and list(d["coordinate_units"]) == ["m", "rad"]
+        q = d["q"]
+    assert result.metrics["units"]["u"] == "N" and result.metrics["units"]["q"] == ["m", "rad"]
+    rows = list(csv.DictReader(open(export_csv(tmp_path))))
+    pole = [r for r in rows if r["signal"] == "q" and r["joint"] == "PolePin"]
+    assert len(pole) == len(q) and {r["unit"] for r in pole} == {"rad"}
+    assert float(pole[-1]["value"]) == pytest.approx(q[-1, 1], rel=1e-8)
+    assert {r["unit"] for r in rows if r["signal"] == "u"} == {"N"}
+    assert {r["unit"] for r in rows if r["signal"] == "v" and r["joint"] == "CartSlider"} == {"m/s"}
+
+
+def test_reused_out_folder_keeps_only_this_runs_outputs(tmp_path):
+    from eic_drake.cli import main
+
+    args = ["run", "eic", "--duration", "0.2", "--quiet", "--out", str(tmp_path),
+            "--set", "gains={kp1: 1, kd1: 1.5, kp2: 100, kd2: 20}"]
+    (tmp_path / "notes.txt").write_text("mine")
+    assert main(args) == 0 and (tmp_path / "bem.png").is_file()
+    assert main(args + ["--no-plots"]) == 0
+    assert not list(tmp_path.glob("*.png"))  # the previous run's plots are gone
+    assert (tmp_path / "notes.txt").read_text() == "mine" and (tmp_path / "log.npz").is_file()
+
+
+def test_animation_is_self_contained_html_and_the_server_is_closed(tmp_path):
+    import re
+    import socket
+
+    from eic_drake.animation import write_animation
+
+    result = run_experiment("eic", dict(FIXED, robot=ACROBOT, gains={"kp1": 0.23, "kd1": 2.06, "kp2": 236.0,
+                                                                       "kd2": 100.0}), duration=0.3)
+    anim = write_animation(result, tmp_path / "animation.html")
+    html = anim.path.read_text()
+    assert anim.frames == 10 and len(html) > 100_000
+    assert not re.search(r"<script[^>]+src=[\"']https?://", html)  # nothing fetched from the network
+    import base64
+
+    payload = b"".join(base64.b64decode(m) for m in re.findall(r"data:application/octet-binary;base64,([^\"]+)", html))
+    assert b"lower_link" in payload and b"set_animation" in payload  # the URDF's visuals, animated
+    with socket.socket() as s:
+        s.settimeout(1.0)
+        assert s.connect_ex(("127.0.0.1", anim.port)) != 0  # no server left running

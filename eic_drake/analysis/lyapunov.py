@@ -756,7 +756,7 @@ def plot_report(report: LyapunovReport, out_dir, title: str = "") -> list:
         text = "V ≤ max(V(0)e^(−γt), V_r) " + ("holds" if np.all(report.V <= env * (1 + 1e-9)) else "violated")
     else:
         text = f"no bound: denominator {report.denominator:.3g} ≤ 0"
-    if td is not None:
+    if td is not None and len(t) and t[0] <= td <= t[-1]:  # markers only inside the run
         ax.axvline(td, color="r", lw=0.8, alpha=0.6, label="disturbance")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("V")

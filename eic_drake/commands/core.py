@@ -33,6 +33,8 @@ def register(sub):
     add_scenario_arguments(p)
     p.add_argument("--out", default=None, help="output folder (default results/NAME)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--animate", action="store_true",
+                   help="also write animation.html, a self-contained replay (Meshcat on 127.0.0.1, closed after)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_run)
 
@@ -215,6 +217,15 @@ def cmd_run(args):
     check_output_dir(out)
     result = run_experiment(args.name, overrides_of(args), duration=args.duration, seed=args.seed,
                             out_dir=out, progress=not args.quiet, plots=not args.no_plots)
+    written = list(result.written)
+    if getattr(args, "animate", False):
+        from ..animation import write_animation
+
+        written.append(write_animation(result, out / "animation.html").path)
+    from ..experiment import remove_stale_outputs
+
+    remove_stale_outputs(out, written)
     print_metrics(args.name, result.metrics)
-    print(f"wrote {out}/log.npz, {out}/metrics.json" + ("" if args.no_plots else f" and plots in {out}/"))
+    print(f"wrote {out}/log.npz, {out}/metrics.json" + ("" if args.no_plots else f" and plots in {out}/")
+          + (f", {out}/animation.html" if getattr(args, "animate", False) else ""))
     return 0
