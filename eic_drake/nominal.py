@@ -90,12 +90,43 @@ def leg3_H(q, v):
     return np.array([0.0, 0.2 * np.cos(q[1]), 0.1 * np.sin(q[2])])
 
 
-#: name -> (platform, D̄, H̄, unit of u)
-NOMINAL_MODELS = {
-    "n1": ("furuta", furuta_sn1_D, furuta_sn1_H, "V"),
-    "n2": ("furuta", furuta_sn2_D, furuta_sn2_H, "V"),
-    "leg3": ("leg3", leg3_D, leg3_H, "N m"),
+#: name -> (D̄, H̄, unit of u). Which robot a model is written for is in that robot's
+#: description file (``nominal_models``, docs/robots.md#schema), not here.
+NOMINAL_FUNCTIONS = {
+    "n1": (furuta_sn1_D, furuta_sn1_H, "V"),
+    "n2": (furuta_sn2_D, furuta_sn2_H, "V"),
+    "leg3": (leg3_D, leg3_H, "N m"),
 }
+
+
+def nominal_applies(name: str, robot: str, description: str = "") -> bool:
+    """Whether nominal model ``name`` is written for ``robot`` (its description's ``nominal_models``).
+
+    Parameters
+    ----------
+    name : str
+        Nominal model name.
+    robot : str
+        Shipped name, robot file or ``package://`` URL.
+    description : str
+        Explicit description file.
+    """
+    from .robot_description import nominal_models_of
+
+    return name in nominal_models_of(robot, description)
+
+
+def _shipped_platform(name: str) -> str:
+    from .robot_description import nominal_models_of
+    from .robots import SHIPPED_ROBOTS
+
+    return next((robot for robot in SHIPPED_ROBOTS if name in nominal_models_of(robot)), "")
+
+
+#: Compatibility view (name -> (platform, D̄, H̄, unit)) for code that still compares the
+#: platform with a robot name; the platform is read from the shipped description files.
+#: New code: :func:`nominal_applies`.
+NOMINAL_MODELS = {name: (_shipped_platform(name), *fns) for name, fns in NOMINAL_FUNCTIONS.items()}
 
 
 def nominal_model(name: str, partition: Partition, coordinate_change=None, coordinate_names=None) -> NominalDynamics:
