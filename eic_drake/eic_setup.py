@@ -144,6 +144,25 @@ def physical_model(scenario: EicScenario, motor: Optional[DcMotorParameters] = N
     return MultibodyDynamics(plant, J, names, actuator=actuator)
 
 
+def check_motor_joints(scenario) -> None:
+    """Refuse the DC motor on a robot whose actuated joints are not all revolute.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``robot`` (and ``weld``, ``description``).
+    """
+    from .experiment import robot_weld
+
+    plant = make_plant(scenario.robot, weld=robot_weld(scenario))
+    part = partition_of(plant, source=scenario.robot)
+    prismatic = [j for j in part.actuated_names if plant.GetJointByName(j).type_name() != "revolute"]
+    if prismatic:
+        raise ConfigurationError(
+            f"motor: the DC motor drives revolute joints, {', '.join(prismatic)} is "
+            f"{plant.GetJointByName(prismatic[0]).type_name()}: set motor=false (direct effort in N)")
+
+
 def build_eic_setup(scenario: EicScenario, model: Optional[DynamicsModel] = None,
                     variance_gains=None, extra: Optional[Callable] = None) -> Setup:
     """Closed loop of an EIC-family controller for a scenario.
@@ -159,6 +178,8 @@ def build_eic_setup(scenario: EicScenario, model: Optional[DynamicsModel] = None
         Passed to :func:`~eic_drake.closed_loop.build_closed_loop`.
     """
     motor = DcMotorParameters(voltage_limit=scenario.input_limit) if scenario.motor else None
+    if motor is not None:
+        check_motor_joints(scenario)
     if model is None:
         model = physical_model(scenario, motor)
     g = scenario.gains

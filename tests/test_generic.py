@@ -213,3 +213,24 @@ def test_animation_is_self_contained_html_and_the_server_is_closed(tmp_path):
     with socket.socket() as s:
         s.settimeout(1.0)
         assert s.connect_ex(("127.0.0.1", anim.port)) != 0  # no server left running
+
+
+def test_motor_refused_on_a_prismatic_cart():
+    from eic_drake.errors import ConfigurationError
+    from eic_drake.experiment import get_experiment
+
+    scenario = make_scenario("furuta-eic", {"robot": CART_POLE, "initial_state": {}})
+    with pytest.raises(ConfigurationError, match="CartSlider is prismatic: set motor=false"):
+        get_experiment("furuta-eic").build(scenario)
+
+
+def test_tune_uses_bounds_scaled_by_the_robots_falling_rate():
+    from eic_drake.analysis.tune import tune
+    from eic_drake.auto_gains import scaled_bounds
+
+    result = tune("eic", overrides=FIXED, maxiter=1, popsize=1)
+    lam = np.sqrt(9.81 / 0.5)
+    assert np.allclose(result.bounds, scaled_bounds(lam), rtol=1e-6)
+    for value, (lo, hi) in zip(result.values.values(), result.bounds):
+        assert lo <= value <= hi
+    assert result.spectral_radius < 1.0

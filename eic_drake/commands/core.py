@@ -40,12 +40,13 @@ def register(sub):
 
 
 def cmd_robots(args):
+    from ..robot_description import robot_description
     from ..robots import SHIPPED_ROBOTS, make_plant, partition_of
 
     rows = []
     for name, (fname, text) in SHIPPED_ROBOTS.items():
         part = partition_of(make_plant(name))
-        rows.append((name, part.n, part.m, part.family, text))
+        rows.append((name, part.n, part.m, part.family, robot_description(name).summary or text))
     print(format_table(rows, ["robot", "n", "m", "family", "description"]))
     return 0
 
