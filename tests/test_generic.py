@@ -44,6 +44,9 @@ def test_user_copy_is_found_by_its_own_description_not_its_stem(tmp_path):
     assert (hw.coulomb_actuated, hw.coulomb_unactuated) == GENERIC_FRICTION[:2]
     s, _ = resolved_scenario(make_scenario("eic", {"robot": str(bare)}))
     assert s.motor is False and s.gains_auto is True
+    # ... unless the scenario names a description file.
+    s, _ = resolved_scenario(make_scenario("eic", {"robot": str(bare), "description": str(original.with_suffix(".yaml"))}))
+    assert s.motor is True and s.input_limit == 10.0
 
     mine = robot_description(str(described))
     assert mine.push == robot_description("furuta").push
