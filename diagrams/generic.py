@@ -13,7 +13,7 @@ description file (docs/robots.md#schema) or, without one, from generic defaults:
 
 The family's conditions are checked first: ``n >= m`` for EIC/PEIC/NEIC, ``n < m`` for
 CEIC, and ``rank D_ua`` at the upright, with a one-line error naming the right family.
-The default robot is Drake's own cart-pole.
+The default robot is Drake's own cart-pole (``peic``/``neic``: ``leg3``; ``ceic``: ``triple_cart``).
 """
 
 import copy
@@ -80,6 +80,10 @@ class GenericScenario(EicScenario):
     push: Optional[PushPoint] = None
     q_au: list[str] = dataclasses.field(default_factory=list)
     alpha: float = 1.0
+    #: ``auto``: the description's ``coordinates`` (else ``joint``), or ``joint``/``absolute``.
+    coordinates: str = "auto"
+    #: ``auto``: the description's ``bem_velocity`` (else ``measured``), or ``measured``/``reference``.
+    bem_velocity: str = "auto"
 
     def validate(self):
         probe = copy.copy(self)
@@ -89,6 +93,8 @@ class GenericScenario(EicScenario):
             raise ConfigurationError(f"controller must be eic, peic, neic or ceic, got '{self.controller}'")
         probe.controller = "eic"
         probe.reference = self.reference or {}
+        probe.coordinates = "joint" if self.coordinates == "auto" else self.coordinates
+        probe.bem_velocity = "measured" if self.bem_velocity == "auto" else self.bem_velocity
         EicScenario.validate(probe)
         if self.input_limit is not None and not (np.isfinite(self.input_limit) and self.input_limit > 0):
             raise ConfigurationError(f"'input_limit' must be positive, got {self.input_limit}")
@@ -151,6 +157,10 @@ def resolved_scenario(scenario: GenericScenario) -> tuple:
         s.reference = {joint: [list(t) for t in DEFAULT_REFERENCE] for joint in part.actuated_names}
     if s.motor is None:
         s.motor = desc.input.kind == "motor"
+    if s.coordinates == "auto":
+        s.coordinates = desc.coordinates or "joint"
+    if s.bem_velocity == "auto":
+        s.bem_velocity = desc.bem_velocity or "measured"
     if s.input_limit is None:
         limits = [plant.get_joint_actuator(i).effort_limit() for i in plant.GetJointActuatorIndices()]
         finite = [x for x in limits if np.isfinite(x) and x > 0]
@@ -261,9 +271,10 @@ def _scenario(controller: str):
     def default() -> GenericScenario:
         if controller == "ceic":
             return GenericScenario(controller="ceic", robot="triple_cart", rate=500.0, estimator_bandwidth=100.0,
-                                   coordinates="absolute", disturbance=None, gains_auto=True,
+                                   disturbance=None, gains_auto=True,
                                    initial_state={"x": 0.1, "theta1": 0.02}).validate()
-        return GenericScenario(controller=controller, disturbance=None).validate()
+        robot = "leg3" if controller in ("peic", "neic") else CART_POLE
+        return GenericScenario(controller=controller, robot=robot, disturbance=None).validate()
     default.__doc__ = f"Default scenario of the generic ``{controller}`` experiment."
     return default
 

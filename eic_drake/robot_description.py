@@ -120,6 +120,11 @@ class RobotDescription:
         Nominal models (:mod:`eic_drake.nominal`) written for this robot.
     weld : str
         Link welded to the world when the file has a floating base (empty: none).
+    coordinates : str
+        Controller coordinates of the generic experiments' ``coordinates: auto``
+        (``joint`` or ``absolute``; empty: ``joint``).
+    bem_velocity : str
+        BEM velocities of ``bem_velocity: auto`` (``measured`` or ``reference``; empty: ``measured``).
     source : str
         Where this description came from (set by the loader, not read from the file).
     """
@@ -133,6 +138,8 @@ class RobotDescription:
     gains: Optional[DefaultGains] = None
     nominal_models: list[str] = dataclasses.field(default_factory=list)
     weld: str = ""
+    coordinates: str = ""
+    bem_velocity: str = ""
     source: str = ""
 
     @property
@@ -197,6 +204,10 @@ def _load(path: str, mtime: float) -> RobotDescription:
     if loaded.input.kind not in ("effort", "motor"):
         raise RobotDescriptionError(f"description file {path}: input.kind must be 'effort' or 'motor', "
                                     f"got '{loaded.input.kind}'")
+    for key, allowed in (("coordinates", ("", "joint", "absolute")), ("bem_velocity", ("", "measured", "reference"))):
+        if getattr(loaded, key) not in allowed:
+            raise RobotDescriptionError(f"description file {path}: {key} must be one of "
+                                        f"{', '.join(a for a in allowed if a)}, got '{getattr(loaded, key)}'")
     if loaded.input.limit is not None and not loaded.input.limit > 0:
         raise RobotDescriptionError(f"description file {path}: input.limit must be > 0")
     return loaded

@@ -8,3 +8,6 @@ absolute_chains: {theta3: theta2}
 input: {kind: effort, limit: 20.0}
 gains: {kp1: 15.0, kd1: 3.0, kp2: 1000.0, kd2: 100.0}
 nominal_models: [leg3, leg3_riser]
+# The leg's working recipe: absolute link-3 angle, BEM at the reference velocities.
+coordinates: absolute
+bem_velocity: reference

@@ -7,3 +7,5 @@ absolute_chains: {theta3: theta2}
 input: {kind: effort, limit: 20.0}
 gains: {kp1: 15.0, kd1: 3.0, kp2: 1000.0, kd2: 100.0}
 nominal_models: []
+coordinates: absolute
+bem_velocity: reference

@@ -9,3 +9,5 @@ input: {kind: effort, limit: 200.0}
 # Paper 001's cascade: tracking level (a0, b0), deepest level (a3, b3).
 gains: {kp1: 0.8, kd1: 2.5, kp2: 50.0, kd2: 15.0}
 nominal_models: []
+# The paper's absolute link angles.
+coordinates: absolute
