@@ -237,3 +237,10 @@ def test_tune_uses_bounds_scaled_by_the_robots_falling_rate():
     for value, (lo, hi) in zip(result.values.values(), result.bounds):
         assert lo <= value <= hi
     assert result.spectral_radius < 1.0
+
+
+def test_peic_default_uses_the_legs_description_recipe():
+    result = run_experiment("peic", duration=2.0)
+    assert list(result.arrays["coordinate_names"]) == ["theta1", "theta2", "theta3_abs"]
+    assert result.scenario.coordinates == "auto" and result.setup.resolved_scenario.bem_velocity == "reference"
+    assert result.metrics["status"] == "ok", result.metrics["status_criterion"]

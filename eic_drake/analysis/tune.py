@@ -264,10 +264,14 @@ def tune(name: str, keys: Optional[Sequence[str]] = None, bounds: Optional[Seque
     base = make_scenario(name, overrides)
     keys = default_keys(base) if not keys else list(keys)
     f = SpectralRadius(name, keys, overrides, eps, seeds, exact)
-    if bounds is None and hasattr(base, "gains_auto") and list(keys) == list(EIC_KEYS):
+    if hasattr(base, "gains_auto") and list(keys) == list(EIC_KEYS):
         from ..auto_gains import scaled_bounds_for
 
-        bounds = scaled_bounds_for(base)  # the robot's own time scale (docs/robots.md#auto-gains)
+        if bounds is None:
+            bounds = scaled_bounds_for(base)  # the robot's own time scale (docs/robots.md#auto-gains)
+        resolved = getattr(f.experiment.build(f.scenario), "resolved_scenario", None)
+        if resolved is not None:  # start from the gains the experiment would use (auto-designed or given)
+            f.start = [_get(resolved, k) for k in keys]
     if bounds is None:
         bounds = [(v / spread, v * spread) for v in f.start]
     bounds = [(float(lo), float(hi)) for lo, hi in bounds]

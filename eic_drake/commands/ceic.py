@@ -14,7 +14,7 @@ def register(sub):
     p.add_argument("--keys", default=None,
                    help="comma-separated scenario keys to tune (default: a0..a3,b0..b3 for CEIC, else gains.*)")
     p.add_argument("--bounds", default=None,
-                   help="comma-separated LOW:HIGH per key (default: default value / spread .. x spread)")
+                   help="comma-separated LOW:HIGH per key (default: generic experiments: scaled by the robot's falling rate, docs/robots.md#auto-gains; others: default value / spread .. x spread)")
     p.add_argument("--spread", type=float, default=20.0, help="default bound factor around each value")
     p.add_argument("--maxiter", type=int, default=20, help="differential-evolution generations")
     p.add_argument("--popsize", type=int, default=6, help="differential-evolution population factor")
