@@ -297,8 +297,12 @@ def _extra_metrics(result) -> dict:
     return out
 
 
-for _name, _text in (("eic", "any robot (n = m, or n > m): EIC, upright and gains from the model"),
-                     ("peic", "any robot with n > m: PEIC (q_au: the last m actuated joints by default)"),
-                     ("neic", "any robot with n > m: NEIC (alpha)"),
-                     ("ceic", "any robot with n < m: CEIC, flat cascade")):
-    register(Experiment(_name, _text, _scenario(_name), build_generic, extra_metrics=_extra_metrics))
+#: The four generic experiments (registry entries ``eic_drake.diagrams.generic:generic_eic`` etc.).
+generic_eic = register(Experiment("eic", "any robot (n = m, or n > m): EIC, upright and gains from the model",
+                                  _scenario("eic"), build_generic, extra_metrics=_extra_metrics))
+generic_peic = register(Experiment("peic", "any robot with n > m: PEIC (q_au: the last m actuated joints by default)",
+                                   _scenario("peic"), build_generic, extra_metrics=_extra_metrics))
+generic_neic = register(Experiment("neic", "any robot with n > m: NEIC (alpha)",
+                                   _scenario("neic"), build_generic, extra_metrics=_extra_metrics))
+generic_ceic = register(Experiment("ceic", "any robot with n < m: CEIC, flat cascade",
+                                   _scenario("ceic"), build_generic, extra_metrics=_extra_metrics))
