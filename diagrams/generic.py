@@ -24,8 +24,9 @@ import numpy as np
 
 from eic_drake.eic_setup import EicScenario, build_eic_setup
 from eic_drake.errors import ConfigurationError, PartitionError
-from eic_drake.experiment import Experiment, register, robot_weld, upright_of
-from eic_drake.robot_description import GENERIC_INPUT_LIMIT, PushPoint, robot_description
+from eic_drake.experiment import Experiment, register
+from eic_drake.operating_point import upright_of
+from eic_drake.robot_description import GENERIC_INPUT_LIMIT, PushPoint, robot_description, robot_weld
 from eic_drake.robots import make_plant, partition_of
 from eic_drake.trajectory import SumOfSinusoids
 

@@ -41,7 +41,7 @@ def _record(result, meshcat, fps: float) -> tuple:
     from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
     from pydrake.systems.framework import DiagramBuilder
 
-    from .experiment import robot_weld
+    from .robot_description import robot_weld
     from .robots import add_robot
 
     builder = DiagramBuilder()

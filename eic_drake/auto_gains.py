@@ -202,7 +202,8 @@ def scaled_bounds_for(scenario) -> list:
     scenario : Scenario
         Its ``robot``, ``description``, ``weld`` and ``upright``.
     """
-    from .experiment import robot_weld, upright_of
+    from .operating_point import upright_of
+    from .robot_description import robot_weld
     from .robots import make_plant, partition_of
 
     plant = make_plant(scenario.robot, weld=robot_weld(scenario))

@@ -136,7 +136,7 @@ def physical_model(scenario: EicScenario, motor: Optional[DcMotorParameters] = N
     -------
     MultibodyDynamics
     """
-    from .experiment import robot_weld
+    from .robot_description import robot_weld
 
     plant = make_plant(scenario.robot, weld=robot_weld(scenario))
     J, names = coordinate_change(scenario, partition_of(plant))
@@ -152,7 +152,7 @@ def check_motor_joints(scenario) -> None:
     scenario : Scenario
         Its ``robot`` (and ``weld``, ``description``).
     """
-    from .experiment import robot_weld
+    from .robot_description import robot_weld
 
     plant = make_plant(scenario.robot, weld=robot_weld(scenario))
     part = partition_of(plant, source=scenario.robot)

@@ -10,7 +10,9 @@ velocities, T×N, columns in ``joint_names`` order), ``u`` (T×n, applied after 
 ``q_ref`` (T×n), ``q_bem`` (T×m, controller coordinates), ``joint_names``, ``actuated``;
 and, added: ``v_ref``, ``q_ctrl`` (true state in controller coordinates),
 ``coordinate_names``, ``q_est``, ``v_est``, ``null_space`` (``V_nᵀ e_a``),
-``diagnostics``, ``diagnostics_names``, and any extra logs of the experiment.
+``diagnostics``, ``diagnostics_names``, ``joint_units`` and ``coordinate_units`` (``rad``
+or ``m`` beside ``joint_names`` and ``coordinate_names``, docs/robots.md#units), and any
+extra logs of the experiment.
 """
 
 from __future__ import annotations
@@ -25,7 +27,10 @@ import numpy as np
 
 from .closed_loop import ClosedLoop
 from .errors import ConfigurationError, PartitionError
-from .metrics import effort, error_stats, steady_mask
+from .metrics import balance_metrics, effort, error_stats, steady_mask
+from .operating_point import upright_of
+from .outputs import OUTPUT_PATTERNS, remove_stale_outputs  # noqa: F401  (public: used by ``run``)
+from .robot_description import robot_weld
 from .scenario import Scenario, apply_overrides, to_dict
 from .simulation import Impact, RunLog, simulate
 
@@ -281,53 +286,6 @@ def impact_of(scenario: Scenario, robot_key: str, plant=None, partition=None, up
     return Impact(d.time, d.impulse, body, tuple(point), d.duration)
 
 
-def robot_weld(scenario: Scenario) -> str:
-    """The link welded to the world: the scenario's ``weld`` key, else the description's.
-
-    Parameters
-    ----------
-    scenario : Scenario
-        Its ``robot``, ``description`` and optional ``weld``.
-    """
-    from .robot_description import robot_description
-
-    return getattr(scenario, "weld", "") or robot_description(
-        scenario.robot, getattr(scenario, "description", "")).weld
-
-
-def upright_of(scenario: Scenario, plant, partition, reference=None) -> np.ndarray:
-    """The scenario's upright (plant order): given joints, else found from the model.
-
-    Joints come from the scenario's ``upright`` key (if it has one), then the robot's
-    description file; the others are found by
-    :func:`~eic_drake.operating_point.find_upright` with the actuated joints at the
-    reference's start (docs/robots.md#upright).
-
-    Parameters
-    ----------
-    scenario : Scenario
-        Its ``robot``, ``description`` and optional ``upright``.
-    plant : MultibodyPlant
-        The finalized robot.
-    partition : Partition
-        Its joints.
-    reference : SumOfSinusoids, optional
-        The reference (its value at t = 0 places the actuated joints).
-    """
-    from .operating_point import find_upright
-    from .robot_description import robot_description
-
-    given = dict(robot_description(scenario.robot, getattr(scenario, "description", "")).upright)
-    given.update(getattr(scenario, "upright", None) or {})
-    start = np.zeros(plant.num_positions())
-    if reference is not None:
-        qd, _, _ = reference.evaluate(0.0)
-        for k, joint in enumerate(partition.actuated_names):
-            if joint not in given:
-                start[partition.joint_names.index(joint)] = qd[k]
-    return find_upright(plant, partition, start, given)
-
-
 def closed_loop_setup(scenario: Scenario, controller_factory: Callable, model, *, motor=None, extra=None,
                       input_unit: Optional[str] = None) -> Setup:
     """The closed loop of a scenario around a controller: the shared tail of every builder.
@@ -561,27 +519,10 @@ def compute_metrics(name: str, scenario: Scenario, setup: Setup, log: RunLog, ar
     metrics["max_abs_u"] = float(np.max(np.abs(arrays["u"]))) if len(t) else 0.0
     metrics["saturated_fraction"] = float(np.mean(np.any(
         np.abs(arrays["u"]) >= setup.loop.input_limit * (1 - 1e-9), axis=1))) if len(t) else 0.0
-    metrics.update(_verdict(scenario, setup, log, arrays))
+    resolved = getattr(setup, "resolved_scenario", None) or scenario
+    metrics.update(balance_metrics(scenario, setup, log, arrays, reference_terms(resolved, setup.loop.partition)))
     metrics["scenario"] = to_dict(scenario)
     return metrics
-
-
-def _verdict(scenario: Scenario, setup: Setup, log: RunLog, arrays: dict) -> dict:
-    """Status by the balance criterion (:func:`~eic_drake.metrics.balance_verdict`), plus ``simulation_status``."""
-    from .metrics import balance_verdict, tracking_bounds
-
-    part = setup.loop.partition
-    coords = getattr(getattr(setup.loop.controller, "model", None), "coordinates", None)
-    T = coords.T if coords is not None else part.permutation()
-    up = np.zeros(len(part.joint_names)) if setup.upright is None else setup.upright
-    bound = getattr(scenario, "tracking_bound", None)
-    resolved = getattr(setup, "resolved_scenario", None) or scenario
-    units = [str(u) for u in arrays.get("coordinate_units", [])][:part.n] or None
-    bounds = tracking_bounds(reference_terms(resolved, part), units) if bound is None else bound
-    out = balance_verdict(log.status, log.reason, arrays["q_ctrl"], arrays["q_ref"], T @ up,
-                          setup.unactuated_bound, bounds)
-    out["simulation_status"] = log.status
-    return out
 
 
 def run_experiment(name: str, overrides: Optional[dict] = None, *, duration: Optional[float] = None,
@@ -649,38 +590,6 @@ def save_result(result: RunResult, out_dir, plots: bool = True) -> list:
             written += list(hook(result, path) or [])
     result.written = list(written)
     return written
-
-
-#: Files a run writes into its ``--out`` folder (the only ones :func:`remove_stale_outputs` removes).
-OUTPUT_PATTERNS = ("*.png", "log.npz", "metrics.json", "log.csv", "animation.html")
-
-
-def remove_stale_outputs(out_dir, written) -> list:
-    """Delete output files (:data:`OUTPUT_PATTERNS`) in ``out_dir`` that this run did not write.
-
-    A reused ``--out`` folder then holds only this run's results; other files are kept.
-
-    Parameters
-    ----------
-    out_dir : str or pathlib.Path
-        The run's output folder.
-    written : iterable of path
-        Files the run wrote.
-
-    Returns
-    -------
-    list of pathlib.Path
-        The files removed.
-    """
-    path = Path(out_dir)
-    keep = {Path(p).resolve() for p in written}
-    removed = []
-    for pattern in OUTPUT_PATTERNS:
-        for f in path.glob(pattern):
-            if f.is_file() and f.resolve() not in keep:
-                f.unlink()
-                removed.append(f)
-    return removed
 
 
 #: Functions ``hook(result, out_dir) -> [paths]`` adding plots to every saved run.

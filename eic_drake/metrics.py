@@ -6,7 +6,10 @@
 - ``steady_window``: start of that window (s); it ends at the end of the run (or where it
   diverged);
 - ``effort``: ``∫ uᵀu dt`` of the applied (saturated) input, in the input's units² s;
-- ``wall_s``, ``realtime_factor`` (simulated / wall seconds).
+- ``wall_s``, ``realtime_factor`` (simulated / wall seconds);
+- ``status`` (``ok`` only when balanced, else ``diverged`` or ``unbalanced``),
+  ``status_criterion``, ``simulation_status``, ``balance`` (:func:`balance_verdict`,
+  docs/robots.md#status); ``units`` (``t``, ``q``, ``coordinates``, ``u``).
 """
 
 from __future__ import annotations
@@ -157,3 +160,32 @@ def joint_units(plant, joint_names) -> list:
         Joints (plant order).
     """
     return ["m" if plant.GetJointByName(nm).type_name() == "prismatic" else "rad" for nm in joint_names]
+
+
+def balance_metrics(scenario, setup, log, arrays: dict, terms) -> dict:
+    """Status by the balance criterion (:func:`balance_verdict`), plus ``simulation_status``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its optional ``tracking_bound``.
+    setup : Setup
+        The built loop (partition, controller coordinates, upright, unactuated bound).
+    log : RunLog
+        Simulation status and reason.
+    arrays : dict
+        The run's ``log.npz`` arrays (``q_ctrl``, ``q_ref``, ``coordinate_units``).
+    terms : list
+        Reference terms per actuated coordinate (for the default tracking bounds).
+    """
+    part = setup.loop.partition
+    coords = getattr(getattr(setup.loop.controller, "model", None), "coordinates", None)
+    T = coords.T if coords is not None else part.permutation()
+    up = np.zeros(len(part.joint_names)) if setup.upright is None else setup.upright
+    bound = getattr(scenario, "tracking_bound", None)
+    units = [str(u) for u in arrays.get("coordinate_units", [])][:part.n] or None
+    bounds = tracking_bounds(terms, units) if bound is None else bound
+    out = balance_verdict(log.status, log.reason, arrays["q_ctrl"], arrays["q_ref"], T @ up,
+                          setup.unactuated_bound, bounds)
+    out["simulation_status"] = log.status
+    return out

@@ -264,3 +264,35 @@ def resolve_push_point(plant, push, partition, q_up) -> tuple:
         bodies = [plant.get_body(BodyIndex(i)).name() for i in range(1, plant.num_bodies())]
         raise ConfigurationError(f"push body '{push.body}' is not a link of the robot (links: {', '.join(bodies)})")
     return push.body, tuple(float(x) for x in point)
+
+
+def upright_of(scenario, plant, partition, reference=None) -> np.ndarray:
+    """The scenario's upright (plant order): given joints, else found from the model.
+
+    Joints come from the scenario's ``upright`` key (if it has one), then the robot's
+    description file; the others are found by
+    :func:`~eic_drake.operating_point.find_upright` with the actuated joints at the
+    reference's start (docs/robots.md#upright).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``robot``, ``description`` and optional ``upright``.
+    plant : MultibodyPlant
+        The finalized robot.
+    partition : Partition
+        Its joints.
+    reference : SumOfSinusoids, optional
+        The reference (its value at t = 0 places the actuated joints).
+    """
+    from .robot_description import robot_description
+
+    given = dict(robot_description(scenario.robot, getattr(scenario, "description", "")).upright)
+    given.update(getattr(scenario, "upright", None) or {})
+    start = np.zeros(plant.num_positions())
+    if reference is not None:
+        qd, _, _ = reference.evaluate(0.0)
+        for k, joint in enumerate(partition.actuated_names):
+            if joint not in given:
+                start[partition.joint_names.index(joint)] = qd[k]
+    return find_upright(plant, partition, start, given)

@@ -263,3 +263,15 @@ def nominal_models_of(robot: str, description: str = "") -> list:
         Explicit description file.
     """
     return list(robot_description(robot, description).nominal_models)
+
+
+def robot_weld(scenario) -> str:
+    """The link welded to the world: the scenario's ``weld`` key, else the description's.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``robot``, ``description`` and optional ``weld``.
+    """
+    return getattr(scenario, "weld", "") or robot_description(
+        scenario.robot, getattr(scenario, "description", "")).weld
