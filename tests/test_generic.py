@@ -244,3 +244,14 @@ def test_peic_default_uses_the_legs_description_recipe():
     assert list(result.arrays["coordinate_names"]) == ["theta1", "theta2", "theta3_abs"]
     assert result.scenario.coordinates == "auto" and result.setup.resolved_scenario.bem_velocity == "reference"
     assert result.metrics["status"] == "ok", result.metrics["status_criterion"]
+
+
+def test_describe_reports_the_upright_and_the_hanging_pose(capsys):
+    from eic_drake.cli import main
+    from eic_drake.commands.core import describe
+
+    report = describe(ACROBOT)
+    assert report["upright"] == pytest.approx([np.pi, 0.0]) and report["zero_is_hanging"] is True
+    assert describe("furuta")["zero_is_hanging"] is False
+    assert main(["describe", CART_POLE]) == 0
+    assert "q = 0 is a hanging equilibrium" in capsys.readouterr().out
