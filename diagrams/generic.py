@@ -24,7 +24,7 @@ import numpy as np
 
 from eic_drake.eic_setup import EicScenario, build_eic_setup
 from eic_drake.errors import ConfigurationError, PartitionError
-from eic_drake.experiment import Experiment, register
+from eic_drake.experiment import Experiment
 from eic_drake.operating_point import upright_of
 from eic_drake.robot_description import GENERIC_INPUT_LIMIT, PushPoint, robot_description, robot_weld
 from eic_drake.robots import make_plant, partition_of
@@ -299,11 +299,11 @@ def _extra_metrics(result) -> dict:
 
 
 #: The four generic experiments (registry entries ``eic_drake.diagrams.generic:generic_eic`` etc.).
-generic_eic = register(Experiment("eic", "any robot (n = m, or n > m): EIC, upright and gains from the model",
-                                  _scenario("eic"), build_generic, extra_metrics=_extra_metrics))
-generic_peic = register(Experiment("peic", "any robot with n > m: PEIC (q_au: the last m actuated joints by default)",
-                                   _scenario("peic"), build_generic, extra_metrics=_extra_metrics))
-generic_neic = register(Experiment("neic", "any robot with n > m: NEIC (alpha)",
-                                   _scenario("neic"), build_generic, extra_metrics=_extra_metrics))
-generic_ceic = register(Experiment("ceic", "any robot with n < m: CEIC, flat cascade",
-                                   _scenario("ceic"), build_generic, extra_metrics=_extra_metrics))
+generic_eic = Experiment("eic", "any robot (n = m, or n > m): EIC, upright and gains from the model",
+    _scenario("eic"), build_generic, extra_metrics=_extra_metrics)
+generic_peic = Experiment("peic", "any robot with n > m: PEIC (q_au: the last m actuated joints by default)",
+    _scenario("peic"), build_generic, extra_metrics=_extra_metrics)
+generic_neic = Experiment("neic", "any robot with n > m: NEIC (alpha)",
+    _scenario("neic"), build_generic, extra_metrics=_extra_metrics)
+generic_ceic = Experiment("ceic", "any robot with n < m: CEIC, flat cascade",
+    _scenario("ceic"), build_generic, extra_metrics=_extra_metrics)

@@ -26,7 +26,7 @@ def test_shipped_descriptions_hold_the_robot_facts():
 
 
 def test_user_copy_is_found_by_its_own_description_not_its_stem(tmp_path):
-    from diagrams.generic import resolved_scenario
+    from eic_drake.diagrams.generic import resolved_scenario
     from eic_drake.gap import gap_preset
 
     _, original = resolve_robot("furuta")
