@@ -42,7 +42,7 @@ def _eic(module, scenario):
 
 
 def _ceic(module, scenario):
-    from diagrams.cart3 import cart_model
+    from eic_drake.diagrams.cart3 import cart_model
     gains = scenario.cascade_gains()
     return module.CeicController(cart_model(scenario), module.CascadeGains(list(gains.a), list(gains.b)),
                                  scenario.rate, order=scenario.order, variant=scenario.variant,
