@@ -33,7 +33,6 @@ from .errors import ConfigurationError, PartitionError
 from .metrics import balance_metrics, effort, error_stats, steady_mask
 from .operating_point import upright_of
 from .outputs import OUTPUT_PATTERNS, remove_stale_outputs  # noqa: F401  (public: used by ``run``)
-from .plotting import plot_run
 from .push import Impact
 from .robot_description import robot_weld
 from .scenario import Scenario, apply_overrides, to_dict

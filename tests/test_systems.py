@@ -195,9 +195,10 @@ def _furuta_push(impact):
 
 
 def test_push_is_on_for_its_window_with_force_impulse_over_duration():
-    from eic_drake.robots import TIP_POINTS
+    from eic_drake.robot_description import robot_description
 
-    body, point = TIP_POINTS["furuta"]
+    push = robot_description("furuta").push  # urdf/furuta.yaml (docs/robots.md#push)
+    body, point = push.body, tuple(push.point)
     impact = Impact(time=0.3, impulse=0.05, body=body, point=point, duration=0.05)
     plant, push = _furuta_push(impact)
     ctx = push.CreateDefaultContext()
