@@ -598,6 +598,10 @@ def save_result(result: RunResult, out_dir, plots: bool = True) -> list:
     plots : bool
         Also write the PNG plots (and those of registered plot hooks).
     """
+    # Imported here: importing plotting selects matplotlib's file backend (Agg), which must
+    # not happen when a notebook merely imports the run machinery.
+    from .plotting import plot_run
+
     path = check_output_dir(out_dir)
     np.savez_compressed(path / "log.npz", **result.arrays)
     with open(path / "metrics.json", "w") as f:

@@ -28,6 +28,9 @@ EXPERIMENTS = {
     "cart3-eic": "eic_drake.diagrams.cart3:cart3_eic",
     "cart3-lqr": "eic_drake.diagrams.cart3:cart3_lqr",
     "cart3-ceic-gp": "eic_drake.diagrams.cart3:cart3_ceic_gp",
+    "leg3-lqr": "eic_drake.diagrams.baselines:leg3_lqr",
+    "furuta-tvlqr": "eic_drake.diagrams.baselines:furuta_tvlqr",
+    "leg3-tvlqr": "eic_drake.diagrams.baselines:leg3_tvlqr",
     "eic": "eic_drake.diagrams.generic:generic_eic",
     "peic": "eic_drake.diagrams.generic:generic_peic",
     "neic": "eic_drake.diagrams.generic:generic_neic",
@@ -37,6 +40,7 @@ EXPERIMENTS = {
 #: ``hook(result) -> dict`` merged into every run's ``metrics.json`` (in this order).
 METRICS_HOOKS = [
     "eic_drake.analysis.lyapunov:lyapunov_metrics",
+    "eic_drake.analysis.bound:bound_metrics",
 ]
 
 #: ``hook(result, out_dir) -> [paths]`` writing more plots for every saved run.

@@ -51,6 +51,8 @@ from typing import Callable, Optional
 import numpy as np
 
 from ..errors import ConfigurationError
+from ..experiment import _json_default, check_output_dir, make_scenario, run_experiment
+from ..robots import make_plant, partition_of
 
 #: Default half-widths of the initial-state box (rad or m).
 DEFAULT_BOX = {"actuated": 0.05, "unactuated": 0.05}
@@ -167,8 +169,6 @@ def plan_runs(name: str, runs: int, *, overrides: Optional[dict] = None, duratio
     variation : callable, optional
         Replaces the experiment's variation.
     """
-    from ..experiment import make_scenario
-    from ..robots import make_plant, partition_of
 
     if not (isinstance(runs, (int, np.integer)) and runs >= 1):
         raise ConfigurationError(f"runs must be a positive integer, got {runs!r}")
@@ -208,6 +208,9 @@ _LYAPUNOV_KEYS = ("available", "reason", "gamma", "r", "d1", "d2", "denominator_
                   "held_after_convergence", "max_error_after_convergence", "envelope_holds", "converged_after")
 
 
+_BOUND_KEYS = ("available", "reason", "radius", "ratio", "observed_max", "inside_fraction", "contained_fraction")
+
+
 def run_one(task: dict) -> dict:
     """Run one task of a study and return its record (plain data; never raises).
 
@@ -222,7 +225,6 @@ def run_one(task: dict) -> dict:
     start = time.perf_counter()
     record = {"index": int(task["index"]), "seed": int(task["seed"]), "variation": _plain(task["variation"])}
     try:
-        from ..experiment import run_experiment
 
         result = run_experiment(task["name"], task["overrides"], plots=False)
         m = result.metrics
@@ -236,6 +238,7 @@ def run_one(task: dict) -> dict:
             "errors": {k: v["mean"] for k, v in m["errors"].items()},
             "error_norm": m["error_norm"]["mean"],
             "lyapunov": {k: lyap.get(k) for k in _LYAPUNOV_KEYS if k in lyap},
+            "bound": {k: m.get("bound", {}).get(k) for k in _BOUND_KEYS if k in m.get("bound", {})},
             "error": None,
         })
     except Exception as exc:  # recorded, never lost
@@ -310,6 +313,8 @@ def summarize(records: list) -> dict:
     failed = [r for r in records if r["status"] == "failed"]
     balanced = [r for r in done if r["balanced"]]
     k_held = sum(held(r) for r in done)
+    k_cert = sum(1 for r in done if r.get("balanced") and (r.get("bound") or {}).get("inside_fraction") == 1.0)
+    any_cert = any((r.get("bound") or {}).get("available") for r in done)
     coords = []
     for r in balanced:
         for c in r["errors"]:
@@ -329,6 +334,12 @@ def summarize(records: list) -> dict:
         "eta_interval": list(wilson_interval(k_held, len(done))),
         "eta_successes": int(k_held),
         "runs_without_bound": int(no_bound),
+        # η of the certified bound of the sampled loop (docs/bounds.md#certified-bound): runs whose
+        # every steady sample has ||e_q|| <= the run's certified radius.
+        "eta_certified": k_cert / len(done) if done and any_cert else None,
+        "eta_certified_interval": list(wilson_interval(k_cert, len(done))),
+        "certified_ratio": _stats([(r.get("bound") or {}).get("ratio") for r in balanced]),
+        "certified_radius": _stats([(r.get("bound") or {}).get("radius") for r in balanced]),
         "runs_bound_unavailable": int(unavailable),
         "mean_abs_error": {c: _stats([r["errors"].get(c) for r in balanced]) for c in coords},
         "error_norm": _stats([r["error_norm"] for r in balanced]),
@@ -475,7 +486,6 @@ def write_outputs(result: MonteCarloResult, out_dir) -> list:
     """
     import json
 
-    from ..experiment import _json_default, check_output_dir
 
     path = check_output_dir(out_dir)
     with open(path / "montecarlo.json", "w") as f:
@@ -493,7 +503,7 @@ def plot_monte_carlo(result: MonteCarloResult, out_dir) -> Path:
     out_dir : str or pathlib.Path
         Existing output folder (``montecarlo.png`` is written there).
     """
-    from ..plotting import _finish, plt
+    from ..plotting import _finish, plt  # here: importing plotting selects the Agg backend
 
     s = result.summary
     balanced = [r for r in result.records if r["balanced"]]

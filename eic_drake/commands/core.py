@@ -117,4 +117,6 @@ def cmd_run(args):
     print_metrics(args.name, result.metrics)
     print(f"wrote {out}/log.npz, {out}/metrics.json" + ("" if args.no_plots else f" and plots in {out}/")
           + (f", {out}/animation.html" if getattr(args, "animate", False) else ""))
-    return 0
+    # Ctrl-C ends the simulation with status "interrupted" (its log kept and written);
+    # the exit code stays the one of an interrupted command.
+    return 130 if result.metrics["status"] == "interrupted" else 0
