@@ -30,6 +30,7 @@ from pydrake.systems.framework import EventStatus
 from .closed_loop import ClosedLoop
 from .errors import ConfigurationError
 from .push import Impact
+from .schema import check_simulate_inputs
 
 __all__ = ["Impact", "RunLog", "STATUSES", "WALL_LIMIT", "simulate", "make_simulator"]
 
@@ -159,18 +160,13 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
     RunLog
         Logs up to the end or to the stop, with the status.
     """
-    if not (np.isfinite(duration) and duration > 0):
-        raise ConfigurationError(f"duration must be positive, got {duration}")
     if impact is not None and impact != loop.impact:
         raise ConfigurationError("the push is a block of the diagram: build the loop with impact=... "
                                  "(build_closed_loop) instead of passing it to simulate()")
-    wall_limit = WALL_LIMIT if wall_limit is None else float(wall_limit)
-    if not wall_limit > 0:
-        raise ConfigurationError(f"wall_limit must be positive, got {wall_limit}")
-    q0 = np.asarray(q0, float)
-    v0 = np.asarray(v0, float)
-    if not (np.all(np.isfinite(q0)) and np.all(np.isfinite(v0))):
-        raise ConfigurationError("initial state is not finite")
+    wall_limit = WALL_LIMIT if wall_limit is None else wall_limit
+    # Lengths, finite values and ranges before anything reaches C++ (docs/errors.md#validation).
+    q0, v0, bem_guess = check_simulate_inputs(loop, duration, q0, v0, bem_guess, wall_limit)
+    wall_limit = float(wall_limit)
     context = loop.create_context(q0, v0)
     controller = loop.controller
     if bem_guess is not None:
@@ -236,10 +232,13 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
         # Publish the final state so the log reaches the stop time.
         loop.diagram.ForcedPublish(context)
     logs = {k: sink.FindLog(context) for k, sink in loop.loggers.items()}
-    t = logs["state"].sample_times()
-    extra = {k: logs[k].data().T for k in logs if k not in ("state", "estimate", "u", "reference", "diagnostics")}
-    return RunLog(t=t, state=logs["state"].data().T, estimate=logs["estimate"].data().T,
-                  u=logs["u"].data().T, reference=logs["reference"].data().T,
-                  diagnostics=logs["diagnostics"].data().T, extra=extra,
+    # An interrupt can land between two loggers' publishes: keep the samples every logger has.
+    keep = min(log.num_samples() for log in logs.values()) if state["status"] == "interrupted" else None
+    data = {k: log.data()[:, :keep].T for k, log in logs.items()}
+    t = logs["state"].sample_times()[:keep]
+    extra = {k: data[k] for k in data if k not in ("state", "estimate", "u", "reference", "diagnostics")}
+    return RunLog(t=t, state=data["state"], estimate=data["estimate"],
+                  u=data["u"], reference=data["reference"],
+                  diagnostics=data["diagnostics"], extra=extra,
                   status=state["status"], diverged_at=float(context.get_time()) if stopped else None,
                   reason=state["reason"], wall_s=wall)
