@@ -52,8 +52,8 @@ class GenericScenario(EicScenario):
         ``None``: the description's ``input.kind`` (no motor without a description).
     upright : dict
         Joint -> value of the balanced configuration; others are found from the model.
-    weld : str
-        Link of a floating-base model welded to the world (empty: the description's).
+    weld : str or None
+        Link of a floating-base model welded to the world (``None``: the description's).
     gains_auto : bool or None
         Design the gains at build time; ``None``: when the description gives no gains.
         ``--set gains=auto`` sets it, ``--set gains={...}`` clears it.
@@ -76,7 +76,7 @@ class GenericScenario(EicScenario):
     input_limit: Optional[float] = None
     motor: Optional[bool] = None
     upright: dict[str, float] = dataclasses.field(default_factory=dict)
-    weld: str = ""
+    weld: Optional[str] = None
     gains_auto: Optional[bool] = None
     push: Optional[PushPoint] = None
     q_au: list[str] = dataclasses.field(default_factory=list)

@@ -258,7 +258,7 @@ def resolve_push_point(plant, push, partition, q_up) -> tuple:
         frame = plant.GetFrameByName(push.frame)
         X = frame.GetFixedPoseInBodyFrame()
         return frame.body().name(), tuple(float(x) for x in X.translation() + X.rotation() @ point)
-    if not plant.HasBodyNamed(push.body):
+    if not push.body or not plant.HasBodyNamed(push.body):
         from pydrake.multibody.tree import BodyIndex
 
         bodies = [plant.get_body(BodyIndex(i)).name() for i in range(1, plant.num_bodies())]

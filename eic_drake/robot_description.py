@@ -26,17 +26,17 @@ class PushPoint:
 
     Attributes
     ----------
-    body : str
-        Link name (``frame`` empty), or empty with ``frame`` set.
+    body : str or None
+        Link name (``frame`` unset), or unset with ``frame`` set.
     point : list of float
         Point in the link's frame (m), or offset from ``frame``'s origin in that frame.
-    frame : str
-        A frame of the model (e.g. Drake's acrobot ``hand``); empty: use ``body``.
+    frame : str or None
+        A frame of the model (e.g. Drake's acrobot ``hand``); unset: use ``body``.
     """
 
-    body: str = ""
+    body: Optional[str] = None
     point: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
-    frame: str = ""
+    frame: Optional[str] = None
 
 
 @dataclasses.dataclass

@@ -89,7 +89,7 @@ class Scenario:
 
     robot: str = "furuta"
     #: Robot description file (docs/robots.md#schema); empty: ``STEM.yaml`` beside the robot file.
-    description: str = ""
+    description: Optional[str] = None
     duration: float = 30.0
     seed: int = 0
     gap: str = "mild"
