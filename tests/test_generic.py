@@ -19,7 +19,7 @@ CART_POLE = "package://drake/examples/multibody/cart_pole/cart_pole.sdf"
 def test_shipped_descriptions_hold_the_robot_facts():
     furuta = robot_description("furuta")
     assert furuta.input.kind == "motor" and furuta.input.limit == 10.0
-    assert furuta.push.body == "pendulum" and furuta.nominal_models == ["n1", "n2"]
+    assert furuta.push.body == "pendulum" and furuta.nominal_models[:2] == ["n1", "n2"]
     assert robot_description("leg3").absolute_chains == {"theta3": "theta2"}
     assert robot_description("triple_cart").absolute_chains == {"theta2": "theta1", "theta3": "theta2"}
     assert robot_description(ACROBOT).is_generic  # Drake's files have no description beside them

@@ -1,6 +1,6 @@
 """GP-enhanced EIC on the Furuta pendulum under the ``hardware`` reality gap (issue 4).
 
-One GP model (``S^n1``, trained here on 30 s of data from the same simulated robot, 300
+One GP model (``S^n1``, the literal formulation, trained here on 30 s of data from the same simulated robot, 300
 points, in a temporary cache) and two 12 s runs with the impact moved to 8 s:
 
 - the GP-corrected model beats the physical-model EIC on mean ``|e1|`` before the impact
@@ -26,6 +26,7 @@ def runs(tmp_path_factory):
     mp.setenv("EIC_DRAKE_CACHE", str(tmp_path_factory.mktemp("gp_cache")))
     try:
         gp = run_experiment("furuta-eic-gp", {"gap": "hardware", "nominal": "n1", "disturbance": IMPACT,
+                                              "gp_formulation": "literal",
                                               "data_duration": 30.0, "points": 300}, duration=12.0, seed=0)
     finally:
         mp.undo()
@@ -62,10 +63,10 @@ def test_adaptive_gains_rise_after_impact_and_pendulum_recovers(runs):
     for key, rise in (("kp1_hat[theta1]", 2.0), ("kd1_hat[theta1]", 0.5)):
         col = a["diagnostics"][:, names.index(key)]
         assert col[after].max() > np.median(col[before]) + rise, key
-    # The θ2 channel's GP learns nothing here (held-out RMSE = the nominal's), so its
-    # variance, and k̂_p2, is flat or nearly so: it must not drop after the impact.
-    col = a["diagnostics"][:, names.index("kp2_hat[theta2]")]
-    assert col[after].max() >= np.median(col[before]) >= 1000.0
+    # S^n1's pendulum channel is switched off (it does not beat the nominal row on held-out
+    # data), so its normalised variance is 0 and k̂_p2 stays at 1000 (docs/gp.md#variance).
+    assert not gp.setup.loop.controller.model.residual.active[1]
+    assert np.all(a["diagnostics"][1:, names.index("kp2_hat[theta2]")] == 1000.0)  # [0]: before the first sample
     # The pushed pendulum swings (> 0.2 rad) and is back near its BEM within 3 s.
     assert np.abs(a["q_ctrl"][t > 8.0, 1]).max() > 0.2
     assert _window(gp, 11.0, 12.1, 1).mean() < 0.03
