@@ -127,7 +127,8 @@ class ClosedLoop:
 def build_closed_loop(robot: str, controller_factory: Callable, *, rate: float, gap: RealityGap, seed: int,
                       reference_terms, input_limit, estimator_bandwidth: float,
                       motor: Optional[DcMotorParameters] = None,
-                      extra: Optional[Callable] = None, impact: Optional[Impact] = None) -> ClosedLoop:
+                      extra: Optional[Callable] = None, impact: Optional[Impact] = None,
+                      weld: str = "") -> ClosedLoop:
     """Build the closed-loop diagram.
 
     Parameters
@@ -156,6 +157,8 @@ def build_closed_loop(robot: str, controller_factory: Callable, *, rate: float, 
     impact : Impact, optional
         A tip push: a :class:`~eic_drake.push.PushForce` block named ``push`` drives the
         plant's ``applied_spatial_force`` input (docs/simulation.md#push).
+    weld : str
+        Link of a floating-base robot welded to the world (docs/robots.md#weld).
     """
     if not (np.isfinite(rate) and rate > 0):
         raise ConfigurationError(f"control rate must be positive, got {rate}")
@@ -163,7 +166,7 @@ def build_closed_loop(robot: str, controller_factory: Callable, *, rate: float, 
     period = 1.0 / rate
     builder = DiagramBuilder()
     plant = builder.AddNamedSystem("plant", MultibodyPlant(0.0))
-    add_robot(plant, robot)
+    add_robot(plant, robot, weld)
     finalize_plant(plant, robot)  # reliab: a closed kinematic loop is a one-line error
     partition = partition_of(plant, source=str(robot))
     N, n = len(partition.joint_names), partition.n

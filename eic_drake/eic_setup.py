@@ -18,15 +18,7 @@ from .errors import ConfigurationError
 from .experiment import Setup, closed_loop_setup
 from .motor import DcMotorParameters
 from .robots import make_plant, partition_of
-from .scenario import Scenario, robot_name
-
-#: Chains of relative joints made absolute by ``coordinates: absolute`` (joint: parent).
-ABSOLUTE_CHAINS = {
-    "leg3": {"theta3": "theta2"},
-    "leg3_b2": {"theta3": "theta2"},
-    "triple_cart": {"theta2": "theta1", "theta3": "theta2"},
-}
-
+from .scenario import Scenario
 
 @dataclasses.dataclass
 class EicScenario(Scenario):
@@ -112,17 +104,19 @@ def coordinate_change(scenario: EicScenario, partition):
     Returns
     -------
     J : (N, N) ndarray or None
-        ``q_p = J q'`` (absolute link angles of :data:`ABSOLUTE_CHAINS`).
+        ``q_p = J q'`` (absolute link angles of the description's ``absolute_chains``).
     names : list of str or None
         Coordinate names (``theta3_abs`` for an absolute angle).
     """
+    from .robot_description import absolute_chains
 
     if scenario.coordinates == "joint":
         return None, None
-    chains = ABSOLUTE_CHAINS.get(robot_name(scenario.robot))
-    if chains is None:
+    chains = absolute_chains(scenario.robot, getattr(scenario, "description", ""))
+    if not chains:
         raise ConfigurationError(
-            f"coordinates: absolute is defined for {', '.join(ABSOLUTE_CHAINS)}; use 'joint' for this robot")
+            f"coordinates: absolute needs 'absolute_chains' in the robot's description file "
+            f"(docs/robots.md#schema); {scenario.robot} has none: use 'joint'")
     J = absolute_angle_change(partition, chains)
     names = [f"{nm}_abs" if nm in chains else nm for nm in partition.joint_names]
     return J, names
@@ -142,10 +136,31 @@ def physical_model(scenario: EicScenario, motor: Optional[DcMotorParameters] = N
     -------
     MultibodyDynamics
     """
-    plant = make_plant(scenario.robot)
+    from .robot_description import robot_weld
+
+    plant = make_plant(scenario.robot, weld=robot_weld(scenario))
     J, names = coordinate_change(scenario, partition_of(plant))
     actuator = motor.actuator_map() if motor is not None else None
     return MultibodyDynamics(plant, J, names, actuator=actuator)
+
+
+def check_motor_joints(scenario) -> None:
+    """Refuse the DC motor on a robot whose actuated joints are not all revolute.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``robot`` (and ``weld``, ``description``).
+    """
+    from .robot_description import robot_weld
+
+    plant = make_plant(scenario.robot, weld=robot_weld(scenario))
+    part = partition_of(plant, source=scenario.robot)
+    prismatic = [j for j in part.actuated_names if plant.GetJointByName(j).type_name() != "revolute"]
+    if prismatic:
+        raise ConfigurationError(
+            f"motor: the DC motor drives revolute joints, {', '.join(prismatic)} is "
+            f"{plant.GetJointByName(prismatic[0]).type_name()}: set motor=false (direct effort in N)")
 
 
 def build_eic_setup(scenario: EicScenario, model: Optional[DynamicsModel] = None,
@@ -163,6 +178,8 @@ def build_eic_setup(scenario: EicScenario, model: Optional[DynamicsModel] = None
         Passed to :func:`~eic_drake.closed_loop.build_closed_loop`.
     """
     motor = DcMotorParameters(voltage_limit=scenario.input_limit) if scenario.motor else None
+    if motor is not None:
+        check_motor_joints(scenario)
     if model is None:
         model = physical_model(scenario, motor)
     g = scenario.gains

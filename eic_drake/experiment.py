@@ -12,7 +12,9 @@ velocities, T×N, columns in ``joint_names`` order), ``u`` (T×n, applied after 
 ``q_ref`` (T×n), ``q_bem`` (T×m, controller coordinates), ``joint_names``, ``actuated``;
 and, added: ``v_ref``, ``q_ctrl`` (true state in controller coordinates),
 ``coordinate_names``, ``q_est``, ``v_est``, ``null_space`` (``V_nᵀ e_a``),
-``diagnostics``, ``diagnostics_names``, and any extra logs of the experiment.
+``diagnostics``, ``diagnostics_names``, ``joint_units`` and ``coordinate_units`` (``rad``
+or ``m`` beside ``joint_names`` and ``coordinate_names``, docs/robots.md#units), and any
+extra logs of the experiment.
 """
 
 from __future__ import annotations
@@ -27,10 +29,12 @@ import numpy as np
 from . import registry
 from .closed_loop import ClosedLoop, build_closed_loop
 from .errors import ConfigurationError, PartitionError
-from .metrics import effort, error_stats, steady_mask
-from .robots import TIP_POINTS
-from .scenario import Scenario, apply_overrides, robot_name, to_dict
+from .metrics import balance_metrics, effort, error_stats, steady_mask
+from .operating_point import upright_of
+from .outputs import OUTPUT_PATTERNS, remove_stale_outputs  # noqa: F401  (public: used by ``run``)
 from .push import Impact
+from .robot_description import robot_weld
+from .scenario import Scenario, apply_overrides, to_dict
 from .simulation import RunLog, simulate
 from .trajectory import SumOfSinusoids
 
@@ -55,6 +59,9 @@ class Setup:
         Balance is lost when an unactuated coordinate exceeds this (rad).
     actuated_bound : float, optional
         Also stop when an actuated coordinate exceeds this.
+    upright : (N,) ndarray, optional
+        The balanced configuration (plant order) that bounds, analysis and metrics are
+        measured from (docs/robots.md#upright); ``None``: ``q = 0``.
     """
 
     loop: ClosedLoop
@@ -65,6 +72,7 @@ class Setup:
     input_unit: str = "N m"
     unactuated_bound: float = 1.2
     actuated_bound: Optional[float] = None
+    upright: Optional[np.ndarray] = None
 
 
 @dataclasses.dataclass
@@ -206,6 +214,8 @@ class RunResult:
     metrics: dict
     setup: Setup
     log: RunLog
+    #: Files :func:`save_result` wrote for this run.
+    written: list = dataclasses.field(default_factory=list)
 
     @property
     def input_unit(self) -> str:
@@ -214,7 +224,7 @@ class RunResult:
 
 # ----------------------------------------------------------------------------- helpers
 
-def initial_conditions(scenario: Scenario, partition, reference) -> tuple:
+def initial_conditions(scenario: Scenario, partition, reference, upright=None) -> tuple:
     """``(q0, v0)`` in plant order from ``initial_state`` / ``initial_velocity``.
 
     Parameters
@@ -225,9 +235,11 @@ def initial_conditions(scenario: Scenario, partition, reference) -> tuple:
         The robot's joints.
     reference : SumOfSinusoids
         The reference, for the initial actuated velocities.
+    upright : (N,) array_like, optional
+        Positions of joints not in ``initial_state`` (default zeros).
     """
     names = list(partition.joint_names)
-    q0 = np.zeros(len(names))
+    q0 = np.zeros(len(names)) if upright is None else np.array(upright, float)
     v0 = np.zeros(len(names))
     for key, table in (("initial_state", scenario.initial_state), ("initial_velocity", scenario.initial_velocity)):
         for joint, value in table.items():
@@ -262,24 +274,39 @@ def reference_terms(scenario: Scenario, partition) -> list:
     return [scenario.reference.get(joint, []) for joint in partition.actuated_names]
 
 
-def impact_of(scenario: Scenario, robot_key: str) -> Optional[Impact]:
-    """The scenario's disturbance as an :class:`Impact` at the robot's tip.
+def impact_of(scenario: Scenario, robot_key: str, plant=None, partition=None, upright=None) -> Optional[Impact]:
+    """The scenario's disturbance as an :class:`Impact` at the robot's push point.
+
+    The point is the description file's ``push`` (docs/robots.md#push), else the far end
+    of the last unactuated link (:func:`~eic_drake.operating_point.default_push_point`).
 
     Parameters
     ----------
     scenario : Scenario
-        Its ``disturbance`` (``None``: no impact).
+        Its ``disturbance`` (``None``: no impact), ``description`` and optional ``push``.
     robot_key : str
-        Shipped robot name or URDF path (its tip point from ``robots.TIP_POINTS``).
+        Shipped robot name, robot file or ``package://`` URL.
+    plant : MultibodyPlant, optional
+        The finalized robot (built from ``robot_key`` if not given).
+    partition : Partition, optional
+        Its joints.
+    upright : (N,) array_like, optional
+        The upright (default zeros).
     """
+    from .operating_point import resolve_push_point
+    from .robot_description import robot_description
+    from .robots import make_plant, partition_of
+
     if scenario.disturbance is None:
         return None
-    name = robot_name(robot_key)
-    if name not in TIP_POINTS:
-        raise ConfigurationError(f"no tip point known for robot '{name}': set disturbance to null")
-    body, point = TIP_POINTS[name]
+    push = getattr(scenario, "push", None) or robot_description(robot_key, getattr(scenario, "description", "")).push
+    if plant is None:
+        plant = make_plant(robot_key, weld=robot_weld(scenario))
+    partition = partition or partition_of(plant)
+    q_up = np.zeros(plant.num_positions()) if upright is None else upright
+    body, point = resolve_push_point(plant, push, partition, q_up)
     d = scenario.disturbance
-    return Impact(d.time, d.impulse, body, point, d.duration)
+    return Impact(d.time, d.impulse, body, tuple(point), d.duration)
 
 
 def closed_loop_setup(scenario: Scenario, controller_factory: Callable, model, *, motor=None, extra=None,
@@ -309,17 +336,27 @@ def closed_loop_setup(scenario: Scenario, controller_factory: Callable, model, *
     -------
     Setup
     """
+    from .robots import make_plant, partition_of
+
     terms = reference_terms(scenario, model.partition)
-    impact = impact_of(scenario, scenario.robot)
+    reference = SumOfSinusoids(terms)
+    robot_plant = make_plant(scenario.robot, weld=robot_weld(scenario))
+    robot_partition = partition_of(robot_plant, source=str(scenario.robot))
+    q_up = upright_of(scenario, robot_plant, robot_partition, reference)
+    impact = impact_of(scenario, scenario.robot, robot_plant, robot_partition, q_up)
     loop = build_closed_loop(scenario.robot, controller_factory, rate=scenario.rate, gap=scenario.reality_gap(),
                              seed=scenario.seed, reference_terms=terms, input_limit=scenario.input_limit,
                              estimator_bandwidth=scenario.estimator_bandwidth, motor=motor, extra=extra,
-                             impact=impact)
-    q0, v0 = initial_conditions(scenario, loop.partition, SumOfSinusoids(terms))
+                             impact=impact, weld=robot_weld(scenario))
+    q0, v0 = initial_conditions(scenario, loop.partition, reference, q_up)
     if input_unit is None:
         input_unit = "V" if motor is not None else model.actuator.unit
+    coords = getattr(model, "coordinates", None)
+    T = coords.T if coords is not None else loop.partition.permutation()
+    bem_guess = (T @ q_up)[loop.partition.n:] if np.any(q_up != 0) else None
     return Setup(loop=loop, q0=q0, v0=v0, impact=impact, input_unit=input_unit,
-                 unactuated_bound=scenario.unactuated_bound, actuated_bound=scenario.actuated_bound)
+                 unactuated_bound=scenario.unactuated_bound, actuated_bound=scenario.actuated_bound,
+                 upright=q_up, bem_guess=bem_guess)
 
 
 def check_output_dir(out_dir) -> Path:
@@ -377,7 +414,8 @@ def run_setup(name: str, scenario: Scenario, setup: Setup, progress: bool = Fals
     log = simulate(setup.loop, scenario.duration, setup.q0, setup.v0,
                    unactuated_bound=setup.unactuated_bound, actuated_bound=setup.actuated_bound,
                    progress=progress, bem_guess=setup.bem_guess, label=name,
-                   simulator_config=scenario.simulator_config, wall_limit=scenario.wall_limit)
+                   simulator_config=scenario.simulator_config, wall_limit=scenario.wall_limit,
+                   upright=setup.upright)
     arrays = log_arrays(setup.loop, log)
     metrics = compute_metrics(name, scenario, setup, log, arrays)
     result = RunResult(name, scenario, arrays, metrics, setup, log)
@@ -429,6 +467,12 @@ def log_arrays(loop: ClosedLoop, log: RunLog) -> dict:
         "diagnostics": log.diagnostics,
         "diagnostics_names": np.array(diag_names),
     }
+    from .metrics import joint_units
+
+    units = joint_units(loop.plant, part.joint_names)
+    arrays["joint_units"] = np.array(units)
+    arrays["coordinate_units"] = np.array([units[part.joint_names.index(nm)] if nm in part.joint_names
+                                           else "rad" for nm in names])
     for key, value in log.extra.items():
         arrays[key] = value
     return arrays
@@ -468,7 +512,7 @@ def compute_metrics(name: str, scenario: Scenario, setup: Setup, log: RunLog, ar
 
     metrics = {
         "experiment": name,
-        "status": log.status,
+        "status": log.status,  # replaced below by the balance verdict (docs/robots.md#status)
         "diverged_at": log.diverged_at,
         "reason": log.reason,
         "errors": errors,
@@ -480,6 +524,8 @@ def compute_metrics(name: str, scenario: Scenario, setup: Setup, log: RunLog, ar
         "final_time": float(t[-1]) if len(t) else 0.0,
         "samples": int(len(t)),
         "input_unit": setup.input_unit,
+        "units": {"t": "s", "q": [str(x) for x in arrays.get("joint_units", [])],
+                  "coordinates": [str(x) for x in arrays.get("coordinate_units", [])], "u": setup.input_unit},
     }
     conv = diag_col("bem_converged")
     if conv is not None:
@@ -499,6 +545,8 @@ def compute_metrics(name: str, scenario: Scenario, setup: Setup, log: RunLog, ar
     metrics["max_abs_u"] = float(np.max(np.abs(arrays["u"]))) if len(t) else 0.0
     metrics["saturated_fraction"] = float(np.mean(np.any(
         np.abs(arrays["u"]) >= setup.loop.input_limit * (1 - 1e-9), axis=1))) if len(t) else 0.0
+    resolved = getattr(setup, "resolved_scenario", None) or scenario
+    metrics.update(balance_metrics(scenario, setup, log, arrays, reference_terms(resolved, setup.loop.partition)))
     metrics["scenario"] = to_dict(scenario)
     return metrics
 
@@ -580,7 +628,8 @@ def save_result(result: RunResult, out_dir, plots: bool = True) -> list:
             for hook in _hooks(registry.PLOT_HOOKS, _PLOT_HOOKS):
                 stage.adopt(list(hook(result, stage.staging) or []))
         written = stage.commit("metrics.json", result.metrics)
-    return [written[0], written[-1]] + written[1:-1]
+    result.written = [written[0], written[-1]] + written[1:-1]
+    return list(result.written)
 
 
 #: Functions ``hook(result, out_dir) -> [paths]`` adding plots to every saved run.

@@ -358,3 +358,23 @@ def nominal_report(nominal, physical, samples: int = 200, seed: int = 0) -> dict
             "coupling_nominal": (Dbc[n:, :n] / np.diag(Dbc)[n:, None]).ravel().tolist(),
             "coupling_robot": (Dc[n:, :n] / np.diag(Dc)[n:, None]).ravel().tolist(),
             "samples": int(samples), "seed": int(seed)}
+
+
+def nominal_applies(name: str, robot: str, description: str = "") -> bool:
+    """Whether nominal model ``name`` is written for ``robot``: its description's ``nominal_models``.
+
+    The robot-file lookup of docs/robots.md#schema (no file-stem table); the platform column
+    of :data:`NOMINAL_MODELS` says the same for the shipped robots.
+
+    Parameters
+    ----------
+    name : str
+        Nominal model name.
+    robot : str
+        Shipped name, robot file or ``package://`` URL.
+    description : str
+        Explicit description file.
+    """
+    from .robot_description import nominal_models_of
+
+    return name in nominal_models_of(robot, description)

@@ -31,6 +31,10 @@ EXPERIMENTS = {
     "leg3-lqr": "eic_drake.diagrams.baselines:leg3_lqr",
     "furuta-tvlqr": "eic_drake.diagrams.baselines:furuta_tvlqr",
     "leg3-tvlqr": "eic_drake.diagrams.baselines:leg3_tvlqr",
+    "eic": "eic_drake.diagrams.generic:generic_eic",
+    "peic": "eic_drake.diagrams.generic:generic_peic",
+    "neic": "eic_drake.diagrams.generic:generic_neic",
+    "ceic": "eic_drake.diagrams.generic:generic_ceic",
 }
 
 #: ``hook(result) -> dict`` merged into every run's ``metrics.json`` (in this order).

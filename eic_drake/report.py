@@ -47,7 +47,7 @@ def _fmt(value) -> str:
     return "-" if value is None else str(value)
 
 
-def describe(robot: str, q=None) -> dict:
+def describe(robot: str, q=None, weld: str = "") -> dict:
     """The ``describe`` report as a dictionary (keys of ``--json``).
 
     Parameters
@@ -57,14 +57,22 @@ def describe(robot: str, q=None) -> dict:
     q : (N,) array_like, optional
         Joint positions (plant order) at which ``D``, the singular values of ``D_ua`` and
         ``G`` are evaluated (default zeros).
+    weld : str
+        Link welded to the world (a floating-base model).
 
     Returns
     -------
     dict
         ``robot``, ``urdf``, ``joints``, ``actuated``, ``n``, ``m``, ``family``, ``q``,
-        ``mass_matrix``, ``d_ua_singular_values``, ``gravity``, ``damping``.
+        ``mass_matrix``, ``d_ua_singular_values``, ``gravity``, ``damping``; and
+        ``upright`` (plant order, docs/robots.md#upright), ``zero_is_hanging``,
+        ``falling_rate`` (1/s), ``description`` (the description file or generic defaults).
     """
-    plant = make_plant(robot)
+    from .operating_point import find_upright, is_hanging, unstable_rate
+    from .robot_description import robot_description
+
+    desc = robot_description(robot)
+    plant = make_plant(robot, weld=weld or desc.weld)
     part = partition_of(plant, source=str(robot))
     N = plant.num_positions()
     q = np.zeros(N) if q is None else np.asarray(q, float)
@@ -78,6 +86,7 @@ def describe(robot: str, q=None) -> dict:
     Dp = P @ D @ P.T
     n = part.n
     sv = np.linalg.svd(Dp[n:, :n], compute_uv=False)
+    up = find_upright(plant, part, given=desc.upright)
     return {
         "robot": str(robot),
         "urdf": str(resolve_robot(robot)[1]),
@@ -91,6 +100,10 @@ def describe(robot: str, q=None) -> dict:
         "d_ua_singular_values": sv.tolist(),
         "gravity": g.tolist(),
         "damping": [float(b) for b in joint_damping(plant)],
+        "upright": up.tolist(),
+        "zero_is_hanging": is_hanging(plant, part, np.zeros(N)),
+        "falling_rate": unstable_rate(plant, part, up),
+        "description": desc.source,
     }
 
 
@@ -138,6 +151,8 @@ def print_metrics(name: str, metrics: dict, out=None):
     if "null_space" in metrics:
         extra.append(("null-space |V_nᵀ e_a|", f"steady mean {metrics['null_space']['mean_steady']:.4g}, "
                                                f"max {metrics['null_space']['max']:.4g} rad"))
+    if "status_criterion" in metrics:
+        extra.append(("status decided by", metrics["status_criterion"]))
     for key, value in metrics.get("summary_lines", []):
         extra.append((key, value))
     print(format_table(extra, ["", "value"]), file=out)

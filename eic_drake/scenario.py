@@ -88,6 +88,8 @@ class Scenario:
     """
 
     robot: str = "furuta"
+    #: Robot description file (docs/robots.md#schema); empty: ``STEM.yaml`` beside the robot file.
+    description: Optional[str] = None
     duration: float = 30.0
     seed: int = 0
     gap: str = "mild"
@@ -120,6 +122,9 @@ class Scenario:
     simulator_config: SimulatorConfig = dataclasses.field(default_factory=SimulatorConfig)
     #: Wall-clock seconds after which a run stops with status ``wall_limit`` (log kept).
     wall_limit: float = 600.0
+    #: A run is ``unbalanced`` when an actuated error exceeds this (null: 5 × the reference's
+    #: peak, at least 2π rad or 2 m; docs/robots.md#status).
+    tracking_bound: Optional[float] = None
 
     def reality_gap(self) -> RealityGap:
         """The preset named by ``gap`` with ``gap_options`` applied.
@@ -129,7 +134,7 @@ class Scenario:
         RealityGap
             Validated; an unknown option raises :class:`ConfigurationError`.
         """
-        gap = gap_preset(self.gap, robot_name(self.robot))
+        gap = gap_preset(self.gap, self.robot, self.description)
         fields = {f.name for f in dataclasses.fields(RealityGap)}
         for key, value in self.gap_options.items():
             if key not in fields:
@@ -317,6 +322,7 @@ def apply_overrides(scenario, overrides: dict):
     if not overrides:
         return copy.deepcopy(scenario).validate()
     schema = type(scenario)
+    overrides = _auto_gains(overrides, schema)
     _check_keys(overrides, schema)
     check_overrides(overrides, schema)
     # Replace semantics at the given key: mappings given by the user replace the default.
@@ -328,6 +334,19 @@ def apply_overrides(scenario, overrides: dict):
     except (RuntimeError, ValueError, TypeError) as exc:
         raise ConfigurationError(f"bad scenario value: {str(exc).splitlines()[0]}") from None
     return merged.validate()
+
+
+def _auto_gains(overrides: dict, schema) -> dict:
+    """``gains: auto`` -> ``gains_auto: true``; given gains -> ``gains_auto: false`` (docs/robots.md#auto-gains)."""
+    if "gains_auto" not in {f.name for f in dataclasses.fields(schema)} or "gains" not in overrides:
+        return overrides
+    overrides = dict(overrides)
+    if overrides["gains"] == "auto":
+        del overrides["gains"]
+        overrides.setdefault("gains_auto", True)
+    else:
+        overrides.setdefault("gains_auto", False)
+    return overrides
 
 
 def _clear_replaced_maps(obj, overrides: dict):

@@ -120,7 +120,7 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
              unactuated_bound: float = 1.2, actuated_bound: Optional[float] = None,
              wall_limit: Optional[float] = None, progress: bool = False,
              bem_guess=None, label: str = "", fixed_step: bool = False,
-             simulator_config: Optional[SimulatorConfig] = None) -> RunLog:
+             simulator_config: Optional[SimulatorConfig] = None, upright=None) -> RunLog:
     """Simulate ``duration`` seconds from ``(q0, v0)`` (plant order) and return the log.
 
     Parameters
@@ -151,6 +151,9 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
         Shortcut: fixed steps (``use_error_control = False``) with the given or default config.
     simulator_config : SimulatorConfig, optional
         Integrator settings (:func:`make_simulator`).
+    upright : (N,) array_like, optional
+        The balanced configuration (plant order) the bounds are measured from (default 0,
+        docs/robots.md#upright).
 
     Returns
     -------
@@ -183,6 +186,8 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
     state = {"status": "ok", "reason": "", "next_mark": 1.0, "printed": -1.0}
     start = time.perf_counter()
 
+    q_up = np.zeros(N) if upright is None else np.asarray(upright, float)
+
     def stop(status, reason):
         state["status"], state["reason"] = status, reason
         return EventStatus.ReachedTermination(loop.diagram, reason)
@@ -191,9 +196,9 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
         x = plant_context.get_continuous_state_vector().CopyToVector()
         if not math.isfinite(float(x @ x)):
             return stop("diverged", "non-finite plant state")
-        if np.abs(Tu @ x[:N]).max(initial=0.0) > unactuated_bound:
-            return stop("diverged", f"balance lost: |q_u| > {unactuated_bound} rad")
-        if actuated_bound is not None and np.abs(Ta @ x[:N]).max() > actuated_bound:
+        if np.abs(Tu @ (x[:N] - q_up)).max(initial=0.0) > unactuated_bound:
+            return stop("diverged", f"balance lost: |q_u - upright| > {unactuated_bound} rad")
+        if actuated_bound is not None and np.abs(Ta @ (x[:N] - q_up)).max() > actuated_bound:
             return stop("diverged", f"actuated coordinate beyond {actuated_bound}")
         wall = time.perf_counter() - start
         if wall > wall_limit:

@@ -138,7 +138,8 @@ class _Loop:
             and hasattr(self.scenario, "cascade_gains")
         if self.fast:
             N = len(setup.loop.partition.joint_names)
-            self.pm = PeriodMap(setup.loop, np.zeros(N), np.zeros(N))
+            q_star = np.zeros(N) if setup.upright is None else setup.upright
+            self.pm = PeriodMap(setup.loop, q_star, np.zeros(N), setup.bem_guess)
             self.ctrl = ctrl
             self.x_star = self.pm.settle(6)
 
@@ -229,7 +230,9 @@ def tune(name: str, keys: Optional[Sequence[str]] = None, bounds: Optional[Seque
     keys : sequence of str, optional
         Keys to tune (default: :func:`default_keys`).
     bounds : sequence of (low, high), optional
-        Bounds per key (positive); default ``[v / spread, v · spread]`` around each default.
+        Bounds per key (positive); default: for the generic experiments the bounds scaled by
+        the robot's falling rate (:func:`eic_drake.auto_gains.scaled_bounds`), else
+        ``[v / spread, v · spread]`` around each default.
     overrides : dict, optional
         Fixed scenario overrides (as from ``--set``).
     seed : int
@@ -260,6 +263,14 @@ def tune(name: str, keys: Optional[Sequence[str]] = None, bounds: Optional[Seque
     base = make_scenario(name, overrides)
     keys = default_keys(base) if not keys else list(keys)
     f = SpectralRadius(name, keys, overrides, eps, seeds, exact)
+    if hasattr(base, "gains_auto") and list(keys) == list(EIC_KEYS):
+        from ..auto_gains import scaled_bounds_for
+
+        if bounds is None:
+            bounds = scaled_bounds_for(base)  # the robot's own time scale (docs/robots.md#auto-gains)
+        resolved = getattr(f.experiment.build(f.scenario), "resolved_scenario", None)
+        if resolved is not None:  # start from the gains the experiment would use (auto-designed or given)
+            f.start = [_get(resolved, k) for k in keys]
     if bounds is None:
         bounds = [(v / spread, v * spread) for v in f.start]
     bounds = [(float(lo), float(hi)) for lo, hi in bounds]

@@ -20,6 +20,7 @@ def register(sub):
     p.add_argument("robot", metavar="ROBOT_OR_URDF_PATH")
     p.add_argument("--q", default=None, help="comma-separated joint positions (plant order); default zeros")
     p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.add_argument("--weld", default="", help="link of a floating-base model to weld to the world")
     p.set_defaults(func=cmd_describe)
 
     p = sub.add_parser("list", help="list the experiments")
@@ -33,17 +34,20 @@ def register(sub):
     add_scenario_arguments(p)
     p.add_argument("--out", default=None, help="output folder (default results/NAME)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--animate", action="store_true",
+                   help="also write animation.html, a self-contained replay (Meshcat on 127.0.0.1, closed after)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_run)
 
 
 def cmd_robots(args):
+    from ..robot_description import robot_description
     from ..robots import SHIPPED_ROBOTS, make_plant, partition_of
 
     rows = []
     for name, (fname, text) in SHIPPED_ROBOTS.items():
         part = partition_of(make_plant(name))
-        rows.append((name, part.n, part.m, part.family, text))
+        rows.append((name, part.n, part.m, part.family, robot_description(name).summary or text))
     print(format_table(rows, ["robot", "n", "m", "family", "description"]))
     return 0
 
@@ -55,7 +59,7 @@ def cmd_describe(args):
             q = [float(s) for s in args.q.split(",") if s.strip()]
         except ValueError:
             raise ConfigurationError(f"--q must be comma-separated numbers, got '{args.q}'") from None
-    report = describe(args.robot, q)
+    report = describe(args.robot, q, args.weld)
     if args.json:
         print(dump_json(report))
         return 0
@@ -69,6 +73,12 @@ def cmd_describe(args):
     print(np.array2string(np.array(report["mass_matrix"]), precision=6, suppress_small=True))
     print(f"singular values of D_ua: {np.round(report['d_ua_singular_values'], 8).tolist()}")
     print(f"G(q) (generalized gravity force, right-hand side): {np.round(report['gravity'], 6).tolist()}")
+    up = ", ".join(f"{j} = {v:.6g}" for j, v in zip(report["joints"], report["upright"]))
+    print(f"upright (maximum of the potential over the unactuated joints): {up}; falls at "
+          f"{report['falling_rate']:.4g} 1/s with the actuated joints locked")
+    if report["zero_is_hanging"]:
+        print("note: q = 0 is a hanging equilibrium (potential minimum); experiments start at the upright above")
+    print(f"description: {report['description']}")
     return 0
 
 
@@ -102,8 +112,17 @@ def cmd_run(args):
     scenario = make_scenario(args.name, overrides_of(args), args.duration, args.seed)  # before any folder
     result = run_experiment(args.name, scenario=scenario, out_dir=out, progress=not args.quiet,
                             plots=not args.no_plots)
+    written = list(result.written)
+    if getattr(args, "animate", False):
+        from ..animation import write_animation
+
+        written.append(write_animation(result, out / "animation.html").path)
+    from ..experiment import remove_stale_outputs
+
+    remove_stale_outputs(out, written)
     print_metrics(args.name, result.metrics)
-    print(f"wrote {out}/log.npz, {out}/metrics.json" + ("" if args.no_plots else f" and plots in {out}/"))
+    print(f"wrote {out}/log.npz, {out}/metrics.json" + ("" if args.no_plots else f" and plots in {out}/")
+          + (f", {out}/animation.html" if getattr(args, "animate", False) else ""))
     if result.metrics["status"] == "interrupted":
         print("eic-drake: interrupted (the log up to then and its metrics are written)", file=sys.stderr)
         return 130

@@ -63,7 +63,6 @@ import numpy as np
 from ..closed_loop import build_closed_loop
 from ..controllers.eic import EicGains, make_eic_family_controller
 from ..dynamics import DynamicsModel, MultibodyDynamics
-from ..eic_setup import ABSOLUTE_CHAINS
 from ..errors import ConfigurationError
 from ..gap import gap_preset
 from ..motor import DcMotorParameters
@@ -278,7 +277,9 @@ def coordinate_change_of(settings: DataSettings, partition):
 
     if settings.coordinates == "joint":
         return None, None
-    chains = ABSOLUTE_CHAINS[robot_name(settings.robot)]
+    from ..robot_description import absolute_chains
+
+    chains = absolute_chains(settings.robot)
     J = absolute_angle_change(partition, chains)
     return J, [f"{nm}_abs" if nm in chains else nm for nm in partition.joint_names]
 
