@@ -1,8 +1,8 @@
-"""Triple inverted pendulum on a cart (paper 001 section V; SPEC.md 3, 5, 7, 11).
+"""Triple inverted pendulum on a cart (paper 001 section V; docs/controllers.md#ceic, docs/platforms.md, docs/findings.md#paper-results, docs/findings.md).
 
 Cart ``x`` actuated by a horizontal force, links θ1..θ3 unactuated. The controllers work
 in *absolute* link angles (``coordinates: absolute``: ``theta1``, ``theta2_abs = θ1 + θ2``,
-``theta3_abs = θ1 + θ2 + θ3``, the paper's coordinates, SPEC.md 5/11); the scenario's
+``theta3_abs = θ1 + θ2 + θ3``, the paper's coordinates, docs/platforms.md, docs/findings.md); the scenario's
 ``initial_state`` is in the URDF's *relative* joint coordinates. Reference
 ``x^d = 2 sin 0.8t``. Default initial state: the paper's ``x = 2``, absolute
 ``θ = (−0.1, 0.1, 0.35)``, i.e. relative ``(−0.1, 0.2, 0.25)``, for ``cart3-ceic`` and

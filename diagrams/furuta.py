@@ -1,4 +1,4 @@
-"""Rotary (Furuta) pendulum experiments (paper 000 section 6.1; SPEC.md 5, 10, 11).
+"""Rotary (Furuta) pendulum experiments (paper 000 section 6.1; docs/platforms.md, docs/platforms.md#rotary-pendulum, docs/findings.md).
 
 ``furuta-eic``: EIC on the URDF's physical model behind the SRV02 motor's voltage map,
 400 Hz, paper gains (10, 3, 1000, 100), ``θ1^d = 0.5 sin t + 0.3 sin 1.5t``, an impact at

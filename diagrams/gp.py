@@ -1,11 +1,11 @@
-"""GP-enhanced EIC, PEIC and NEIC (paper 000 sections 3–4, 6; SPEC.md 4, 5).
+"""GP-enhanced EIC, PEIC and NEIC (paper 000 sections 3–4, 6; docs/gp.md, docs/platforms.md).
 
 Each experiment trains (or loads from the cache, :func:`eic_drake.gp.training.cached_model`)
 a GP residual for its nominal model on data from *the same simulated robot* (same
 reality-gap preset, options and seed, so the same parameter errors), then runs the
 EIC-family controller unchanged on ``CorrectedDynamics(nominal, gp)`` (``H^gp = H̄ + μ``),
 with a :class:`~eic_drake.gp.estimator.GpEstimator` feeding the variance-adaptive gains
-``k̂ = k + k_n Σ`` (paper values, SPEC.md 5) and logging ``gp_mean``, ``gp_variance`` and
+``k̂ = k + k_n Σ`` (paper values, docs/platforms.md) and logging ``gp_mean``, ``gp_variance`` and
 ``a_est``.
 
 - ``furuta-eic-gp``: ``--set nominal=n1|n2``, 400 Hz, motor in the loop (the nominal models
@@ -19,7 +19,7 @@ gain bounds of paper section 4.1: ``Σ`` is clipped there before it scales the g
 ``gp_inputs`` (:data:`eic_drake.gp.data.INPUT_SETS`), ``data_duration`` (seconds per data
 run) and ``select_channels`` (keep a channel's correction only when it beats the nominal
 model on held-out data, :class:`eic_drake.gp.data.DataSettings`). ``nominal=physical`` puts
-the GP on top of the URDF's own model (it then learns the reality gap alone). The leg runs in absolute link-3 coordinates like ``leg3-peic`` (SPEC.md 11); the
+the GP on top of the URDF's own model (it then learns the reality gap alone). The leg runs in absolute link-3 coordinates like ``leg3-peic`` (docs/findings.md); the
 nominal model (relative angles) gets the same coordinate change.
 """
 

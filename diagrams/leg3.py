@@ -1,10 +1,10 @@
-"""3-link rotary inverted pendulum experiments (paper 000 section 6.2; SPEC.md 5, 11).
+"""3-link rotary inverted pendulum experiments (paper 000 section 6.2; docs/platforms.md, docs/findings.md).
 
-All use SPEC.md 11's working recipe on the "riser" geometry (``leg3.urdf``): the unactuated
+All use docs/findings.md's working recipe on the "riser" geometry (``leg3.urdf``): the unactuated
 coordinate is the absolute link-3 angle ``θ2 + θ3`` (``coordinates: absolute``), the BEM
 uses the reference actuated velocities (``bem_velocity: reference``), gains
 ``k_p1 = 15 I, k_d1 = 3 I, k_p2 = 1000, k_d2 = 100`` (the paper's 25 / 5.5 balance gains
-are unstable, SPEC.md 11), no BEM feed-forward, and the actuated joints start at the
+are unstable, docs/findings.md), no BEM feed-forward, and the actuated joints start at the
 reference velocity. 200 Hz. ``--set robot=leg3_b2`` runs the literal Appendix-B2 geometry.
 
 - ``leg3-eic``: plain EIC, which drifts in ``ker D_ua`` (Lemma 1) and falls;

@@ -1,4 +1,4 @@
-"""The dynamics model every controller uses (SPEC.md section 1).
+"""The dynamics model every controller uses (docs/conventions.md).
 
 A :class:`DynamicsModel` gives, in *controller coordinates* ``q = [q_a; q_u]``
 (partition order, after an optional constant coordinate change),
@@ -11,14 +11,14 @@ voltage-to-torque map). Three kinds share the interface:
 
 - :class:`MultibodyDynamics`: a ``MultibodyPlant`` built from the URDF, with its own
   context (never the simulated plant's); ``H = C q̇ − τ_g + b q̇`` with ``b`` the URDF
-  joint damping (SPEC.md section 9).
+  joint damping (docs/drake-notes.md).
 - :class:`NominalDynamics`: user functions ``D̄(q)``, ``H̄(q, q̇)`` (paper nominal models,
-  :mod:`eic_drake.nominal`), checked against conditions C1–C2 when built (SPEC.md 4).
+  :mod:`eic_drake.nominal`), checked against conditions C1–C2 when built (docs/gp.md).
 - :class:`CorrectedDynamics`: any model plus a learned residual ``μ(x)``,
-  ``H = H̄ + μ([q; q̇; q̈])`` (the seam for the GP model, SPEC.md 4).
+  ``H = H̄ + μ([q; q̇; q̈])`` (the seam for the GP model, docs/gp.md).
 
 Coordinates. Models are defined on the plant's generalized coordinates ``q_p``. A constant
-coordinate change ``q_p = J q'`` (e.g. the leg's absolute link-3 angle, SPEC.md 11) and the
+coordinate change ``q_p = J q'`` (e.g. the leg's absolute link-3 angle, docs/findings.md) and the
 partition ordering give ``q = T q_p`` with ``T = P J⁻¹``; then ``D = T⁻ᵀ D_p T⁻¹`` and
 ``H = T⁻ᵀ H_p`` (for ``J`` alone: ``D' = Jᵀ D J``, ``H' = Jᵀ H``). The change must keep
 ``B = [I; 0]``; this is checked.
@@ -62,7 +62,7 @@ class ActuatorMap:
     """Generalized actuator force from the controller input, ``τ_a = g ⊙ u − c ⊙ q̇_a``.
 
     ``g`` is a gain per actuated coordinate and ``c`` a velocity term (a DC motor's
-    back-EMF, SPEC.md 10). The default (``g = 1``, ``c = 0``) means ``u`` is the force.
+    back-EMF, docs/platforms.md#rotary-pendulum). The default (``g = 1``, ``c = 0``) means ``u`` is the force.
 
     Attributes
     ----------
@@ -494,7 +494,7 @@ class MultibodyDynamics(DynamicsModel):
 
 
 class NominalDynamics(DynamicsModel):
-    """A user-given nominal model ``D̄(q) q̈ + H̄(q, q̇) = B u`` (SPEC.md 4).
+    """A user-given nominal model ``D̄(q) q̈ + H̄(q, q̇) = B u`` (docs/gp.md).
 
     ``D_fn(q_p)`` and ``H_fn(q_p, v_p)`` take and return plant-coordinate quantities (plant
     joint order); ``u`` is in the model's own units (``actuator``, identity by default: a

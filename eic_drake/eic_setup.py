@@ -27,11 +27,11 @@ class EicScenario(Scenario):
     #: ``eic``, ``neic`` or ``peic``.
     controller: str = "eic"
     #: ``joint`` (the URDF's relative angles) or ``absolute`` (absolute link angles for
-    #: the unactuated links, a constant coordinate change, SPEC.md 11).
+    #: the unactuated links, a constant coordinate change, docs/findings.md).
     coordinates: str = "joint"
-    #: Velocities in the BEM's centrifugal terms: ``measured`` or ``reference`` (SPEC.md 11).
+    #: Velocities in the BEM's centrifugal terms: ``measured`` or ``reference`` (docs/findings.md).
     bem_velocity: str = "measured"
-    #: Feed filtered BEM derivatives forward (SPEC.md 11: destabilising; default off).
+    #: Feed filtered BEM derivatives forward (docs/findings.md: destabilising; default off).
     bem_feedforward: bool = False
     #: DC motor between the amplifier and the arm (the Furuta's input is volts).
     motor: bool = False
@@ -56,7 +56,7 @@ class NeicScenario(EicScenario):
     controller : str
         ``"neic"``.
     alpha : float
-        Weight ``α > 0`` of ``α V_n V_nᵀ v_ext`` (SPEC.md 2.4).
+        Weight ``α > 0`` of ``α V_n V_nᵀ v_ext`` (docs/controllers.md).
     """
 
     controller: str = "neic"
@@ -78,7 +78,7 @@ class PeicScenario(EicScenario):
     controller : str
         ``"peic"``.
     q_au : list of str
-        The m actuated joints that solve the unactuated rows (SPEC.md 2.4); the others track.
+        The m actuated joints that solve the unactuated rows (docs/controllers.md); the others track.
     """
 
     controller: str = "peic"

@@ -1,4 +1,4 @@
-"""The reality gap between the simulated robot and the controller's model (SPEC.md 5).
+"""The reality gap between the simulated robot and the controller's model (docs/platforms.md).
 
 Each option is named, seeded and switchable (:class:`RealityGap`):
 

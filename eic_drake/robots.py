@@ -31,7 +31,7 @@ from .errors import PartitionError, RobotDescriptionError
 #: Shipped robots: name -> (file, one-line description).
 SHIPPED_ROBOTS = {
     "furuta": ("furuta.urdf", "Quanser rotary (Furuta) pendulum: arm theta1 actuated, pendulum theta2"),
-    "leg3": ("leg3.urdf", "3-link rotary inverted pendulum, balanceable 'riser' geometry (SPEC 11)"),
+    "leg3": ("leg3.urdf", "3-link rotary inverted pendulum, balanceable 'riser' geometry (docs/findings.md)"),
     "leg3_b2": ("leg3_b2.urdf", "3-link rotary inverted pendulum, literal Appendix-B2 geometry"),
     "triple_cart": ("triple_cart.urdf", "triple inverted pendulum on a cart: x actuated, theta1..3"),
 }

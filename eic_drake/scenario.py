@@ -28,7 +28,7 @@ from .schema import check_overrides, check_scenario
 
 @dataclasses.dataclass
 class Gains:
-    """Constant parts of the gains (SPEC.md 2): tracking ``kp1, kd1``, balance ``kp2, kd2``.
+    """Constant parts of the gains (docs/controllers.md): tracking ``kp1, kd1``, balance ``kp2, kd2``.
 
     Attributes
     ----------

@@ -252,7 +252,7 @@ def furuta_partition():
 
 
 def test_nominal_model_is_checked_when_built(furuta_partition):
-    """The paper's S^n1 passes; each broken variant names its failure (SPEC.md 4, C1–C2)."""
+    """The paper's S^n1 passes; each broken variant names its failure (docs/gp.md, C1–C2)."""
     assert nominal_model("n1", furuta_partition).n == 1
     cases = [
         (lambda q: np.eye(3), "must be 2x2, got \\(3, 3\\)"),
@@ -362,7 +362,7 @@ def test_damped_inverse_at_rank_loss():
 
 
 def test_dua_rank_loss_with_the_pendulum_horizontal():
-    """Furuta with the pendulum at 89.7°: D_ua = −m_p L_r l_p cos θ2 ≈ 0 (SPEC.md 2.5)."""
+    """Furuta with the pendulum at 89.7°: D_ua = −m_p L_r l_p cos θ2 ≈ 0 (docs/controllers.md)."""
     result = run_experiment("furuta-eic", {"gap": "none", "disturbance": None, "unactuated_bound": 3.2,
                                            "initial_state": {"theta2": 1.565}}, duration=0.05)
     a = result.arrays

@@ -1,4 +1,4 @@
-"""BEM solver against the rotary pendulum's implicit equation (SPEC.md 2.2, 11)."""
+"""BEM solver against the rotary pendulum's implicit equation (docs/controllers.md, docs/findings.md)."""
 
 import numpy as np
 from scipy.optimize import brentq
@@ -18,7 +18,7 @@ def oracle(v, w1):
 
 
 def closed_form(v, w1):
-    """SPEC.md 11: tan θ2^e = −a v / (c + b θ̇1²) (the centrifugal term with cos θ ≈ 1)."""
+    """docs/findings.md: tan θ2^e = −a v / (c + b θ̇1²) (the centrifugal term with cos θ ≈ 1)."""
     alpha = m * l * l + Jp - Ja
     return np.arctan(-m * Lr * l * v / (m * G * l + alpha * w1 ** 2))
 

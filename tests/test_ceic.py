@@ -1,7 +1,7 @@
-"""CEIC on the triple inverted pendulum cart (issue 5; SPEC.md 3, 11; paper 001).
+"""CEIC on the triple inverted pendulum cart (issue 5; docs/controllers.md#ceic, docs/findings.md; paper 001).
 
 Paper Table I (triple cart, the published law): |e_r| 0.31 ± 0.15, |e1| 0.06, |e2| 0.04,
-|e3| 0.02 rad. The published law does not balance this plant (SPEC.md 11); our flat
+|e3| 0.02 rad. The published law does not balance this plant (docs/findings.md); our flat
 cascade (variant ``flat``) does.
 """
 
@@ -76,7 +76,7 @@ def test_one_step_gives_the_deepest_level_its_designed_acceleration(variant):
 
 
 def test_backward_pass_is_the_identity_for_one_input_and_general_path_agrees():
-    """SPEC.md 11: for n = 1 every u_i^int equals the deepest level's input."""
+    """docs/findings.md: for n = 1 every u_i^int equals the deepest level's input."""
     model = _model()
     law = CascadeLaw(model)
     gains = PAPER_GAINS.vector(law.sizes)
@@ -124,7 +124,7 @@ def test_flat_cascade_places_the_poles_of_its_level_polynomials():
 
 
 def test_published_law_is_unstable_at_the_upright_with_the_paper_gains():
-    """SPEC.md 11: an unstable oscillatory pair near 20 rad/s and a slow unstable lean mode."""
+    """docs/findings.md: an unstable oscillatory pair near 20 rad/s and a slow unstable lean mode."""
     ev = _continuous_closed_loop(CascadeLaw(_model()), PAPER_GAINS.vector(cascade_sizes(1, 3)))
     fast = [s for s in ev if s.real > 1.0]
     slow = [s for s in ev if 0 < s.real < 1.0]

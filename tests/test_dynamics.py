@@ -1,4 +1,4 @@
-"""The shared dynamics model against independent derivations (SPEC.md 1, 8, 9, 11)."""
+"""The shared dynamics model against independent derivations (docs/conventions.md, docs/paper-notes.md, docs/drake-notes.md, docs/findings.md)."""
 
 import numpy as np
 import pytest
@@ -12,7 +12,7 @@ G = 9.81
 
 
 def furuta_analytic(q, v):
-    """Rotary pendulum by Lagrange (Appendix B1 with the D_aa typo fixed: m_p L_r², SPEC 8),
+    """Rotary pendulum by Lagrange (Appendix B1 with the D_aa typo fixed: m_p L_r², docs/paper-notes.md),
     with the pendulum's transverse (J_p) and axial (J_a) inertias and joint damping."""
     Jr, Lr, m, l, Jp, Ja, b = 9.98e-4, 0.216, 0.127, 0.156, 1.2e-3, 1.4e-6, 0.0024
     s2, c2 = np.sin(q[1]), np.cos(q[1])

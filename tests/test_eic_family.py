@@ -1,4 +1,4 @@
-"""EIC, PEIC and NEIC closed on the Furuta pendulum and the 3-link robot (issue 3, SPEC.md 2, 7, 11).
+"""EIC, PEIC and NEIC closed on the Furuta pendulum and the 3-link robot (issue 3, docs/controllers.md, docs/findings.md#paper-results, docs/findings.md).
 
 Paper Table 2 "model" rows (the bounds of the 3-link results): PEIC |e1| 0.2168, |e2| 0.2398;
 NEIC (α = 1) |e1| 0.1374, |e2| 0.1237.

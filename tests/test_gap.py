@@ -1,4 +1,4 @@
-"""Reality gap (SPEC.md 5): parameter errors in the simulated plant's context, friction, presets."""
+"""Reality gap (docs/platforms.md): parameter errors in the simulated plant's context, friction, presets."""
 
 import numpy as np
 import pytest

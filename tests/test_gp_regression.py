@@ -1,6 +1,6 @@
 """GP regression: numpy prediction vs scikit-learn, the fast marginal likelihood, files, data.
 
-Claims (SPEC.md 4; issue 4):
+Claims (docs/gp.md; issue 4):
 - the numpy mean and variance equal scikit-learn's ``predict`` to 1e-8;
 - the fast log marginal likelihood and gradient equal scikit-learn's;
 - a model survives a save/load round trip; a foreign or corrupted file raises

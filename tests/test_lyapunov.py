@@ -1,4 +1,4 @@
-"""Theorem 1 bound from a run's log (issue 6 part 1–2, SPEC.md 6)."""
+"""Theorem 1 bound from a run's log (issue 6 part 1–2, docs/bounds.md)."""
 
 import dataclasses
 import json

@@ -1,4 +1,4 @@
-"""DC motor block (SPEC.md 10): stall torque, no-load speed, saturation before it."""
+"""DC motor block (docs/platforms.md#rotary-pendulum): stall torque, no-load speed, saturation before it."""
 
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder

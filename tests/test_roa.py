@@ -47,9 +47,9 @@ def test_polynomial_is_the_taylor_expansion_of_the_true_loop(loop, exact):
         J[:, j] = (exact.vector_field(e)[0] - exact.vector_field(-e)[0]) / (2 * h)
     assert np.allclose(loop.A, J, rtol=1e-5, atol=1e-4)
     eig = np.sort_complex(np.linalg.eigvals(loop.A))
-    # SPEC 11: the sampled loop has -1.99 ± 3.52j and -13.65 ± 20.62j; continuous time is close.
+    # docs/findings.md: the sampled loop has -1.99 ± 3.52j and -13.65 ± 20.62j; continuous time is close.
     assert np.allclose(eig.real, [-14.93, -14.93, -1.96, -1.96], atol=0.02)
-    assert loop.evaluate(np.zeros((1, 4))).max() == 0.0  # exact equilibrium (SPEC 9)
+    assert loop.evaluate(np.zeros((1, 4))).max() == 0.0  # exact equilibrium (docs/drake-notes.md)
     # Degree-3 Taylor polynomial: the error shrinks at least like |x|^4 towards the origin.
     rng = np.random.default_rng(3)
     d = rng.normal(size=4) * np.array([0.3, 0.2, 1.5, 1.5])
@@ -114,7 +114,7 @@ def test_bad_inputs_are_named():
     loop = roa.polynomial_closed_loop(spec, 1)
     with pytest.raises(ConfigurationError, match="solver"):
         roa.certify(loop, solver="mosek")
-    # k_d2 < τ k_p2 k_d1 (SPEC 11): the loop is unstable, there is nothing to certify.
+    # k_d2 < τ k_p2 k_d1 (docs/findings.md): the loop is unstable, there is nothing to certify.
     unstable = roa.polynomial_closed_loop(roa.loop_specification("furuta-eic", {"gains": {"kd2": 50.0}}), 1)
     with pytest.raises(ModelError, match="not Hurwitz"):
         roa.certify(unstable)

@@ -1,6 +1,6 @@
 <?xml version="1.0"?>
 <!--
-  Quanser SRV02 + ROTPEN rotary (Furuta) inverted pendulum (SPEC.md section 10).
+  Quanser SRV02 + ROTPEN rotary (Furuta) inverted pendulum (docs/platforms.md#rotary-pendulum).
 
   theta1: arm yaw about the vertical axis (actuated, DC motor through a gearbox; the
           motor is a separate block, see eic_drake.motor). Positive counter-clockwise

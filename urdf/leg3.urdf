@@ -1,8 +1,8 @@
 <?xml version="1.0"?>
 <!--
-  3-link rotary inverted pendulum ("leg"), paper 000 section 6.2 / Appendix B2, SPEC.md sections 5 and 11.
+  3-link rotary inverted pendulum ("leg"), paper 000 section 6.2 / Appendix B2, docs/platforms.md, docs/findings.md.
 
-  Geometry "riser" (SPEC.md section 11, the balanceable one): joint 3 sits on a massless
+  Geometry "riser" (docs/findings.md, the balanceable one): joint 3 sits on a massless
   0.2 m post above the tip of link 2, at (0, l2, 0.2) in link 2's frame. With it, pitching
   link 2 tilts link 3's pivot path and theta2 can balance link 3.
   theta1: yaw of link 1 about the vertical axis (actuated).

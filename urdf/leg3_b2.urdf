@@ -1,10 +1,10 @@
 <?xml version="1.0"?>
 <!--
-  3-link rotary inverted pendulum ("leg"), paper 000 section 6.2 / Appendix B2, SPEC.md sections 5 and 11.
+  3-link rotary inverted pendulum ("leg"), paper 000 section 6.2 / Appendix B2, docs/platforms.md, docs/findings.md.
 
   Geometry "B2" (the literal Appendix-B2 reading): joint 3 at the tip of link 2, at (0, l2, 0)
   in link 2's frame. At theta3 = 0, D32 = D33 in relative coordinates: pitching link 2 only
-  lifts link 3's pivot and does not tilt it, so theta2 cannot balance link 3 (SPEC.md 11).
+  lifts link 3's pivot and does not tilt it, so theta2 cannot balance link 3 (docs/findings.md).
   theta1: yaw of link 1 about the vertical axis (actuated).
   theta2: pitch of link 2 about link 1's long axis (+x of link 1), actuated;
           theta2 = 0 has link 2 horizontal, pointing along +y of link 1.

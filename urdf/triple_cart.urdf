@@ -1,6 +1,6 @@
 <?xml version="1.0"?>
 <!--
-  Triple inverted pendulum on a cart (paper 001 section V; SPEC.md sections 5 and 11).
+  Triple inverted pendulum on a cart (paper 001 section V; docs/platforms.md, docs/findings.md).
 
   x:       cart position along world +x (prismatic, actuated by a horizontal force).
   theta1:  link 1 relative to the cart (unactuated);
@@ -8,7 +8,7 @@
            0 = upright. The joint axes are -y so that a positive angle leans a link toward
            -x; in absolute angles phi_i = theta1 + ... + theta_i the mass matrix is then
            exactly the paper's printed D (D_x,phi_i = -M_i cos phi_i).
-  Parameters (values a public simulator attributes to Medrano-Cerda's rig, SPEC.md 11;
+  Parameters (values a public simulator attributes to Medrano-Cerda's rig, docs/findings.md;
   uniform rods, centre of mass at mid-length, J_i = m_i l_i^2 / 12):
            cart 2.4 kg; links m = (1.323, 1.389, 0.8655) kg, l = (0.402, 0.332, 0.720) m.
   No joint damping; friction is a reality-gap option. No <limit effort>.

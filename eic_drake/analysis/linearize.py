@@ -1,6 +1,6 @@
 """Local stability of the sampled-data closed loop (issue: ``eic-drake analyze``).
 
-Drake's ``Linearize`` rejects hybrid diagrams (SPEC.md 9), so the whole closed loop
+Drake's ``Linearize`` rejects hybrid diagrams (docs/drake-notes.md), so the whole closed loop
 (plant, friction, encoders, estimator, controller, holds) is linearised through its
 *one-control-period map*: with the full state ``x`` (continuous and discrete) just before
 the control update at ``t_k``,

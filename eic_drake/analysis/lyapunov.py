@@ -1,11 +1,11 @@
-"""Theorem 1 of paper 000 checked on a logged run (SPEC.md 6; paper 000 section 5, Appendix A4).
+"""Theorem 1 of paper 000 checked on a logged run (docs/bounds.md; paper 000 section 5, Appendix A4).
 
 From a run's arrays (``log.npz``) and its constant gains this module builds
 
 - the error ``e = [e_q; ė_q]``, ``e_q = [e_a; e_u]`` in controller coordinates:
   ``e_a = q_a − q_a^d`` (against the reference), ``e_u = q_u − q_u^e`` (against the logged
   BEM), ``ė_a = q̇_a − q̇_a^d`` and ``ė_u = q̇_u − q̇_u^e`` with ``q̇_u^e = 0``, exactly the
-  error the controller feeds back (SPEC.md 2.2: the BEM's derivative is 0 by design). The
+  error the controller feeds back (docs/controllers.md: the BEM's derivative is 0 by design). The
   BEM's true motion then appears in the first block row of the perturbation ``O`` below.
   Positions and velocities are the *true* plant states transformed to controller
   coordinates (``q_ctrl = T q``, ``v_ctrl = T v``), not the estimates: the theorem is about
@@ -209,7 +209,7 @@ def error_signals(arrays: dict, T: Optional[np.ndarray] = None, states: str = "t
     e = np.hstack([qc[:, :n] - np.asarray(arrays["q_ref"], float),
                    qc[:, n:] - q_bem,
                    vc[:, :n] - np.asarray(arrays["v_ref"], float),
-                   vc[:, n:]])  # q̇_u^e = 0 (SPEC.md 2.2)
+                   vc[:, n:]])  # q̇_u^e = 0 (docs/controllers.md)
     return {"t": t, "e": e, "n": n, "m": m}
 
 
@@ -521,7 +521,7 @@ class LyapunovReport:
 def theorem1_bound(arrays: dict, gains, *, T: Optional[np.ndarray] = None, Q: Optional[np.ndarray] = None,
                    fit: str = "radius", quantile: float = 0.99, converged_after: float = 0.0,
                    states: str = "true", disturbance_time: Optional[float] = None) -> LyapunovReport:
-    """Theorem 1's ``γ``, ``r`` and the trajectory checks from a run's arrays (SPEC.md 6).
+    """Theorem 1's ``γ``, ``r`` and the trajectory checks from a run's arrays (docs/bounds.md).
 
     Parameters
     ----------

@@ -21,7 +21,7 @@ variation drawn from ``numpy.random.default_rng([s, 4242])``. The default variat
 Experiments with other needs register their own variation with :func:`register_variation`.
 The variations are drawn in the calling process, so each task sent to a worker is plain
 data (experiment name and overrides): the worker builds the diagram itself (diagrams,
-simulators and contexts cannot be pickled, SPEC.md 9) and returns a plain record. Same
+simulators and contexts cannot be pickled, docs/drake-notes.md) and returns a plain record. Same
 seeds give identical records whatever the executor and the number of workers (only the
 wall times differ).
 

@@ -1,4 +1,4 @@
-"""Verb ``montecarlo``: N seeded variations of an experiment on parallel workers (SPEC.md 6, 9)."""
+"""Verb ``montecarlo``: N seeded variations of an experiment on parallel workers (docs/bounds.md, docs/drake-notes.md)."""
 
 from __future__ import annotations
 

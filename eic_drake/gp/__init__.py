@@ -1,4 +1,4 @@
-"""Gaussian-process residual models for the EIC family (SPEC.md 4; paper 000 sections 3–4).
+"""Gaussian-process residual models for the EIC family (docs/gp.md; paper 000 sections 3–4).
 
 - :mod:`~eic_drake.gp.regression`: :class:`GpResidual` (per-channel ARD GPs, fast numpy
   prediction, ``.npz`` files) and :func:`fit_gp` (maximum marginal likelihood, scikit-learn);

@@ -1,6 +1,6 @@
 """Training data for the GP residual: an exciting, stabilising run of the simulated robot.
 
-SPEC.md 4, paper 000 section 6.1. The robot *with the reality gap* (parameter errors,
+docs/gp.md, paper 000 section 6.1. The robot *with the reality gap* (parameter errors,
 friction, encoders, noise, delay, the DC motor) runs under an exciting, stabilising
 controller (``DataSettings.controller``):
 
@@ -11,7 +11,7 @@ controller (``DataSettings.controller``):
   ``θ1^t``), ``q_u^t`` a small sum of sinusoids at other frequencies (the paper's ``θ2^t``:
   it moves the pendulum off its balance manifold, so that the data separate the effect of
   ``q_u`` from that of ``q̈_a``) and an input dither ``d(t)`` (sum of sinusoids);
-- ``peic`` (the leg's default): the physical-model PEIC (``q_au = θ2``, SPEC.md 11's
+- ``peic`` (the leg's default): the physical-model PEIC (``q_au = θ2``, docs/findings.md's
   recipe) on the paper's reference plus a small input dither (:class:`DitheredController`).
   An LQR linearised at the upright loses the leg within 2 s on references of the paper's
   size (0.5 rad at 1.5 rad/s, 0.4 rad at 3 rad/s) with or without the gap (measured over
@@ -216,7 +216,7 @@ class DataSettings:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-#: Gains of the ``peic`` data controller (SPEC.md 11's leg recipe).
+#: Gains of the ``peic`` data controller (docs/findings.md's leg recipe).
 DATA_PEIC_GAINS = (15.0, 3.0, 1000.0, 100.0)
 
 #: Per-platform defaults of the data run (the experiments' rates, estimators and limits).

@@ -1,4 +1,4 @@
-"""``GpEstimator``: the GP's predicted residual mean and variance as a Drake system (SPEC.md 4).
+"""``GpEstimator``: the GP's predicted residual mean and variance as a Drake system (docs/gp.md).
 
 Input ``x = [q̂; q̂̇; q̂̈]`` (the state estimator's output, plant coordinates, 3N); outputs
 ``mean`` ``μ(x)`` and ``variance`` ``Σ(x)`` (N each, one per generalized coordinate, plant

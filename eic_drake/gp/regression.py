@@ -1,4 +1,4 @@
-"""Gaussian-process regression of the model residual (SPEC.md 4; paper 000 section 3.1).
+"""Gaussian-process regression of the model residual (docs/gp.md; paper 000 section 3.1).
 
 One GP per output channel ``i`` (one per generalized coordinate), all on the same input
 ``x = [q; q̇; q̈]`` (plant coordinates), with the kernel

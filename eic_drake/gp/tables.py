@@ -37,7 +37,7 @@ from ..experiment import check_output_dir
 from ..io import write_bytes
 from .table_plot import plot_table
 
-#: Paper values (hardware), SPEC.md 7: coordinate -> (mean, std) in rad, plus effort.
+#: Paper values (hardware), docs/findings.md#paper-results: coordinate -> (mean, std) in rad, plus effort.
 PAPER_TABLE1 = {
     "S^n1 (GP)": {"theta1": (0.024, 0.017), "theta2": (0.009, 0.005)},
     "S^n2 (GP)": {"theta1": (0.096, 0.034), "theta2": (0.009, 0.039)},

@@ -1,4 +1,4 @@
-"""Balance equilibrium manifold (BEM) solver (SPEC.md 2.2; paper 000 eqs. 4 and 17).
+"""Balance equilibrium manifold (BEM) solver (docs/controllers.md; paper 000 eqs. 4 and 17).
 
 The BEM point ``q_u^e`` solves
 

@@ -1,4 +1,4 @@
-"""Cascaded EIC (CEIC) for highly underactuated robots, n < m (SPEC.md 3; paper 001).
+"""Cascaded EIC (CEIC) for highly underactuated robots, n < m (docs/controllers.md#ceic; paper 001).
 
 The published cascade (``variant="published"``)
 -----------------------------------------------
@@ -22,7 +22,7 @@ Forward pass (paper eqs. 11–13)::
           q^(i+1) = p, q̇^(i+1) = q̈^(i+1) = 0, deeper accelerations 0, all blocks at that
           candidate state;
     v_{i+1} = −a_{i+1} e_{i+1} − b_{i+1} ė_{i+1},  e_{i+1} = q^(i+1) − q^(i+1),e, ė = q̇^(i+1)
-    (q̇^e = q̈^e = 0 as for the EIC family, SPEC.md 2.2)
+    (q̇^e = q̈^e = 0 as for the EIC family, docs/controllers.md)
 
 and the deepest level ``u = (B^(k+1))⁺ (D^(k+1) v_{k+1} + H^(k+1))``. The BEMs are found by
 a warm-started secant/Broyden iteration (:func:`solve_level_bem`, as
@@ -33,7 +33,7 @@ with the deeper levels' accelerations under that input, and ``u_i^int = (B_a^(i)
 (D_aa^(i) v_i^int + D_au^(i) q̈_u^(i) + H_a^(i))``. It is the back-substitution of
 ``D q̈ = B u − H`` through the same factors: ``v_i^int`` is the acceleration the applied
 input gives level ``i``, and whenever ``B_a^(i)`` is square and invertible (always for
-n = 1) ``u_i^int = u_{i+1}^int`` — the backward pass is the identity (SPEC.md 11; checked
+n = 1) ``u_i^int = u_{i+1}^int`` — the backward pass is the identity (docs/findings.md; checked
 each step, diagnostic ``backward_residual``). For n = 1 the applied force is the deepest
 level's partial feedback linearisation (``q̈^(k+1) = v_{k+1}`` exactly on the model); the
 upper levels act on the input only through the nested BEM references.
@@ -249,7 +249,7 @@ class Level:
 
 
 def eliminate(D: np.ndarray, H: np.ndarray, B: np.ndarray, bounds, levels: Optional[int] = None) -> list:
-    """Block elimination of ``[D | H | B]`` (SPEC.md 3): the levels' Schur complements.
+    """Block elimination of ``[D | H | B]`` (docs/controllers.md#ceic): the levels' Schur complements.
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""EIC, NEIC and PEIC controllers as Drake ``LeafSystem`` s (SPEC.md sections 1–2).
+"""EIC, NEIC and PEIC controllers as Drake ``LeafSystem`` s (docs/conventions.md, docs/controllers.md).
 
 Every controller of the family computes, at each control sample,
 
@@ -15,9 +15,9 @@ Only step 4 differs (:class:`EicChoice`, :class:`NeicChoice`, :class:`PeicChoice
 - PEIC: ``q̈_aa* = v_ext,aa``, ``q̈_au* = −(D_ua^u)⁻¹ (H_u + D_ua^a v_ext,aa + D_uu v_u^int)``.
 
 Near a rank loss of ``D_ua`` (or ``D_ua^u``) the inverse is damped (damped least squares)
-and a flag is raised in the diagnostics; the torque is never NaN (SPEC.md 2.5).
+and a flag is raised in the diagnostics; the torque is never NaN (docs/controllers.md).
 
-Gains may adapt to a GP's predictive variance (SPEC.md 4): ``k̂_p1 = k_p1 + k_n1 Σ_a``,
+Gains may adapt to a GP's predictive variance (docs/gp.md): ``k̂_p1 = k_p1 + k_n1 Σ_a``,
 ``k̂_d1 = k_d1 + k_n2 Σ_a``, ``k̂_p2 = k_p2 + k_n3 Σ_u``, ``k̂_d2 = k_d2 + k_n4 Σ_u``, with
 ``Σ`` read from the optional ``variance`` input port.
 
@@ -91,7 +91,7 @@ class EicGains:
 
 @dataclasses.dataclass
 class VarianceGains:
-    """Variance-adaptive gain coefficients ``k_n1 .. k_n4`` (SPEC.md 4).
+    """Variance-adaptive gain coefficients ``k_n1 .. k_n4`` (docs/gp.md).
 
     Attributes
     ----------
@@ -159,7 +159,7 @@ def null_space_basis(A: np.ndarray) -> np.ndarray:
 
 
 class AccelerationChoice:
-    """How an EIC-family controller chooses ``q̈_a*`` so that (U) holds (SPEC.md 1)."""
+    """How an EIC-family controller chooses ``q̈_a*`` so that (U) holds (docs/conventions.md)."""
 
     name = "choice"
 
@@ -308,10 +308,10 @@ class EicFamilyController(LeafSystem):
     variance_gains : VarianceGains, optional
         Declares the ``variance`` input and adapts the gains to it.
     bem_velocity : {"measured", "reference"}
-        Actuated velocities in the BEM's centrifugal terms (SPEC.md 11: the leg needs
+        Actuated velocities in the BEM's centrifugal terms (docs/findings.md: the leg needs
         "reference").
     bem_feedforward : bool
-        Feed filtered BEM derivatives ``q̇_u^e, q̈_u^e`` forward (default off, SPEC.md 11).
+        Feed filtered BEM derivatives ``q̇_u^e, q̈_u^e`` forward (default off, docs/findings.md).
     bem_filter_time : float
         Time constant (s) of the BEM-derivative filter.
     singular_tolerance : float
@@ -529,7 +529,7 @@ def make_eic_family_controller(variant: str, model: DynamicsModel, gains: EicGai
     Parameters
     ----------
     variant : {"eic", "neic", "peic"}
-        The choice of ``q̈_a*`` (SPEC.md 2.4).
+        The choice of ``q̈_a*`` (docs/controllers.md).
     model : DynamicsModel
         The controller's model.
     gains : EicGains

@@ -2,13 +2,13 @@
 
 Beyond the papers. The loop analysed is the *continuous-time* EIC closed loop around the
 upright: the URDF plant, the exact model in the controller (no reality gap), zero
-reference, no BEM feed-forward, the DC motor's voltage map (SPEC.md 2, 10, 11).
+reference, no BEM feed-forward, the DC motor's voltage map (docs/controllers.md, docs/platforms.md#rotary-pendulum, docs/findings.md).
 
 Closed loop
 -----------
 With ``x = (q_a, q_u, q̇_a, q̇_u)`` (controller coordinates; for the Furuta
 ``(θ1, θ2, θ̇1, θ̇2)``, the arm angle a free coordinate with zero reference), the EIC law
-of SPEC.md 2 for ``n = m = 1`` is
+of docs/controllers.md for ``n = m = 1`` is
 
     v_ext  = −k_p1 q_a − k_d1 q̇_a,
     Γ0(q_u^e) = D_ua(q_a, q_u^e) v_ext + H_u(q_a, q_u^e, q̇_a, q̇_u = 0) = 0     (BEM),
@@ -17,7 +17,7 @@ of SPEC.md 2 for ``n = m = 1`` is
     τ_a    = D_aa q̈_a* + D_au v_u + H_a,      u = (τ_a + c q̇_a) / g   (volts),
 
 and the plant is ``D q̈ + H = [g u − c q̇_a; 0]`` (``H = C q̇ − τ_g + b q̇`` from Drake,
-SPEC.md 9). ``D`` and ``H`` come from ``plant.ToSymbolic()`` of the URDF plant.
+docs/drake-notes.md). ``D`` and ``H`` come from ``plant.ToSymbolic()`` of the URDF plant.
 
 Polynomial approximation
 ------------------------
@@ -33,11 +33,11 @@ expression), products are truncated at degree ``d``, and divisions use the serie
 gives the degree-``d`` Taylor polynomial of ``q_u^e(q_a, q̇_a)`` exactly (each pass fixes
 one more order). The products are exact Taylor coefficients, so the result is the
 degree-``d`` Taylor polynomial of the true closed loop. Its validity is limited by the
-BEM: ``∂Γ0/∂q_u ≈ −(c + b θ̇1²)`` (gravity and centrifugal terms, SPEC.md 11) vanishes at
+BEM: ``∂Γ0/∂q_u ≈ −(c + b θ̇1²)`` (gravity and centrifugal terms, docs/findings.md) vanishes at
 ``θ̇1 = ±6.7 i rad/s``, so the series in ``θ̇1`` converges only for ``|θ̇1| < 6.7 rad/s``
 whatever the degree (the acceleration error along ``θ̇1`` is 1 % at 2 rad/s, 5 % at 3,
 15 % at 4). The fixed point is an exact
-zero: constant terms are checked to vanish and dropped (SPEC.md 9).
+zero: constant terms are checked to vanish and dropped (docs/drake-notes.md).
 
 Certificate
 -----------

@@ -258,7 +258,7 @@ def polynomial_closed_loop(spec: LoopSpecification, degree: int = 3) -> Polynomi
     f = [P(x[2]), P(x[3])] + [_clean(p) for p in qdd]
     u = _clean(u)
 
-    # The upright must be an exact zero of f (SPEC.md 9): check, then drop constants.
+    # The upright must be an exact zero of f (docs/drake-notes.md): check, then drop constants.
     for i, p in enumerate(f + [u]):
         c = S.constant(p)
         if abs(c) > 1e-9:

@@ -262,7 +262,7 @@ def drake_region_of_attraction(loop: PolynomialLoop, P: np.ndarray, solver: str 
 
     Drake searches the largest level of the given candidate with its own multiplier
     choice (``λ`` of degree ``deg V̇``). A failure inside Drake (a check can surface as
-    ``SystemExit``, SPEC.md 9) is reported as :class:`ModelError`.
+    ``SystemExit``, docs/drake-notes.md) is reported as :class:`ModelError`.
 
     Parameters
     ----------
