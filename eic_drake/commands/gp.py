@@ -26,7 +26,7 @@ def register(sub):
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("reproduce", help="run every row of paper 000's Table 1 or 2, or the cart's GP rows, "
-                                         "on --seeds seeds (hardware gap): table.md, table.json")
+                                         "on --seeds seeds (hardware gap): table.md, table.json, table.png")
     p.add_argument("table", choices=["table1", "table2", "ceic-gp"])
     p.add_argument("--duration", type=float, default=30.0, help="simulated seconds per row (default 30)")
     p.add_argument("--seed", type=int, default=0, help="first seed (seeds SEED .. SEED + SEEDS - 1)")
