@@ -32,22 +32,28 @@ converged_after``, default the scenario's ``steady_window``) with ``‖e‖ ≤ 
 numbers (:func:`lyapunov_metrics`, a metrics hook named in
 :data:`eic_drake.registry.METRICS_HOOKS`) and each saved run gets ``lyapunov.png`` (V and its envelope)
 and ``error_phase.png`` (the ``‖e_q‖``–``‖ė_q‖`` plane with the ball, paper Fig. 3f).
+
+The fit of ``d1, d2`` lives in :mod:`eic_drake.analysis.perturbation_fit` and the plots in
+:mod:`eic_drake.analysis.lyapunov_plots`; their public names are re-exported here.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 from typing import Optional
 
 import numpy as np
 from pydrake.math import RealContinuousLyapunovEquation
 
 from ..errors import ConfigurationError, EicError, ModelError
+from .lyapunov_plots import plot_report
+from .perturbation_fit import FITS, fit_perturbation_bound, upper_hull
 
-#: Fits of ``‖O‖ ≤ d1 + d2 ‖e‖`` (see :func:`fit_perturbation_bound`).
-FITS = ("radius", "mean", "quantile")
+__all__ = ["FITS", "LyapunovReport", "adapted_gains", "coordinate_matrix", "error_matrix",
+           "error_signals", "fit_perturbation_bound", "gain_vectors", "lyapunov_matrix",
+           "lyapunov_metrics", "plot_lyapunov", "plot_report", "report_from_result", "section",
+           "theorem1_bound", "upper_hull"]
 
 
 # ----------------------------------------------------------------------------- matrices
@@ -242,132 +248,6 @@ def adapted_gains(arrays: dict, n: int, m: int) -> tuple:
     kp = np.hstack([cols["kp1"], cols["kp2"]])
     kd = np.hstack([cols["kd1"], cols["kd2"]])
     return kp, kd
-
-
-# ----------------------------------------------------------------------------- fit
-
-def upper_hull(x, y) -> tuple:
-    """Vertices ``(hx, hy)`` of the upper convex hull of points ``(x_k, y_k)`` (monotone chain).
-
-    Parameters
-    ----------
-    x, y : (K,) array_like
-        The points.
-    """
-    order = np.lexsort((-np.asarray(y), np.asarray(x)))
-    px, py = np.asarray(x, float)[order], np.asarray(y, float)[order]
-    hx, hy = [], []
-    last_x = None
-    for xi, yi in zip(px, py):
-        if last_x is not None and xi == last_x:
-            continue  # same x: the first (largest y) is kept
-        last_x = xi
-        while len(hx) >= 2 and (hx[-1] - hx[-2]) * (yi - hy[-2]) - (hy[-1] - hy[-2]) * (xi - hx[-2]) >= 0:
-            hx.pop()
-            hy.pop()
-        hx.append(xi)
-        hy.append(yi)
-    return np.array(hx), np.array(hy)
-
-
-def fit_perturbation_bound(x, y, *, fit: str = "radius", quantile: float = 0.99,
-                           c: Optional[float] = None, lam_p: Optional[float] = None) -> dict:
-    """``d1, d2 ≥ 0`` with ``y ≤ d1 + d2 x`` (``x = ‖e‖``, ``y = ‖O‖``) by linear programming.
-
-    Fits (all with :func:`scipy.optimize.linprog`, HiGHS):
-
-    - ``"radius"`` (default): the upper envelope (every sample bounded) that gives the
-      smallest ball radius ``r = 2 λmax(P) d1 / (c − 2 λmax(P) d2)``, ``c = λmin(Q) −
-      λmax(Q_Σ)``. Theorem 1 needs a bound valid at every instant, and it holds for *any*
-      valid ``(d1, d2)``; its conclusion depends on them only through ``r`` (and ``γ``), so
-      the tightest conclusion is the envelope that minimises ``r``. The linear-fractional
-      objective becomes an LP by the Charnes–Cooper substitution ``s = 1 / (c − 2 λmax(P)
-      d2)``, ``y_1 = s d1``, ``y_2 = s d2``: minimise ``y_1`` subject to ``y_1 + y_2 x_k ≥
-      s y_k``, ``c s − 2 λmax(P) y_2 = 1``, ``y, s ≥ 0``. Needs ``c > 0``; otherwise no
-      envelope gives a positive denominator and the ``"mean"`` envelope is returned.
-    - ``"mean"``: the classic upper-envelope LP, minimise the mean of ``d1 + d2 x_k`` subject
-      to bounding every sample.
-    - ``"quantile"``: linear quantile regression at level ``quantile`` (pinball loss,
-      Koenker–Bassett), for the probabilistic form ``Pr{‖O‖ ≤ d1 + d2‖e‖} ≥ η`` of
-      paper eq. 26: a fraction ``1 − quantile`` of samples may lie above.
-
-    Parameters
-    ----------
-    x, y : (K,) array_like
-        ``‖e‖`` and ``‖O‖`` per sample (non-finite samples are dropped).
-    fit : {"radius", "mean", "quantile"}
-    quantile : float
-        Level in (0, 1) for ``fit="quantile"``.
-    c, lam_p : float
-        ``λmin(Q) − λmax(Q_Σ)`` and ``λmax(P)`` (needed by ``"radius"``).
-
-    Returns
-    -------
-    dict with ``d1``, ``d2``, ``fit`` (the fit actually used), ``coverage`` (fraction of
-    samples with ``y ≤ d1 + d2 x``), ``samples``, ``note``.
-    """
-    from scipy.optimize import linprog
-
-    if fit not in FITS:
-        raise ConfigurationError(f"fit must be one of {', '.join(FITS)}, got '{fit}'")
-    x = np.asarray(x, float).ravel()
-    y = np.asarray(y, float).ravel()
-    ok = np.isfinite(x) & np.isfinite(y)
-    x, y = x[ok], y[ok]
-    if x.size < 3:
-        raise ModelError(f"only {x.size} finite samples: too few to fit ‖O‖ ≤ d1 + d2‖e‖")
-    note = ""
-    used = fit
-    if fit == "quantile":
-        if not (0.0 < quantile < 1.0):
-            raise ConfigurationError(f"quantile must be in (0, 1), got {quantile}")
-        from scipy import sparse
-
-        K = x.size
-        # variables [d1, d2, u+ (K), u- (K)]: y = d1 + d2 x + u+ - u-
-        cost = np.concatenate([[0.0, 0.0], np.full(K, quantile), np.full(K, 1.0 - quantile)]) / K
-        eye = sparse.identity(K, format="csr")
-        A_eq = sparse.hstack([sparse.csr_matrix(np.column_stack([np.ones(K), x])), eye, -eye], format="csr")
-        res = linprog(cost, A_eq=A_eq, b_eq=y, bounds=[(0, None)] * (2 + 2 * K), method="highs")
-        if res.status != 0:
-            raise ModelError(f"quantile fit failed: {res.message}")
-        d1, d2 = float(res.x[0]), float(res.x[1])
-    else:
-        scale = max(float(y.max()), 1e-300)
-        # An affine function bounds every sample iff it bounds the vertices of their upper
-        # convex hull: the LP needs only those (exact, and ~100× faster on a 30 s log).
-        hx, hy = upper_hull(x, y)
-        ys = hy / scale
-        x_all, x = x, hx
-        if fit == "radius":
-            if c is None or lam_p is None:
-                raise ConfigurationError("fit='radius' needs c = λmin(Q) − λmax(Q_Σ) and λmax(P)")
-            if c > 0:
-                # variables [y1, y2, s]; minimise y1; -(y1 + y2 x_k - s ys_k) <= 0; c s - 2 λP y2 = 1
-                A_ub = np.column_stack([-np.ones_like(x), -x, ys])
-                res = linprog([1.0, 0.0, 0.0], A_ub=A_ub, b_ub=np.zeros_like(x),
-                              A_eq=[[0.0, -2.0 * lam_p * scale, c]], b_eq=[1.0],
-                              bounds=[(0, None)] * 3, method="highs")
-                if res.status != 0:
-                    raise ModelError(f"envelope fit (radius) failed: {res.message}")
-                y1, y2, s = res.x
-                d1, d2 = float(y1 / s) * scale, float(y2 / s) * scale
-            else:
-                used = "mean"
-                note = "λmin(Q) − λmax(Q_Σ) <= 0: no envelope gives a positive denominator; mean envelope used"
-        if used == "mean":
-            A_ub = np.column_stack([-np.ones_like(x), -x])
-            res = linprog([1.0, float(x_all.mean())], A_ub=A_ub, b_ub=-ys, bounds=[(0, None)] * 2, method="highs")
-            if res.status != 0:
-                raise ModelError(f"envelope fit (mean) failed: {res.message}")
-            d1, d2 = float(res.x[0]) * scale, float(res.x[1]) * scale
-        x = x_all
-        # LP tolerances: make the envelope bound every sample exactly (a rounding-level lift).
-        excess = float(np.max(y - (d1 + d2 * x)))
-        if excess > 0:
-            d1 += excess + 1e-12 * scale
-    coverage = float(np.mean(y <= d1 + d2 * x))
-    return {"d1": d1, "d2": d2, "fit": used, "coverage": coverage, "samples": int(x.size), "note": note}
 
 
 # ----------------------------------------------------------------------------- report
@@ -713,74 +593,3 @@ def plot_lyapunov(result, out_dir) -> list:
         except Exception:
             return []
     return plot_report(report, out_dir, title=result.name)
-
-
-def plot_report(report: LyapunovReport, out_dir, title: str = "") -> list:
-    """Write the two Theorem 1 plots of a report; return their paths.
-
-    Parameters
-    ----------
-    report : LyapunovReport
-        The report.
-    out_dir : str or pathlib.Path
-        Existing output folder.
-    title : str
-        Prefix of the plot titles (the experiment name).
-    """
-    from ..plotting import _finish, plt
-
-    out_dir = Path(out_dir)
-    t = report.t
-    paths = []
-    td = report.disturbance_time
-    after = np.ones_like(t, dtype=bool) if td is None else t >= td
-
-    fig, ax = plt.subplots(figsize=(8, 3.4))
-    ax.semilogy(t, np.maximum(report.V, 1e-300), label="V(t) = eᵀPe")
-    env = report.envelope()
-    if env is not None:
-        ax.semilogy(t, report.V[0] * np.exp(-report.gamma * (t - t[0])), "--",
-                    label=f"V(0)e^(−γt), γ = {report.gamma:.4g}")
-        top = float(report.V.max()) * 10
-        positive = report.V[report.V > 0]
-        bottom = max(float(positive.min()) / 3, 1e-300) if positive.size else 1e-12
-        if report.V_r <= 100 * top:
-            ax.axhline(report.V_r, color="k", ls=":", label=f"V_r = λmax(P) r², r = {report.r:.3g}")
-            top = max(top, report.V_r * 3)
-        else:
-            ax.text(0.02, 0.92, f"V_r = λmax(P) r² = {report.V_r:.3g} (above the view), r = {report.r:.3g}",
-                    transform=ax.transAxes, fontsize=8)
-        ax.set_ylim(bottom, top)
-        text = "V ≤ max(V(0)e^(−γt), V_r) " + ("holds" if np.all(report.V <= env * (1 + 1e-9)) else "violated")
-    else:
-        text = f"no bound: denominator {report.denominator:.3g} ≤ 0"
-    if td is not None and len(t) and t[0] <= td <= t[-1]:  # markers only inside the run
-        ax.axvline(td, color="r", lw=0.8, alpha=0.6, label="disturbance")
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("V")
-    ax.set_title(f"{title} — Lyapunov function ({text})")
-    ax.legend(loc="upper right", fontsize=8)
-    paths.append(_finish(fig, out_dir / "lyapunov.png"))
-
-    fig, ax = plt.subplots(figsize=(5.2, 4.6))
-    eq, deq = report.eq_norm, report.deq_norm
-    ax.plot(eq[~after], deq[~after], "-", lw=0.8, label="before disturbance" if td is not None else None)
-    ax.plot(eq[after], deq[after], "--" if td is not None else "-", lw=0.8,
-            label="after disturbance" if td is not None else "trajectory")
-    xmax, ymax = float(eq.max()) * 1.1, float(deq.max()) * 1.1
-    if report.r is not None:
-        th = np.linspace(0, np.pi / 2, 200)
-        ax.plot(report.r * np.cos(th), report.r * np.sin(th), "k", lw=1.2, label=f"‖e‖ = r = {report.r:.3g}")
-        if report.r < 3 * max(xmax, ymax):
-            xmax, ymax = max(xmax, report.r * 1.05), max(ymax, report.r * 1.05)
-        else:
-            ax.text(0.35, 0.92, f"ball radius r = {report.r:.3g} (beyond the view)", transform=ax.transAxes,
-                    fontsize=8)
-    ax.set_xlim(0, xmax)
-    ax.set_ylim(0, ymax)
-    ax.set_xlabel("‖e_q‖")
-    ax.set_ylabel("‖ė_q‖")
-    ax.set_title(f"{title} — error phase plane")
-    ax.legend(loc="lower right", fontsize=8)
-    paths.append(_finish(fig, out_dir / "error_phase.png"))
-    return paths
