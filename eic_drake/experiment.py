@@ -28,13 +28,14 @@ import numpy as np
 
 from . import registry
 from .closed_loop import ClosedLoop, build_closed_loop
-from .errors import ConfigurationError, PartitionError
-from .metrics import balance_metrics, effort, error_stats, steady_mask
+from .errors import ConfigurationError
 from .operating_point import upright_of
 from .outputs import OUTPUT_PATTERNS, remove_stale_outputs  # noqa: F401  (public: used by ``run``)
 from .push import Impact
 from .robot_description import robot_weld
-from .scenario import Scenario, apply_overrides, to_dict
+from .run_inputs import impact_of, initial_conditions, reference_terms  # noqa: F401  (public)
+from .run_record import compute_metrics, log_arrays  # noqa: F401  (public)
+from .scenario import Scenario, apply_overrides
 from .simulation import RunLog, simulate
 from .trajectory import SumOfSinusoids
 
@@ -224,91 +225,6 @@ class RunResult:
 
 # ----------------------------------------------------------------------------- helpers
 
-def initial_conditions(scenario: Scenario, partition, reference, upright=None) -> tuple:
-    """``(q0, v0)`` in plant order from ``initial_state`` / ``initial_velocity``.
-
-    Parameters
-    ----------
-    scenario : Scenario
-        Its ``initial_state``, ``initial_velocity`` and ``start_at_reference_velocity``.
-    partition : Partition
-        The robot's joints.
-    reference : SumOfSinusoids
-        The reference, for the initial actuated velocities.
-    upright : (N,) array_like, optional
-        Positions of joints not in ``initial_state`` (default zeros).
-    """
-    names = list(partition.joint_names)
-    q0 = np.zeros(len(names)) if upright is None else np.array(upright, float)
-    v0 = np.zeros(len(names))
-    for key, table in (("initial_state", scenario.initial_state), ("initial_velocity", scenario.initial_velocity)):
-        for joint, value in table.items():
-            if joint not in names:
-                raise PartitionError(f"{key}: unknown joint '{joint}' (joints: {', '.join(names)})")
-    for joint, value in scenario.initial_state.items():
-        q0[names.index(joint)] = float(value)
-    if scenario.start_at_reference_velocity:
-        _, qd_dot, _ = reference.evaluate(0.0)
-        for k, joint in enumerate(partition.actuated_names):
-            v0[names.index(joint)] = qd_dot[k]
-    for joint, value in scenario.initial_velocity.items():
-        v0[names.index(joint)] = float(value)
-    return q0, v0
-
-
-def reference_terms(scenario: Scenario, partition) -> list:
-    """Sum-of-sinusoid terms per actuated coordinate (partition order) from ``reference``.
-
-    Parameters
-    ----------
-    scenario : Scenario
-        Its ``reference`` (actuated joint -> ``[[amplitude, rad/s], ...]``).
-    partition : Partition
-        The robot's joints (unknown or unactuated joints raise :class:`PartitionError`).
-    """
-    for joint in scenario.reference:
-        if joint not in partition.actuated_names:
-            raise PartitionError(
-                f"reference for '{joint}': references are for actuated joints "
-                f"({', '.join(partition.actuated_names)})")
-    return [scenario.reference.get(joint, []) for joint in partition.actuated_names]
-
-
-def impact_of(scenario: Scenario, robot_key: str, plant=None, partition=None, upright=None) -> Optional[Impact]:
-    """The scenario's disturbance as an :class:`Impact` at the robot's push point.
-
-    The point is the description file's ``push`` (docs/robots.md#push), else the far end
-    of the last unactuated link (:func:`~eic_drake.operating_point.default_push_point`).
-
-    Parameters
-    ----------
-    scenario : Scenario
-        Its ``disturbance`` (``None``: no impact), ``description`` and optional ``push``.
-    robot_key : str
-        Shipped robot name, robot file or ``package://`` URL.
-    plant : MultibodyPlant, optional
-        The finalized robot (built from ``robot_key`` if not given).
-    partition : Partition, optional
-        Its joints.
-    upright : (N,) array_like, optional
-        The upright (default zeros).
-    """
-    from .operating_point import resolve_push_point
-    from .robot_description import robot_description
-    from .robots import make_plant, partition_of
-
-    if scenario.disturbance is None:
-        return None
-    push = getattr(scenario, "push", None) or robot_description(robot_key, getattr(scenario, "description", "")).push
-    if plant is None:
-        plant = make_plant(robot_key, weld=robot_weld(scenario))
-    partition = partition or partition_of(plant)
-    q_up = np.zeros(plant.num_positions()) if upright is None else upright
-    body, point = resolve_push_point(plant, push, partition, q_up)
-    d = scenario.disturbance
-    return Impact(d.time, d.impulse, body, tuple(point), d.duration)
-
-
 def closed_loop_setup(scenario: Scenario, controller_factory: Callable, model, *, motor=None, extra=None,
                       input_unit: Optional[str] = None) -> Setup:
     """The closed loop of a scenario around a controller: the shared tail of every builder.
@@ -424,131 +340,6 @@ def run_setup(name: str, scenario: Scenario, setup: Setup, progress: bool = Fals
     for hook in _hooks(registry.METRICS_HOOKS, _METRICS_HOOKS):
         metrics.update(hook(result) or {})
     return result
-
-
-def log_arrays(loop: ClosedLoop, log: RunLog) -> dict:
-    """The ``log.npz`` arrays of a run.
-
-    Parameters
-    ----------
-    loop : ClosedLoop
-        The loop that was simulated (partition, controller coordinates).
-    log : RunLog
-        Its log.
-    """
-    part = loop.partition
-    N, n = len(part.joint_names), part.n
-    m = N - n
-    ctrl = loop.controller  # a ControllerContract (eic_drake.controllers.base)
-    coords = ctrl.model.coordinates
-    T = coords.T
-    names = list(coords.names)
-    layout = ctrl.diagnostics_layout
-    diag_names = list(layout.names)
-    q = log.state[:, :N]
-    v = log.state[:, N:]
-    q_bem_cols = layout.columns("q_bem")
-    null_cols = layout.columns("null")
-    arrays = {
-        "t": log.t,
-        "q": q,
-        "v": v,
-        "u": log.u,
-        "q_ref": log.reference[:, :n],
-        "v_ref": log.reference[:, n:2 * n],
-        "q_bem": log.diagnostics[:, q_bem_cols] if q_bem_cols else np.full((len(log.t), m), np.nan),
-        "joint_names": np.array(part.joint_names),
-        "actuated": np.array(part.actuated),
-        "q_ctrl": q @ T.T,
-        "coordinate_names": np.array(names),
-        "q_est": log.estimate[:, :N],
-        "v_est": log.estimate[:, N:],
-        "null_space": log.diagnostics[:, null_cols] if null_cols else np.zeros((len(log.t), 0)),
-        "diagnostics": log.diagnostics,
-        "diagnostics_names": np.array(diag_names),
-    }
-    from .metrics import joint_units
-
-    units = joint_units(loop.plant, part.joint_names)
-    arrays["joint_units"] = np.array(units)
-    arrays["coordinate_units"] = np.array([units[part.joint_names.index(nm)] if nm in part.joint_names
-                                           else "rad" for nm in names])
-    for key, value in log.extra.items():
-        arrays[key] = value
-    return arrays
-
-
-def compute_metrics(name: str, scenario: Scenario, setup: Setup, log: RunLog, arrays: dict) -> dict:
-    """The ``metrics.json`` content of a run.
-
-    Parameters
-    ----------
-    name : str
-        Experiment name.
-    scenario : Scenario
-        Its ``steady_window`` sets the averaging window.
-    setup : Setup
-        For the input unit and limit.
-    log : RunLog
-        Status, divergence time, wall time.
-    arrays : dict
-        The run's :func:`log_arrays`.
-    """
-    t = arrays["t"]
-    n = int(np.sum(arrays["actuated"]))
-    names = [str(x) for x in arrays["coordinate_names"]]
-    mask = steady_mask(t, scenario.steady_window)
-    errors = {}
-    for i in range(n):
-        errors[names[i]] = error_stats((arrays["q_ctrl"][:, i] - arrays["q_ref"][:, i])[mask])
-    for j in range(arrays["q_bem"].shape[1]):
-        errors[names[n + j]] = error_stats((arrays["q_ctrl"][:, n + j] - arrays["q_bem"][:, j])[mask])
-    e_q = np.hstack([arrays["q_ctrl"][:, :n] - arrays["q_ref"], arrays["q_ctrl"][:, n:] - arrays["q_bem"]])
-    diag_names = [str(x) for x in arrays["diagnostics_names"]]
-    diag = arrays["diagnostics"]
-
-    def diag_col(key):
-        return diag[:, diag_names.index(key)] if key in diag_names else None
-
-    metrics = {
-        "experiment": name,
-        "status": log.status,  # replaced below by the balance verdict (docs/robots.md#status)
-        "diverged_at": log.diverged_at,
-        "reason": log.reason,
-        "errors": errors,
-        "error_norm": error_stats(np.linalg.norm(e_q[mask], axis=1)),
-        "steady_window": float(scenario.steady_window),
-        "effort": effort(t, arrays["u"]),
-        "wall_s": float(log.wall_s),
-        "realtime_factor": float((t[-1] if len(t) else 0.0) / max(log.wall_s, 1e-9)),
-        "final_time": float(t[-1]) if len(t) else 0.0,
-        "samples": int(len(t)),
-        "input_unit": setup.input_unit,
-        "units": {"t": "s", "q": [str(x) for x in arrays.get("joint_units", [])],
-                  "coordinates": [str(x) for x in arrays.get("coordinate_units", [])], "u": setup.input_unit},
-    }
-    conv = diag_col("bem_converged")
-    if conv is not None:
-        metrics["bem_failures"] = int(np.sum(conv[1:] < 0.5))
-    damped = diag_col("Dua_damped")
-    if damped is not None:
-        metrics["dua_damped_samples"] = int(np.sum(damped > 0.5))
-    if "gp_far" in arrays:  # GP queried far from its data (GpEstimator.far_from_data)
-        metrics["gp_far_samples"] = int(np.sum(np.any(np.asarray(arrays["gp_far"]) > 0.5, axis=1)))
-    step = setup.loop.controller.profiler.summary()  # measured outside the state (log arrays stay deterministic)
-    if step is not None:
-        metrics["controller_step_us"] = step
-    if arrays["null_space"].shape[1]:
-        ns = np.abs(arrays["null_space"])
-        metrics["null_space"] = {"mean_steady": float(ns[mask].mean()), "max": float(ns.max()),
-                                 "final": float(ns[-1].max())}
-    metrics["max_abs_u"] = float(np.max(np.abs(arrays["u"]))) if len(t) else 0.0
-    metrics["saturated_fraction"] = float(np.mean(np.any(
-        np.abs(arrays["u"]) >= setup.loop.input_limit * (1 - 1e-9), axis=1))) if len(t) else 0.0
-    resolved = getattr(setup, "resolved_scenario", None) or scenario
-    metrics.update(balance_metrics(scenario, setup, log, arrays, reference_terms(resolved, setup.loop.partition)))
-    metrics["scenario"] = to_dict(scenario)
-    return metrics
 
 
 def run_experiment(name: str, overrides: Optional[dict] = None, *, duration: Optional[float] = None,
