@@ -37,6 +37,7 @@ other and raises if both changed to different values.
 """
 
 import dataclasses
+import sys
 from typing import Optional
 
 import numpy as np
@@ -372,7 +373,8 @@ try:  # the GP package is optional for the rest of this module
     from eic_drake.gp.estimator import acceleration_extra, gp_extra
     from eic_drake.gp.fit import fit_gp
     from eic_drake.gp.regression import GpResidual
-    from eic_drake.gp.training import TRAINING_VERSION, cache_dir
+    from eic_drake.gp.cache import cached_arrays, cached_or_trained, settings_hash
+    from eic_drake.gp.training import TRAINING_VERSION
     _HAVE_GP = True
 except ImportError:  # pragma: no cover - registered only when the GP package is there
     _HAVE_GP = False
@@ -431,13 +433,6 @@ def _data_reference(scenario) -> list:
     return scenario.reference.get("x") or [[2.0, 0.8]]
 
 
-def _hash(obj) -> str:
-    import hashlib
-    import json
-
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
-
-
 def collect_cart_data(scenario: CeicGpScenario):
     """Data runs of the cart (module comment above); returns ``(X, Y, t)`` in plant coordinates.
 
@@ -487,10 +482,12 @@ def collect_cart_data(scenario: CeicGpScenario):
 
 
 def cart_gp_model(scenario: CeicGpScenario, progress: bool = False) -> GpResidual:
-    """The cart's GP residual, from the cache (``eic_drake.gp.training.cache_dir``) or trained.
+    """The cart's GP residual, through the GP package's cache (:mod:`eic_drake.gp.cache`, docs/gp.md).
 
-    The data runs are cached too (``triple_cart-data-<key>.npz``), so models with other
-    ``points`` or ``gp_inputs`` reuse them.
+    Only the cart-specific parts are here (the data runs of :func:`collect_cart_data` and the
+    fit); the settings hash, the load-or-train-and-save step and the atomic writes are the
+    library's. The data runs are cached too (``triple_cart-data-<key>.npz``), so models with
+    other ``points`` or ``gp_inputs`` reuse them.
 
     Parameters
     ----------
@@ -499,36 +496,26 @@ def cart_gp_model(scenario: CeicGpScenario, progress: bool = False) -> GpResidua
     progress : bool
         Progress lines on stderr.
     """
-    import sys
+    data_key = settings_hash(_data_key(scenario))
+    key = settings_hash({"data": data_key, "points": scenario.points, "inputs": scenario.gp_inputs,
+                         "training_version": TRAINING_VERSION})
 
-    data_key = _hash(_data_key(scenario))
-    key = _hash({"data": data_key, "points": scenario.points, "inputs": scenario.gp_inputs,
-                 "training_version": TRAINING_VERSION})
-    path = cache_dir() / f"triple_cart-physical-N{scenario.points}-{key}.npz"
-    if path.is_file():
-        try:
-            model = GpResidual.load(path, platform="triple_cart", nominal="physical")
-            if model.metadata.get("key") == key:
-                return model
-        except Exception:  # noqa: BLE001 - a corrupted cache file is retrained
-            pass
-    data_path = cache_dir() / f"triple_cart-data-{data_key}.npz"
-    X = Y = None
-    if data_path.is_file():
-        try:
-            with np.load(data_path) as f:
-                X, Y = f["X"], f["Y"]
-        except Exception:  # noqa: BLE001
-            X = Y = None
-    if X is None:
+    def collect():
         if progress:
             print("  collecting cart data for the GP ...", file=sys.stderr, flush=True)
         X, Y, _ = collect_cart_data(scenario)
-        try:
-            data_path.parent.mkdir(parents=True, exist_ok=True)
-            np.savez_compressed(data_path, X=X, Y=Y)
-        except OSError:
-            pass
+        return {"X": X, "Y": Y}
+
+    def train():
+        data = cached_arrays(f"triple_cart-data-{data_key}.npz", collect, ("X", "Y"), progress)
+        return _fit_cart_gp(scenario, data["X"], data["Y"], key)
+
+    return cached_or_trained(f"triple_cart-physical-N{scenario.points}-{key}.npz", key, GpResidual,
+                             train, platform="triple_cart", nominal="physical", progress=progress)
+
+
+def _fit_cart_gp(scenario: CeicGpScenario, X: np.ndarray, Y: np.ndarray, key: str) -> GpResidual:
+    """Fit the cart's GP on a seeded draw of ``points`` samples, with its held-out error."""
     rng = np.random.default_rng([int(scenario.seed), 31337])
     order = rng.permutation(len(X))
     train, test = order[:scenario.points], order[scenario.points:scenario.points + 2000]
@@ -546,10 +533,6 @@ def cart_gp_model(scenario: CeicGpScenario, progress: bool = False) -> GpResidua
                                    "gp_rmse": float(np.sqrt(np.mean(err[:, c] ** 2))),
                                    "physical_rmse": float(np.sqrt(np.mean(Y[test, c] ** 2)))}
                                   for c in range(Y.shape[1])]
-    try:
-        model.save(path)
-    except Exception:  # noqa: BLE001 - an unwritable cache must not stop the experiment
-        pass
     return model
 
 

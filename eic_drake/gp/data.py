@@ -53,8 +53,6 @@ Points: ``points`` (default 500) samples drawn at random (seeded) from the log a
 """
 
 import dataclasses
-import hashlib
-import json
 import sys
 from typing import Optional
 
@@ -71,6 +69,7 @@ from ..robots import make_plant, partition_of
 from ..scenario import robot_name
 from ..simulation import simulate
 from ..trajectory import SumOfSinusoids
+from .cache import settings_hash
 from .estimator import acceleration_extra
 from .excitation import DitheredController, ExcitationController  # noqa: F401  (re-exported)
 from .filtering import filter_like_acceleration  # noqa: F401  (re-exported)
@@ -212,8 +211,7 @@ class DataSettings:
 
     def key(self) -> str:
         """A short hash of every setting (the cache key of a trained model)."""
-        text = json.dumps(dataclasses.asdict(self), sort_keys=True)
-        return hashlib.sha256(text.encode()).hexdigest()[:16]
+        return settings_hash(dataclasses.asdict(self))
 
 
 #: Gains of the ``peic`` data controller (docs/findings.md's leg recipe).

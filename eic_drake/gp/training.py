@@ -9,23 +9,19 @@ exciting LQR) → targets ``H^e`` for the nominal model → a seeded draw of ``p
 :func:`cached_model` keys a trained model by everything it depends on (the data
 settings, the number of points, the seed, the GP input set and this module's
 ``TRAINING_VERSION``) and keeps it under ``$EIC_DRAKE_CACHE`` (default
-``~/.cache/eic-drake``) as ``gp/<robot>-<nominal>-<formulation>-s<seed>-N<points>-<key>.npz``; a corrupted or
+``~/.cache/eic-drake``; :mod:`eic_drake.gp.cache`, shared with the triple cart) as ``gp/<robot>-<nominal>-<formulation>-s<seed>-N<points>-<key>.npz``; a corrupted or
 foreign file there is retrained and replaced.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
-import os
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-from ..errors import ModelFileError
+from .cache import cache_dir, cached_or_trained, settings_hash  # noqa: F401  (cache_dir re-exported)
 from .data import DataSettings, collect, draw, input_dims, input_names, nominal_for, residual_targets
 from .fit import fit_gp
 from .regression import FORMAT_VERSION, GpResidual
@@ -58,12 +54,6 @@ class TrainResult:
         return rows
 
 
-def cache_dir() -> Path:
-    """Folder of cached models: ``$EIC_DRAKE_CACHE/gp`` or ``~/.cache/eic-drake/gp``."""
-    root = os.environ.get("EIC_DRAKE_CACHE")
-    return (Path(root) if root else Path.home() / ".cache" / "eic-drake") / "gp"
-
-
 def model_key(settings: DataSettings, points: int) -> str:
     """Hash of everything a trained model depends on.
 
@@ -74,9 +64,8 @@ def model_key(settings: DataSettings, points: int) -> str:
     points : int
         Training points.
     """
-    text = json.dumps({"settings": dataclasses.asdict(settings), "points": int(points),
-                       "training_version": TRAINING_VERSION, "format_version": FORMAT_VERSION}, sort_keys=True)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    return settings_hash({"settings": dataclasses.asdict(settings), "points": int(points),
+                          "training_version": TRAINING_VERSION, "format_version": FORMAT_VERSION})
 
 
 #: A channel's GP mean is used only when its held-out RMSE is below (1 − margin) × the
@@ -173,22 +162,7 @@ def cached_model(settings: DataSettings, points: int = 500, progress: bool = Fal
     """
     settings.validate()
     key = model_key(settings, points)
-    path = cache_dir() / f"{settings.robot}-{settings.nominal}-{settings.formulation}-s{settings.seed}-N{points}-{key}.npz"
+    path = f"{settings.robot}-{settings.nominal}-{settings.formulation}-s{settings.seed}-N{points}-{key}.npz"
     kind = StructuredGp if settings.formulation == "structured" else GpResidual
-    if path.is_file() and not refresh:
-        try:
-            model = kind.load(path, platform=settings.robot, nominal=settings.nominal)
-            if model.metadata.get("key") == key:
-                if progress:
-                    print(f"  GP model from cache {path}", file=sys.stderr, flush=True)
-                return model
-        except ModelFileError as exc:
-            if progress:
-                print(f"  cached GP model unusable ({exc}); retraining", file=sys.stderr, flush=True)
-    result = train(settings, points, progress=progress)
-    try:
-        result.model.save(path)
-    except Exception as exc:  # an unwritable cache must not stop the experiment
-        if progress:
-            print(f"  could not cache the GP model at {path}: {exc}", file=sys.stderr, flush=True)
-    return result.model
+    return cached_or_trained(path, key, kind, lambda: train(settings, points, progress=progress).model,
+                             platform=settings.robot, nominal=settings.nominal, progress=progress, refresh=refresh)
