@@ -192,3 +192,18 @@ def test_tests_benchmarks_and_notebooks_import_experiments_from_the_package():
             if path.suffix in suffixes and pattern.search(path.read_text()):
                 bad.append(str(path.relative_to(ROOT)))
     assert not bad, "import eic_drake.diagrams instead of diagrams in: " + ", ".join(bad)
+
+
+def test_every_subpackage_is_listed_in_pyproject():
+    """A non-editable ``pip install .`` ships only the packages pyproject lists: a new
+    subpackage (a folder with ``__init__.py``) missing there imports in the source tree but
+    not from site-packages (``ImportError`` on a fresh install)."""
+    import tomllib
+
+    root = Path(__file__).resolve().parents[1]
+    listed = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(p.parent.relative_to(root).parts) for p in (root / "eic_drake").rglob("__init__.py")}
+    found |= {"eic_drake.diagrams." + ".".join(p.parent.relative_to(root / "diagrams").parts)
+              for p in (root / "diagrams").rglob("__init__.py") if p.parent != root / "diagrams"}
+    missing = sorted(found - listed)
+    assert not missing, f"pyproject.toml [tool.setuptools] packages is missing {missing}"
