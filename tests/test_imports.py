@@ -198,7 +198,7 @@ def test_every_subpackage_is_listed_in_pyproject():
     """A non-editable ``pip install .`` ships only the packages pyproject lists: a new
     subpackage (a folder with ``__init__.py``) missing there imports in the source tree but
     not from site-packages (``ImportError`` on a fresh install)."""
-    import tomllib
+    tomllib = pytest.importorskip("tomllib")  # Python >= 3.11
 
     root = Path(__file__).resolve().parents[1]
     listed = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
