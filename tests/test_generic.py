@@ -137,6 +137,7 @@ def test_analyze_at_the_true_upright_matches_the_simulated_growth():
     assert slope == pytest.approx(sigma, rel=0.1)
 
 
+@pytest.mark.slow
 def test_drake_cart_pole_and_acrobot_balance_with_auto_gains():
     """The README's two commands, shortened (the 20 s runs are in the slow tests)."""
     for robot in (CART_POLE, ACROBOT):

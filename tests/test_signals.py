@@ -86,6 +86,7 @@ def test_signal_during_run_keeps_log_and_metrics_and_replaces_the_earlier_run(tm
     assert sorted(p.name for p in out.iterdir()) == ["log.npz", "metrics.json", "notes.txt"]
 
 
+@pytest.mark.slow
 def test_sigterm_to_montecarlo_stops_its_workers_keeps_records_and_resumes(tmp_path, capsys):
     out = tmp_path / "mc"
     argv = ["montecarlo", "furuta-eic", "--runs", "5", "--workers", "2", "--duration", "1.5", "--out", str(out)]
