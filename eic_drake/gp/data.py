@@ -201,7 +201,7 @@ class DataSettings:
 
     def reality_gap(self):
         """The simulated robot's gap: the preset with ``gap_options`` applied."""
-        gap = gap_preset(self.gap, robot_name(self.robot))
+        gap = gap_preset(self.gap, self.robot)  # the robot file's own description, not its stem
         fields = {f.name for f in dataclasses.fields(type(gap))}
         for key, value in self.gap_options.items():
             if key not in fields:
