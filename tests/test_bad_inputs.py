@@ -990,4 +990,5 @@ def test_disk_full_during_a_study_keeps_the_complete_records(tmp_path, monkeypat
         run_monte_carlo("furuta-eic", 4, executor=pool, duration=0.05, progress=False, records_path=records)
     lines = records.read_text().splitlines()
     assert 1 <= len(lines) < 4 and records.read_text().endswith("\n")
+    assert len(records.read_bytes()) <= 1500  # only what fitted before the disk filled, no partial line
     assert [json.loads(line)["status"] for line in lines] == ["ok"] * len(lines)

@@ -79,6 +79,8 @@ def test_signal_during_run_keeps_log_and_metrics_and_replaces_the_earlier_run(tm
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "interrupted" and "status interrupted" in stdout
     assert 1.0 <= metrics["final_time"] < 20.0
+    log = np.load(out / "log.npz")
+    assert log["t"][-1] == pytest.approx(metrics["final_time"], abs=2.5e-3)  # the log reaches the stop
     assert verify_folder(out) == []
     with np.load(out / "log.npz") as log:
         assert log["t"][-1] == pytest.approx(metrics["final_time"], abs=1e-9)
