@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 from ..report import format_table  # noqa: F401 (re-exported)
 from ..scenario import parse_overrides
 
@@ -53,6 +51,6 @@ def dump_json(data) -> str:
     data : object
         JSON-serialisable data.
     """
-    from ..experiment import _json_default
+    from ..io import json_text
 
-    return json.dumps(data, indent=2, default=_json_default)
+    return json_text(data)

@@ -25,16 +25,14 @@ time), ``table.json`` (every record) and ``table.png`` (per-seed errors, falls m
 
 from __future__ import annotations
 
-import json
 import sys
 import time
-from pathlib import Path
 from typing import Optional
 
 import numpy as np
 
 from ..experiment import check_output_dir
-from ..io import write_bytes
+from ..io import json_text, write_bytes
 from .table_plot import plot_table
 
 #: Paper values (hardware), docs/findings.md#paper-results: coordinate -> (mean, std) in rad, plus effort.
@@ -363,15 +361,8 @@ def _write(table, out, rows, duration, seed_list, wall):
     record = {"table": table, "duration": duration, "seeds": seed_list, "rows": rows, "wall_s": wall,
               "paper": paper}
     write_bytes(out / "table.md", md.encode())
-    write_bytes(out / "table.json", json.dumps(record, indent=2, default=_json_default).encode())
+    write_bytes(out / "table.json", json_text(record).encode())
     plot_table(table, rows, paper, out / "table.png")
     record["markdown"] = md
     return record
 
-
-def _json_default(obj):
-    if isinstance(obj, (np.floating, np.integer, np.bool_)):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    raise TypeError(type(obj))
