@@ -37,6 +37,7 @@ from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from ..dynamics import DynamicsModel, MultibodyDynamics
 from ..errors import ConfigurationError, SignalError
+from .autodiff import AutoDiffModel, ControllerTwin, autodiff_converter
 
 
 class DiagnosticsLayout:
@@ -189,6 +190,36 @@ class ControllerContract:
     def use_exact_bem(self):
         """Solve BEMs to ~1e-11 (for clean finite differences in the analysis); no-op without a BEM."""
 
+    # -- AutoDiffXd (docs/bounds.md#drake-linearize) -------------------------------------
+    def state_groups(self) -> tuple:
+        """``(u group, diagnostics group)``: the discrete groups behind the ``u`` and ``diagnostics`` outputs."""
+        raise NotImplementedError
+
+    def autodiff_scratch(self):
+        """The scratch evaluator of :meth:`autodiff_law` (the model's plant on ``AutoDiffXd``)."""
+        return AutoDiffModel(self.model)
+
+    def autodiff_law(self, admodel, t, x, ref, acc, memory):
+        """``u`` (plant actuation order) on ``AutoDiffXd`` from the inputs (the :class:`ControllerTwin`'s update).
+
+        Parameters
+        ----------
+        admodel : AutoDiffModel
+            :meth:`autodiff_scratch`.
+        t : float or AutoDiffXd
+            Time of the update.
+        x : (2N,) ndarray of AutoDiffXd
+            ``estimated_state``.
+        ref : (3n,) ndarray of AutoDiffXd
+            ``reference``.
+        acc : ndarray of AutoDiffXd or None
+            ``estimated_acceleration``.
+        memory : list of ndarray
+            Float values of every discrete group before the update.
+        """
+        raise ConfigurationError(f"{type(self).__name__} has no AutoDiffXd law (the Drake linearisation "
+                                 "covers the EIC family and the LQR)")
+
 
 class ControllerBase(ControllerContract, LeafSystem):
     """Base ``LeafSystem`` of the library's controllers: the contract's ports, state groups and step.
@@ -217,7 +248,7 @@ class ControllerBase(ControllerContract, LeafSystem):
 
     def __init__(self, model: DynamicsModel, rate: float, diagnostics: DiagnosticsLayout, memory_size: int = 0,
                  acceleration_input: bool = True, variance_input: bool = False, initial_u=None):
-        LeafSystem.__init__(self)
+        LeafSystem.__init__(self, autodiff_converter(ControllerTwin))  # ToAutoDiffXd: docs/bounds.md#drake-linearize
         if not (np.isfinite(rate) and rate > 0):
             raise ConfigurationError(f"control rate must be positive, got {rate}")
         self.model = model
@@ -258,6 +289,10 @@ class ControllerBase(ControllerContract, LeafSystem):
         if self._plant_entry is None:
             raise ConfigurationError(f"the model '{self.model.name}' is not a MultibodyPlant model")
         return self._plant_entry.get_mutable_cache_entry_value(context).GetMutableValueOrThrow()
+
+    def state_groups(self) -> tuple:
+        """``(u group, diagnostics group)`` of this controller's context."""
+        return int(self._u_index), int(self._diag_index)
 
     def dynamic_memory(self) -> list:
         """Indices of the ``memory`` group that are dynamics (kept by the analysis); none by default."""

@@ -414,6 +414,76 @@ class EicFamilyController(ControllerBase):
         diagnostics[:] = ([q_e] + e_a + [e_u] + list(null) + [r.residual, converged, r.iterations, sigma, damped]
                           + kp1 + kd1 + [kp2, kd2])
 
+    def autodiff_law(self, admodel, t, x, ref, acc, memory):
+        """The law of :meth:`step` on ``AutoDiffXd`` (docs/bounds.md#drake-linearize); ``u`` in plant actuation order.
+
+        The BEM is differentiated at its root by the implicit function theorem
+        (:func:`~eic_drake.controllers.autodiff.bem_autodiff`); the inverse of the choice is the
+        undamped one (a damped point raises: the linearisation needs ``σ_min(D_ua)`` above the
+        tolerance). The BEM feed-forward and variance gains are not covered.
+
+        Parameters
+        ----------
+        admodel : AutoDiffModel
+            The model on ``AutoDiffXd``.
+        t : float
+            Time of the update.
+        x, ref : ndarray of AutoDiffXd
+            ``estimated_state`` and ``reference``.
+        acc : ndarray of AutoDiffXd or None
+            ``estimated_acceleration`` (unused by a plain model).
+        memory : list of ndarray
+            Float values of the discrete groups before the update.
+        """
+        from pydrake.math import inv
+
+        from .autodiff import bem_autodiff, values
+        if self.bem_feedforward:
+            raise ConfigurationError("the Drake linearisation does not cover the BEM feed-forward")
+        n, m, N = self.n, self.m, self.N
+        T = admodel.T
+        q, v = T @ x[:N], T @ x[N:]
+        q_a, q_u, v_a, v_u = q[:n], q[n:], v[:n], v[n:]
+        e_a = q_a - ref[:n]
+        v_ext = ref[2 * n:] - self.kp1 * e_a - self.kd1 * (v_a - ref[n:2 * n])
+        v_bem = ref[n:2 * n] if self.bem_use_reference else v_a
+        mem = memory[int(self._mem_index)]
+        guess = mem[self._mem["prev"]] if mem[0] > 0 else values(q_u)
+        q_e = bem_autodiff(admodel, q_a, v_bem, v_ext, guess)
+        v_u_int = -self.kp2 * (q_u - q_e) - self.kd2 * v_u
+        D, H = admodel.dynamics(x)
+        Dua, Duu, Hu = D[n:, :n], D[n:, n:], H[n:]
+        stol = self.singular_tolerance * (abs(values(Duu)[0, 0]) if m == 1 else float(np.linalg.norm(values(Duu))))
+        choice = self.choice
+        if isinstance(choice, PeicChoice):
+            Du = Dua[:, choice.au]
+            inverted = Du
+            qdd = v_ext.copy()
+            rhs = Hu + Dua[:, choice.aa] @ v_ext[choice.aa] + Duu @ v_u_int
+            qdd[choice.au] = -(inv(Du) @ rhs)
+        elif choice.underactuated:
+            raise ConfigurationError("the Drake linearisation does not cover EIC's underactuated demonstration mode")
+        else:
+            inverted = Dua
+            qdd = -(Dua.T @ inv(Dua @ Dua.T) @ (Hu + Duu @ v_u_int))
+            if isinstance(choice, NeicChoice) and n > m:
+                if not (n == 2 and m == 1):
+                    raise ConfigurationError("the Drake linearisation covers NEIC's null space for n = 2, m = 1")
+                d = Dua[0]
+                norm = (d[0] * d[0] + d[1] * d[1]) ** 0.5
+                vn = np.array([d[1] / norm, -d[0] / norm], dtype=object)
+                old = mem[self._mem["Vn"]]
+                if float(old[0]) * values(vn)[0] + float(old[1]) * values(vn)[1] < 0:
+                    vn = -vn
+                qdd = qdd + choice.alpha * vn * (vn @ v_ext)
+        sigma = float(np.linalg.svd(values(inverted), compute_uv=False)[-1])
+        if not sigma > stol:
+            raise ConfigurationError(f"the linearisation point is in the damped region (sigma_min = {sigma:.3g})")
+        tau = D[:n, :n] @ qdd + D[:n, n:] @ v_u_int + H[:n]
+        u = (tau + self.model.actuator.velocity_coefficient * v_a) / self.model.actuator.gain
+        return self._input_order @ u
+
+
 def make_eic_family_controller(variant: str, model: DynamicsModel, gains: EicGains, rate: float,
                                alpha: float = 1.0, q_au: Optional[Sequence[str]] = None, **kwargs):
     """Factory: ``variant`` in ``{"eic", "neic", "peic"}``.

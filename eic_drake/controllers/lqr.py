@@ -36,6 +36,7 @@ from pydrake.systems.framework import LeafSystem
 from ..bem import solve_bem
 from ..dynamics import DynamicsModel
 from ..errors import ConfigurationError
+from .autodiff import ControllerTwin, autodiff_converter
 from .base import ControllerContract, DiagnosticsLayout, StepProfiler
 
 
@@ -295,7 +296,7 @@ class LqrController(ControllerContract, LeafSystem):
 
     def __init__(self, model: DynamicsModel, rate: float, Q_diag, R_diag,
                  bem_gains: Optional[tuple] = None, reference_terms=None, feedforward: str = "regulator"):
-        LeafSystem.__init__(self)
+        LeafSystem.__init__(self, autodiff_converter(ControllerTwin))  # ToAutoDiffXd: docs/bounds.md#drake-linearize
         if not (np.isfinite(rate) and rate > 0):
             raise ConfigurationError(f"control rate must be positive, got {rate}")
         self.model = model
@@ -373,6 +374,46 @@ class LqrController(ControllerContract, LeafSystem):
         """Stored outputs and solver memory are not dynamics."""
         return {int(self._diag): list(range(len(self.diagnostics_names))),
                 int(self._mem): list(range(self.m + self.m * self.m + 1))}
+
+    def state_groups(self) -> tuple:
+        """``(u group, diagnostics group)`` of this controller's context."""
+        return int(self._u), int(self._diag)
+
+    def autodiff_scratch(self):
+        """The coordinate change (the law is linear: no model evaluation)."""
+        return self._coords
+
+    def autodiff_law(self, coords, t, x, ref, acc, memory):
+        """The law of the update on ``AutoDiffXd`` (docs/bounds.md#drake-linearize); ``u`` in plant actuation order.
+
+        Parameters
+        ----------
+        coords : Coordinates
+            :meth:`autodiff_scratch`.
+        t : float
+            Time of the update.
+        x, ref : ndarray of AutoDiffXd
+            ``estimated_state`` and ``reference``.
+        acc : ndarray or None
+            Unused.
+        memory : list of ndarray
+            Float values of the discrete groups (unused: the law has no memory).
+        """
+        n, N = self.n, self.N
+        T = np.asarray(coords.T, float)
+        z = np.concatenate([T @ x[:N], T @ x[N:]])
+        if self.feedforward == "trajectory":
+            raise ConfigurationError("the Drake linearisation does not cover the TVLQR (a time-varying law)")
+        if self.feedforward == "regulator":
+            w = exosystem_state(self.omegas, float(t))
+            u = self.u_star + self.Gamma @ w - self.K @ (z - self.Pi @ w)
+        else:
+            x_ref = np.zeros(2 * N, dtype=object)
+            x_ref[:] = 0.0
+            x_ref[:n] = ref[:n]
+            x_ref[N:N + n] = ref[n:2 * n]
+            u = self.u_star - self.K @ (z - x_ref)
+        return self._input_order @ u
 
 
 # ----------------------------------------------------------------------------- time-varying LQR
