@@ -39,6 +39,8 @@ import eic_drake.diagrams
 CALLBACKS = (
     re.compile(r"^Do[A-Z]\w*$"),
     re.compile(r"^eic_drake\.commands\.\w+\.(register|cmd_\w+)$"),
+    # installed by pydrake's TemplateSystem on every instantiation (not this library's code)
+    re.compile(r"^(ToScalarType|ToAutoDiffXd|ToSymbolic)\w*$"),
 )
 
 _SECTION = re.compile(r"^(?P<title>[A-Z][A-Za-z ]+)\n-{3,}\s*$", re.M)

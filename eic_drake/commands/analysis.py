@@ -11,6 +11,8 @@ def register(sub):
     add_scenario_arguments(p, duration=False)
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.add_argument("--eps", type=float, default=1e-6, help="finite-difference step")
+    p.add_argument("--drake", action="store_true",
+                   help="also linearise with Drake's Linearize on the whole loop (AutoDiffXd) and compare")
     p.set_defaults(func=cmd_analyze)
 
 
@@ -18,6 +20,13 @@ def cmd_analyze(args):
     from ..analysis.linearize import analyze_experiment
 
     report = analyze_experiment(args.name, overrides_of(args), seed=args.seed, eps=args.eps)
+    if getattr(args, "drake", False):
+        from ..analysis.drake_linearize import compare_experiment
+        cmp = compare_experiment(args.name, overrides_of(args), seed=args.seed, eps=args.eps)
+        report["drake_linearize"] = {"spectral_radius": cmp["drake"]["spectral_radius"],
+                                     "spectral_radius_analyze": cmp["analyze"]["spectral_radius"],
+                                     "eigenvalue_error": cmp["eigenvalue_error"],
+                                     "matrix_error": cmp["matrix_error"]}
     if args.json:
         print(dump_json({k: v for k, v in report.items() if not k.startswith("_") and k != "A"}))
         return 0
@@ -29,4 +38,9 @@ def cmd_analyze(args):
     rows = [(f"{abs(z):.6f}", f"{z.real:+.5f}{z.imag:+.5f}j", f"{s.real:+.4f}{s.imag:+.4f}j")
             for z, s in zip(report["_z"], report["_s"])][: args.__dict__.get("top", 12)]
     print(format_table(rows, ["|z|", "z", "s = log(z)/T"]))
+    if "drake_linearize" in report:
+        d = report["drake_linearize"]
+        print(f"Drake Linearize (AutoDiffXd, whole loop): spectral radius {d['spectral_radius']:.9f} "
+              f"(refined fixed point, finite differences {d['spectral_radius_analyze']:.9f}); "
+              f"largest relative eigenvalue difference {d['eigenvalue_error']:.2e}, matrix {d['matrix_error']:.2e}")
     return 0

@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue, InitializeAutoDiff
 from pydrake.multibody.tree import MultibodyForces_
-from pydrake.systems.framework import LeafSystem_, SystemScalarConverter
+from pydrake.systems.framework import BasicVector_, LeafSystem_, SystemScalarConverter
 
 from ..errors import ConfigurationError
 from ..numerics import broyden_solve
@@ -202,6 +202,10 @@ class ControllerTwin(LeafSystem_[AutoDiffXd]):
             port = source.get_input_port(i)
             self._inputs[port.get_name()] = self.DeclareVectorInputPort(port.get_name(), port.size())
         ctx = source.CreateDefaultContext()
+        for i in range(ctx.num_numeric_parameter_groups()):  # same parameters (a context copies them)
+            self.DeclareNumericParameter(BasicVector_[AutoDiffXd](constant(ctx.get_numeric_parameter(i).CopyToVector())))
+        if ctx.num_abstract_parameters() or ctx.num_abstract_states():
+            raise ConfigurationError(f"{type(source).__name__} has abstract parameters or state: no AutoDiffXd twin")
         self._groups = []
         for g in range(ctx.num_discrete_state_groups()):
             self._groups.append(self.DeclareDiscreteState(constant(ctx.get_discrete_state(g).CopyToVector())))

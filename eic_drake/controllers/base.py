@@ -191,6 +191,19 @@ class ControllerContract:
         """Solve BEMs to ~1e-11 (for clean finite differences in the analysis); no-op without a BEM."""
 
     # -- AutoDiffXd (docs/bounds.md#drake-linearize) -------------------------------------
+    def ToAutoDiffXd(self):
+        """This controller on ``AutoDiffXd``: its :class:`~eic_drake.controllers.autodiff.ControllerTwin`.
+
+        (From Python; a ``Diagram`` holding the controller converts it through the same
+        converter from C++.)
+        """
+        from pydrake.autodiffutils import AutoDiffXd
+        if not self.get_system_scalar_converter().IsConvertible[AutoDiffXd, float]():
+            raise ConfigurationError(f"{type(self).__name__} does not convert to AutoDiffXd")
+        twin = ControllerTwin(self)
+        twin._HandlePostConstructionScalarConversion[float](self)
+        return twin
+
     def state_groups(self) -> tuple:
         """``(u group, diagnostics group)``: the discrete groups behind the ``u`` and ``diagnostics`` outputs."""
         raise NotImplementedError
