@@ -134,6 +134,12 @@ class LoopChannels:
         Control period (s).
     fixed_point_residual : float
         ``‖Φ(x*) − x*‖`` at the operating point.
+    x_star : ndarray, optional
+        The operating point (whole state, :class:`~eic_drake.analysis.linearize.StateLayout` order).
+    included : ndarray, optional
+        Indices of the dynamic states (the rows and columns of ``A``).
+    error_of : callable, optional
+        ``error_of(x)``: ``e_q`` of a whole state (plant positions and the stored BEM point).
     """
 
     A: np.ndarray
@@ -144,6 +150,9 @@ class LoopChannels:
     error_names: list
     period: float
     fixed_point_residual: float
+    x_star: Optional[np.ndarray] = None
+    included: Optional[np.ndarray] = None
+    error_of: Optional[object] = None
 
     @property
     def spectral_radius(self) -> float:
@@ -223,7 +232,7 @@ def loop_channels(setup, eps: float = 1e-6) -> LoopChannels:
     B_enc, E_enc = _encoder_channels(loop, layout, offsets, A, E_x, idx)
     return LoopChannels(A, np.hstack([B_tau, B_enc]), E_x, np.hstack([E_tau, E_enc]),
                         [f"torque[{nm}]" for nm in names] + [f"encoder[{nm}]" for nm in names],
-                        list(coords.names), loop.period, residual)
+                        list(coords.names), loop.period, residual, x_star, idx, error_of)
 
 
 def _encoder_channels(loop, layout, offsets, A, E_x, idx):
@@ -487,11 +496,17 @@ def certified_bound(result, kappa: float = 4.0, channels: Optional[LoopChannels]
         "the deterministic loop (same plant, parameter errors, viscous friction, delay, reference, impact) "
         "is simulated, not bounded",
     ]
+    model_error = _model_error_section(result, channels, b)
+    if model_error.get("available"):
+        assumptions = assumptions + [f"model-error bound (radius_model_error): {a}" for a in model_error["assumptions"]]
     return {
         "available": True,
         "radius": radius,
         "norm": "max over the steady window of ||e_q||_2, e_q = [q_a - q_a^d; q_u - q_u^e] (controller coordinates)",
         "assumptions": assumptions,
+        "radius_model_error": model_error.get("radius"),
+        "ratio_model_error": model_error.get("ratio"),
+        "model_error": model_error,
         "ratio": radius / observed if observed > 0 else float("inf"),
         "observed_max": observed,
         "b": [float(x) for x in b],
@@ -509,6 +524,17 @@ def certified_bound(result, kappa: float = 4.0, channels: Optional[LoopChannels]
         "kappa": float(kappa),
         "noise_std": float(gap.noise_std),
     }
+
+
+def _model_error_section(result, channels: LoopChannels, b: np.ndarray) -> dict:
+    """:func:`~eic_drake.analysis.model_error.model_error_bound`, or why it is not available."""
+    from .model_error import model_error_bound
+    if getattr(result.setup.loop.controller, "feedforward", None) is not None:
+        return {"available": False, "reason": "LQR: its feed-forward depends on the reference; not covered"}
+    try:
+        return model_error_bound(result, channels, b)
+    except EicError as exc:
+        return {"available": False, "reason": str(exc)}
 
 
 def bound_metrics(result) -> dict:

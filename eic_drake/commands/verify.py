@@ -109,6 +109,14 @@ def bound_rows(b: dict):
             ("samples with ‖e_q‖ ≤ radius", b["inside_fraction"])]
     for name, w in b["channel_bounds"].items():
         rows.append((f"|{name}| ≤", w))
+    me = b.get("model_error") or {}
+    if me.get("available"):
+        rows += [("model-error bound (nothing simulated): certified radius", me["radius"]),
+                 ("model-error bound: ratio radius / observed", me["ratio"]),
+                 ("model-error bound: max ‖e_lin‖ of the linear reference response", me["linear_max"]),
+                 ("model-error bound: samples with ‖e_q‖ ≤ radius", me["inside_fraction"])]
+    elif me:
+        rows.append(("model-error bound", f"not available: {me.get('reason', '')}"))
     return rows
 
 

@@ -1,0 +1,353 @@
+"""A certified bound that covers the model error: nothing simulated (docs/bounds.md#model-error-bound).
+
+The one-period map ``Φ`` of the *true* loop (the robot with the seed's parameter errors,
+the controller with its nominal model) holds the model error exactly. With the reference
+``ρ_k = [q_a^d; q̇_a^d; q̈_a^d](t_k)`` as an input,
+
+    x_{k+1} = Φ(x_k, ρ_k) = x* + A δx_k + B_r ρ_k + r(x_k, ρ_k) + B w_k,
+    e_{k+1} = e* + E_x δx_k + E_r ρ_k − [q_a^d(t_{k+1}); 0] + r_e(x_k, ρ_k) + E_w w_k,
+
+- ``A, B, E_x, E_w``: :func:`~eic_drake.analysis.bound.loop_channels` (friction and encoder
+  channels ``w``, bounded as in docs/bounds.md#certified-bound);
+- ``B_r, E_r``: central differences of ``Φ`` in the reference, three probe sinusoids per
+  actuated coordinate (:func:`reference_channels`);
+- the reference is a known sum of sinusoids, so the linear part's steady response is
+  analytic: per term ``ρ(t) = Im{ĉ e^{iωt}}``, ``X = (e^{iωT} I − A)⁻¹ B_r ĉ`` and
+  ``e_lin(t_{k+1}) = Im{(E_x X + E_r ĉ − e^{iωT} ĉ_q) e^{iωkT}}`` (frequency response of
+  the discrete map; the terms add);
+- the nonlinear remainder ``r, r_e`` is bounded by sampling: evaluated at ``samples`` points
+  ``(x* + δx_lin(t_k), ρ_k)`` of the linear steady trajectory, it is written as a few main
+  directions (SVD of the samples) with bounded amplitudes plus a small rest bounded per
+  component, and enters through the exact ℓ1 bound (:func:`structured_remainder_bound`).
+
+Then per sample and component ``|e_j(k)| ≤ |e_lin,j(k)| + b_rem,j + ε_e,j + b_j`` and the
+radius is the largest ``‖·‖₂`` of that envelope over the steady window. What it assumes
+(listed in ``bound.model_error.assumptions``): the remainder on the true trajectory is
+within its sampled maximum on the linear one (a sampling argument, not a proof); the
+disturbance channels as in the existing bound; no push (its response is not bounded here).
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Optional
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+
+from ..errors import EicError
+from .bound import LoopChannels, l1_bound
+
+# Probe sinusoids (ω, φ): ρ_j ∝ [sin φ, ω cos φ, −ω² sin φ] = [1, 0, −1], [0, 1, 0], [1, 0, −4].
+_PROBES = ((1.0, np.pi / 2), (1.0, 0.0), (2.0, np.pi / 2))
+
+
+class TimedPeriodMap:
+    """``Φ(x, t_k)``: the loop's state one period after ``x`` at ``t_k`` (the reference at ``t_k``).
+
+    Like :class:`~eic_drake.analysis.linearize.PeriodMap`, at any sample time; the end of
+    the period is the next event time as Drake computes it, ``(k + 1) T``.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The loop (its own context and simulator are created here).
+    N : int
+        Plant positions.
+    """
+
+    def __init__(self, loop, N: int):
+        from .linearize import StateLayout
+        self.loop = loop
+        self.period = loop.period
+        self.context = loop.create_context(np.zeros(N), np.zeros(N))
+        loop.controller.use_exact_bem()
+        self.layout = StateLayout(loop.diagram, self.context)
+        self.simulator = Simulator(loop.diagram, self.context)
+        integ = self.simulator.get_mutable_integrator()
+        integ.set_maximum_step_size(self.period / 4)
+        integ.request_initial_step_size_target(self.period / 8)
+        integ.set_target_accuracy(1e-10)
+
+    def __call__(self, x: np.ndarray, k: int = 0) -> np.ndarray:
+        """The state one period after ``x`` at ``t_k = k T``.
+
+        Parameters
+        ----------
+        x : ndarray
+            Whole state.
+        k : int
+            Sample index.
+        """
+        self.context.SetTime(k * self.period)
+        self.layout.set(self.context, x)
+        self.simulator.Initialize()
+        self.simulator.AdvanceTo((k + 1) * self.period)
+        return self.layout.get(self.context)
+
+
+def _reference_vector(terms_by_coordinate, n: int, t: float) -> np.ndarray:
+    rho = np.zeros(3 * n)
+    for j, terms in enumerate(terms_by_coordinate):
+        for A, w, phi in terms:
+            s, c = np.sin(w * t + phi), np.cos(w * t + phi)
+            rho[j] += A * s
+            rho[n + j] += A * w * c
+            rho[2 * n + j] -= A * w * w * s
+    return rho
+
+
+def reference_channels(name: str, scenario, ch: LoopChannels, h: float = 1e-4) -> tuple:
+    """``(B_r, E_r)``: ``∂Φ/∂ρ`` over the dynamic states and ``∂e/∂ρ``, by probe references.
+
+    For each actuated coordinate ``j`` and probe ``(ω, φ)``, the loop is built with the
+    reference ``±h sin(ωt + φ)`` on ``j`` alone and ``Φ(x*)`` evaluated at ``t = 0``, where
+    ``ρ_j = ±h [sin φ, ω cos φ, −ω² sin φ]``; three probes give the three columns.
+
+    Parameters
+    ----------
+    name : str
+        Experiment name.
+    scenario : Scenario
+        The analysis scenario of ``ch`` (zero reference).
+    ch : LoopChannels
+        The linearisation (with ``x_star``, ``included``, ``error_of``).
+    h : float
+        Probe amplitude.
+    """
+    from ..experiment import get_experiment
+    idx, x_star = ch.included, ch.x_star
+    P = np.array([[np.sin(p), w * np.cos(p), -w * w * np.sin(p)] for w, p in _PROBES]).T  # (3, 3)
+    base = get_experiment(name).build(scenario)
+    part = base.loop.partition
+    n, N = part.n, len(part.joint_names)
+    actuated = list(part.actuated_names)
+    B_r = np.zeros((idx.size, 3 * n))
+    E_r = np.zeros((N, 3 * n))
+    for j, joint in enumerate(actuated):
+        dX, dE = [], []
+        for w, p in _PROBES:
+            out = []
+            for sign in (1.0, -1.0):
+                s = copy.deepcopy(scenario)
+                s.reference = {joint: [[sign * h, w, p]]}
+                s.validate()
+                loop = get_experiment(name).build(s).loop
+                out.append(TimedPeriodMap(loop, N)(x_star, 0))
+            dX.append((out[0][idx] - out[1][idx]) / (2 * h))
+            dE.append((ch.error_of(out[0]) - ch.error_of(out[1])) / (2 * h))
+        cols = [j, n + j, 2 * n + j]
+        B_r[:, cols] = np.array(dX).T @ np.linalg.inv(P)
+        E_r[:, cols] = np.array(dE).T @ np.linalg.inv(P)
+    return B_r, E_r, actuated
+
+
+def linear_reference_response(ch: LoopChannels, B_r, E_r, terms_by_coordinate, t: np.ndarray) -> tuple:
+    """Steady linear response to the reference at the times ``t``: ``(e_lin, δx_lin)``.
+
+    ``e_lin[k]`` is the error logged at ``t[k]`` (module docstring); ``δx_lin[k]`` the
+    dynamic state at ``t[k]``.
+
+    Parameters
+    ----------
+    ch : LoopChannels
+        The linearisation.
+    B_r, E_r : ndarray
+        :func:`reference_channels`.
+    terms_by_coordinate : list of (k, 3) array_like
+        ``[A, ω, φ]`` per term and actuated coordinate.
+    t : (K,) ndarray
+        Sample times (multiples of the period).
+    """
+    n = len(terms_by_coordinate)
+    N = ch.E_x.shape[0]
+    T = ch.period
+    k = np.rint(np.asarray(t) / T)
+    e = np.zeros((len(k), N))
+    dx = np.zeros((len(k), ch.A.shape[0]))
+    I = np.eye(ch.A.shape[0])
+    for j, terms in enumerate(terms_by_coordinate):
+        for A, w, phi in terms:
+            c = np.zeros(3 * n, complex)
+            c[[j, n + j, 2 * n + j]] = A * np.exp(1j * phi) * np.array([1.0, 1j * w, -w * w])
+            z = np.exp(1j * w * T)
+            X = np.linalg.solve(z * I - ch.A, B_r @ c)
+            cq = np.zeros(N, complex)
+            cq[j] = c[j]
+            Ehat = ch.E_x @ X + E_r @ c - z * cq
+            phase = np.exp(1j * w * (k - 1)[:, None] * T)
+            e += np.imag(Ehat[None, :] * phase)
+            dx += np.imag(X[None, :] * np.exp(1j * w * k[:, None] * T))
+    return e, dx
+
+
+def remainder_bound(name: str, scenario_true, ch: LoopChannels, B_r, E_r, terms, samples_k, e_star) -> tuple:
+    """The nonlinear remainder ``(R_x, ε_e)`` at sampled points of the linear trajectory.
+
+    ``R_x`` (samples × dynamic states) holds ``r`` at each point; ``ε_e`` the largest
+    ``|r_e|`` per error component.
+
+    Parameters
+    ----------
+    name : str
+        Experiment name.
+    scenario_true : Scenario
+        The run's scenario without push, noise, quantisation and Coulomb friction (the
+        reference kept).
+    ch : LoopChannels
+        The linearisation.
+    B_r, E_r : ndarray
+        :func:`reference_channels`.
+    terms : list
+        Reference terms per actuated coordinate.
+    samples_k : sequence of int
+        Sample indices ``k`` of the points.
+    e_star : (N,) ndarray
+        Error at the fixed point.
+    """
+    from ..experiment import get_experiment
+    idx, x_star = ch.included, ch.x_star
+    loop = get_experiment(name).build(scenario_true).loop
+    N = ch.E_x.shape[0]
+    n = len(terms)
+    pm = TimedPeriodMap(loop, N)
+    T = ch.period
+    ks = np.asarray(samples_k, int)
+    _, dx = linear_reference_response(ch, B_r, E_r, terms, ks * T)
+    R_x = np.zeros((len(ks), idx.size))
+    eps_e = np.zeros(N)
+    for row, k in enumerate(ks):
+        x = x_star.copy()
+        x[idx] += dx[row]
+        rho = _reference_vector(terms, n, k * T)
+        y = pm(x, int(k))
+        lin = x_star[idx] + ch.A @ dx[row] + B_r @ rho
+        qd_next = np.zeros(N)
+        qd_next[:n] = _reference_vector(terms, n, (k + 1) * T)[:n]
+        e_lin = e_star + ch.E_x @ dx[row] + E_r @ rho - qd_next
+        R_x[row] = y[idx] - lin
+        eps_e = np.maximum(eps_e, np.abs(ch.error_of(y) - e_lin))
+    return R_x, eps_e
+
+
+def structured_remainder_bound(ch: LoopChannels, R_x: np.ndarray, directions: int = 3) -> tuple:
+    """ℓ1 bound of the remainder's response: its main directions as channels, the rest per component.
+
+    With the SVD of the sampled remainders ``R_x = U Σ Vᵀ``, the remainder is written
+    ``r = V_p s + ρ``: ``V_p`` the first ``p`` right singular vectors, ``|s_i| ≤ max |R_x V_p|_i``
+    and ``|ρ_c| ≤ max |R_x − R_x V_p V_pᵀ|_c`` over the samples. The ℓ1 bound of the
+    channels ``V_p`` plus that of the full-state channel ``ρ`` bounds the response of every
+    remainder sequence inside that set (a far smaller set than a box on every component).
+
+    Parameters
+    ----------
+    ch : LoopChannels
+        The linearisation.
+    R_x : (K, k) ndarray
+        Sampled remainders (:func:`remainder_bound`).
+    directions : int
+        ``p``.
+
+    Returns
+    -------
+    b : (N,) ndarray
+        Bound per error component.
+    info : dict
+        ``directions``, ``direction_bounds``, ``residual_max``.
+    """
+    k = ch.A.shape[0]
+    N = ch.E_x.shape[0]
+    p = int(min(directions, R_x.shape[0], k))
+    _, _, Vt = np.linalg.svd(R_x, full_matrices=False)
+    V = Vt[:p].T
+    S = R_x @ V
+    W_s = np.max(np.abs(S), axis=0)
+    res = np.max(np.abs(R_x - S @ V.T), axis=0)
+    main = LoopChannels(ch.A, V, ch.E_x, np.zeros((N, p)), [f"remainder_direction[{i}]" for i in range(p)],
+                        ch.error_names, ch.period, ch.fixed_point_residual)
+    full = LoopChannels(ch.A, np.eye(k), ch.E_x, np.zeros((N, k)), [f"remainder[{i}]" for i in range(k)],
+                        ch.error_names, ch.period, ch.fixed_point_residual)
+    b = l1_bound(main, W_s)["b"] + l1_bound(full, res)["b"]
+    return b, {"directions": p, "direction_bounds": [float(v) for v in W_s], "residual_max": float(res.max())}
+
+
+def model_error_bound(result, ch: LoopChannels, b_disturbance: np.ndarray, samples: int = 64) -> dict:
+    """The bound of the module docstring for a finished run (the ``bound.model_error`` section).
+
+    Parameters
+    ----------
+    result : RunResult
+        A finished run (no push).
+    ch : LoopChannels
+        The linearisation of the run's analysis scenario (with ``x_star``).
+    b_disturbance : (N,) ndarray
+        ℓ1 (and noise) bound per component of the friction and encoder channels.
+    samples : int
+        Points of the linear steady trajectory where the remainder is evaluated.
+    """
+    import time
+
+    from ..metrics import steady_mask
+    from .bound import analysis_copy, deterministic_copy, error_of_arrays
+
+    start = time.perf_counter()
+    scenario = result.scenario
+    if scenario.disturbance is not None:
+        raise EicError("the model-error bound does not cover a push (its response is not bounded)")
+    if ch.x_star is None:
+        raise EicError("the linearisation has no operating point")
+    name = result.name
+    sc0 = analysis_copy(scenario)
+    B_r, E_r, actuated = reference_channels(name, sc0, ch)
+    loop = result.setup.loop
+    terms = [np.asarray(tt, float).reshape(-1, 3) for tt in loop.reference._terms]
+    t = np.asarray(result.arrays["t"], float)
+    mask = steady_mask(t, scenario.steady_window)
+    if not mask.any():
+        raise EicError("no steady samples: no bound")
+    e_star = ch.error_of(ch.x_star)
+    e_lin, _ = linear_reference_response(ch, B_r, E_r, terms, t)
+    e_lin = e_lin + e_star
+    ks = np.rint(t[mask] / ch.period).astype(int)
+    picks = ks[np.linspace(0, len(ks) - 2, min(samples, len(ks) - 1)).astype(int)]
+    s_true = deterministic_copy(scenario)
+    s_true.disturbance = None
+    s_true.initial_state, s_true.initial_velocity = {}, {}
+    s_true.validate()
+    R_x, eps_e = remainder_bound(name, s_true, ch, B_r, E_r, terms, picks, e_star)
+    b_struct, info = structured_remainder_bound(ch, R_x)
+    b_rem = b_struct + eps_e
+    env = np.abs(e_lin) + b_rem + b_disturbance
+    e = error_of_arrays(result.arrays)
+    k = min(len(e), len(env))
+    m = mask[:k]
+    radius = float(np.linalg.norm(env[:k], axis=1)[m].max())
+    e_norm = np.linalg.norm(e[:k], axis=1)
+    observed = float(e_norm[m].max())
+    contained = np.all(np.abs(e[:k]) <= env[:k] * (1 + 1e-9), axis=1)
+    assumptions = [
+        "model error inside the map: the one-period map of the true loop (robot with the seed's parameter "
+        "errors, controller with its nominal model) linearised at its fixed point",
+        "reference response analytic: frequency response of the discrete map to the known sum of sinusoids",
+        f"nonlinear remainder inside the set spanned by its {len(picks)} samples on the linear steady trajectory "
+        f"({info['directions']} main directions with their largest amplitudes, the rest per component): a sampling "
+        "argument, not a proof; it enters through the exact l1 bound",
+        "friction and encoder channels as in the disturbance bound",
+        "no push; no simulation of the run",
+    ]
+    return {
+        "available": True,
+        "radius": radius,
+        "ratio": radius / observed if observed > 0 else float("inf"),
+        "observed_max": observed,
+        "linear_max": float(np.linalg.norm(e_lin[:k], axis=1)[m].max()),
+        "b_remainder": [float(v) for v in b_rem],
+        "remainder_state_max": float(np.abs(R_x).max()),
+        "remainder_directions": info,
+        "remainder_samples": int(len(picks)),
+        "contained_fraction": float(np.mean(contained[m])),
+        "inside_fraction": float(np.mean(e_norm[m] <= radius)),
+        "reference_coordinates": actuated,
+        "assumptions": assumptions,
+        "seconds": float(time.perf_counter() - start),
+    }
