@@ -31,6 +31,7 @@ EXPERIMENTS = {
     "leg3-lqr": "eic_drake.diagrams.baselines:leg3_lqr",
     "furuta-tvlqr": "eic_drake.diagrams.baselines:furuta_tvlqr",
     "leg3-tvlqr": "eic_drake.diagrams.baselines:leg3_tvlqr",
+    "cart3-tvlqr": "eic_drake.diagrams.baselines:cart3_tvlqr",
     "eic": "eic_drake.diagrams.generic:generic_eic",
     "peic": "eic_drake.diagrams.generic:generic_peic",
     "neic": "eic_drake.diagrams.generic:generic_neic",

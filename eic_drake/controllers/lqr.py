@@ -518,10 +518,15 @@ class TvlqrController(LqrController):
         A fresh finalized plant of the model's robot (goes into the design diagram).
     bem_gains : (kp1, kd1), optional
         Gains of the comparison BEM in the diagnostics.
+    discrete : bool
+        Design in discrete time (:func:`~eic_drake.controllers.riccati.discrete_tvlqr`: per-knot
+        ``Linearize`` and ``DiscreteTimeApproximation``, the Riccati difference equation, the
+        final cost from the discrete LQR) instead of Drake's continuous
+        ``FiniteHorizonLinearQuadraticRegulator``.
     """
 
     def __init__(self, model: DynamicsModel, rate: float, Q_diag, R_diag, t, x0, u0, plant,
-                 bem_gains: Optional[tuple] = None):
+                 bem_gains: Optional[tuple] = None, discrete: bool = False):
         super().__init__(model, rate, Q_diag, R_diag, bem_gains=bem_gains, feedforward="trajectory")
         from pydrake.systems.controllers import LinearQuadraticRegulator
 
@@ -530,14 +535,22 @@ class TvlqrController(LqrController):
         Qc = np.diag(np.asarray(Q_diag, float))
         Rc = np.diag(np.asarray(R_diag, float))
         A, B, _ = linearize_model(model)
-        _, Sc = LinearQuadraticRegulator(A, B, Qc, Rc)
+        if discrete:
+            _, Sc = DiscreteTimeLinearQuadraticRegulator(self.Ad, self.Bd, Qc, Rc)
+        else:
+            _, Sc = LinearQuadraticRegulator(A, B, Qc, Rc)
         order = c.input_order
         Q, Qf = Tb.T @ Qc @ Tb, Tb.T @ Sc @ Tb
         R = order @ Rc @ order.T
         self.t_nom = np.asarray(t, float)
         self.x_nom = np.asarray(x0, float)
         self.u_nom = np.asarray(u0, float)
-        self.K_nom = design_tvlqr(actuated_plant(plant, model), self.t_nom, self.x_nom, self.u_nom, Q, R, Qf)
+        if discrete:
+            from .riccati import discrete_tvlqr
+            self.K_nom = discrete_tvlqr(actuated_plant(plant, model), self.t_nom, self.x_nom, self.u_nom, Q, R, Qf,
+                                        self.period)
+        else:
+            self.K_nom = design_tvlqr(actuated_plant(plant, model), self.t_nom, self.x_nom, self.u_nom, Q, R, Qf)
         self._order = order
 
     def _trajectory_law(self, t: float, x: np.ndarray) -> np.ndarray:
