@@ -71,5 +71,5 @@ def test_model_error_bound_contains_a_furuta_run():
     me = res.metrics["bound"]["model_error"]
     assert me["available"], me
     assert me["inside_fraction"] == 1.0 and me["contained_fraction"] == 1.0
-    assert 1.0 < me["ratio"] < 50.0
+    assert 1.0 < me["ratio"] <= 5.0  # the goal of the issue, on the Furuta
     assert any(a.startswith("model-error bound") for a in res.metrics["bound"]["assumptions"])

@@ -181,19 +181,18 @@ def linear_reference_response(ch: LoopChannels, B_r, E_r, terms_by_coordinate, t
     return e, dx
 
 
-def remainder_bound(name: str, scenario_true, ch: LoopChannels, B_r, E_r, terms, samples_k, e_star) -> tuple:
-    """The nonlinear remainder ``(R_x, ε_e)`` at sampled points of the linear trajectory.
+def remainder_samples(pm: "TimedPeriodMap", ch: LoopChannels, B_r, E_r, terms, samples_k, e_star,
+                      dx_extra=None, r_fit=None, re_fit=None) -> tuple:
+    """Sampled remainders ``(R_x, R_e)`` of the map at points ``x* + δx_lin(t_k) (+ δx_extra)``.
 
-    ``R_x`` (samples × dynamic states) holds ``r`` at each point; ``ε_e`` the largest
-    ``|r_e|`` per error component.
+    ``R_x[m] = Φ(x_m, t_k) − (x* + A δx_m + B_r ρ_k) − r_fit[m]`` over the dynamic states and
+    ``R_e[m]`` the same for the error rows before the reference is subtracted
+    (``e* + E_x δx_m + E_r ρ_k + re_fit[m]``), with ``δx_m = δx_lin(t_k) + δx_extra[m]``.
 
     Parameters
     ----------
-    name : str
-        Experiment name.
-    scenario_true : Scenario
-        The run's scenario without push, noise, quantisation and Coulomb friction (the
-        reference kept).
+    pm : TimedPeriodMap
+        ``Φ`` of the true loop with the run's reference.
     ch : LoopChannels
         The linearisation.
     B_r, E_r : ndarray
@@ -204,30 +203,33 @@ def remainder_bound(name: str, scenario_true, ch: LoopChannels, B_r, E_r, terms,
         Sample indices ``k`` of the points.
     e_star : (N,) ndarray
         Error at the fixed point.
+    dx_extra, r_fit, re_fit : ndarray, optional
+        A state offset per sample and a modelled remainder (states, error rows) per sample.
     """
-    from ..experiment import get_experiment
     idx, x_star = ch.included, ch.x_star
-    loop = get_experiment(name).build(scenario_true).loop
     N = ch.E_x.shape[0]
     n = len(terms)
-    pm = TimedPeriodMap(loop, N)
     T = ch.period
     ks = np.asarray(samples_k, int)
     _, dx = linear_reference_response(ch, B_r, E_r, terms, ks * T)
+    if dx_extra is not None:
+        dx = dx + dx_extra
     R_x = np.zeros((len(ks), idx.size))
-    eps_e = np.zeros(N)
+    R_e = np.zeros((len(ks), N))
     for row, k in enumerate(ks):
         x = x_star.copy()
         x[idx] += dx[row]
         rho = _reference_vector(terms, n, k * T)
         y = pm(x, int(k))
-        lin = x_star[idx] + ch.A @ dx[row] + B_r @ rho
-        qd_next = np.zeros(N)
-        qd_next[:n] = _reference_vector(terms, n, (k + 1) * T)[:n]
-        e_lin = e_star + ch.E_x @ dx[row] + E_r @ rho - qd_next
-        R_x[row] = y[idx] - lin
-        eps_e = np.maximum(eps_e, np.abs(ch.error_of(y) - e_lin))
-    return R_x, eps_e
+        # error_of gives [q_a; q_u − q_u^e] (the reference is subtracted outside): its model
+        # e* + E_x δx + E_r ρ has no q_a^d term either.
+        R_x[row] = y[idx] - (x_star[idx] + ch.A @ dx[row] + B_r @ rho)
+        R_e[row] = ch.error_of(y) - (e_star + ch.E_x @ dx[row] + E_r @ rho)
+    if r_fit is not None:
+        R_x -= r_fit
+    if re_fit is not None:
+        R_e -= re_fit
+    return R_x, R_e
 
 
 def structured_remainder_bound(ch: LoopChannels, R_x: np.ndarray, directions: int = 3) -> tuple:
@@ -271,7 +273,92 @@ def structured_remainder_bound(ch: LoopChannels, R_x: np.ndarray, directions: in
     return b, {"directions": p, "direction_bounds": [float(v) for v in W_s], "residual_max": float(res.max())}
 
 
-def model_error_bound(result, ch: LoopChannels, b_disturbance: np.ndarray, samples: int = 64) -> dict:
+def fundamental_frequency(terms, tol: float = 1e-9) -> float:
+    """The reference's fundamental ``ω0`` (every term's frequency an integer multiple), or 0 if none.
+
+    Parameters
+    ----------
+    terms : list of (k, 3) array_like
+        ``[A, ω, φ]`` per term and actuated coordinate.
+    tol : float
+        Relative tolerance of the integer ratios.
+    """
+    ws = sorted({float(w) for tt in terms for _, w, _ in np.asarray(tt, float).reshape(-1, 3) if w > 0})
+    if not ws:
+        return 0.0
+    for div in range(1, 65):  # ω0 = ω_min / div
+        w0 = ws[0] / div
+        if all(abs(w / w0 - round(w / w0)) < tol * w / w0 for w in ws):
+            return w0
+    return 0.0
+
+
+def _fourier_design(theta: np.ndarray, H: int) -> np.ndarray:
+    cols = [np.ones_like(theta)]
+    for h in range(1, H + 1):
+        cols += [np.cos(h * theta), np.sin(h * theta)]
+    return np.column_stack(cols)
+
+
+def periodic_remainder_response(ch: LoopChannels, R_x, R_e, theta, w0: float, t, H: int = 12) -> tuple:
+    """Steady response ``(e_2, δx_2)`` at times ``t`` to a remainder that is periodic in the phase ``θ = ω0 t``.
+
+    The sampled remainders ``R_x`` (states) and ``R_e`` (error rows) are fitted by a Fourier
+    series of ``H`` harmonics in ``θ`` (least squares), and each harmonic ``ĉ e^{ihω0 t}``
+    goes through the discrete map's frequency response, ``X_h = (e^{ihω0 T} I − A)⁻¹ ĉ_h``
+    (``h = 0``: ``(I − A)⁻¹ c_0``); ``e_2(t_{k+1}) = E_x δx_2(t_k) + r_e(t_k)``.
+
+    Parameters
+    ----------
+    ch : LoopChannels
+        The linearisation.
+    R_x : (M, k) ndarray
+        Sampled state remainders.
+    R_e : (M, N) ndarray
+        Sampled error-row remainders.
+    theta : (M,) ndarray
+        Phases of the samples.
+    w0 : float
+        Fundamental frequency (rad/s).
+    t : (K,) ndarray
+        Times (multiples of the period) of the output.
+    H : int
+        Harmonics.
+
+    Returns
+    -------
+    e_2 : (K, N) ndarray
+    dx_2 : (K, k) ndarray
+    fit_residual : float
+        Largest residual of the Fourier fit of ``R_x`` over the samples.
+    """
+    H = int(min(H, (len(theta) - 1) // 2))
+    F = _fourier_design(np.asarray(theta, float), H)
+    Cx = np.linalg.lstsq(F, R_x, rcond=None)[0]
+    Ce = np.linalg.lstsq(F, R_e, rcond=None)[0]
+    fit_residual = float(np.max(np.abs(F @ Cx - R_x)))
+    T, I = ch.period, np.eye(ch.A.shape[0])
+    k = np.rint(np.asarray(t, float) / T)
+    X = [np.linalg.solve(I - ch.A, Cx[0])]
+    for h in range(1, H + 1):  # a cos + b sin = Im{(b + i a) e^{ihθ}}
+        X.append(np.linalg.solve(np.exp(1j * h * w0 * T) * I - ch.A, Cx[2 * h] + 1j * Cx[2 * h - 1]))
+
+    def states(kk):
+        out = np.tile(X[0], (len(kk), 1))
+        for h in range(1, H + 1):
+            out = out + np.imag(X[h][None, :] * np.exp(1j * h * w0 * kk[:, None] * T))
+        return out
+
+    def error_rows(kk):
+        return _fourier_design(w0 * kk * T, H) @ Ce
+
+    dx, dx_prev = states(k), states(k - 1)
+    re_prev = error_rows(k - 1)
+    e2 = dx_prev @ ch.E_x.T + re_prev
+    return e2, dx, fit_residual
+
+
+def model_error_bound(result, ch: LoopChannels, b_disturbance: np.ndarray, samples: int = 96) -> dict:
     """The bound of the module docstring for a finished run (the ``bound.model_error`` section).
 
     Parameters
@@ -308,20 +395,45 @@ def model_error_bound(result, ch: LoopChannels, b_disturbance: np.ndarray, sampl
     e_star = ch.error_of(ch.x_star)
     e_lin, _ = linear_reference_response(ch, B_r, E_r, terms, t)
     e_lin = e_lin + e_star
-    ks = np.rint(t[mask] / ch.period).astype(int)
-    picks = ks[np.linspace(0, len(ks) - 2, min(samples, len(ks) - 1)).astype(int)]
     s_true = deterministic_copy(scenario)
     s_true.disturbance = None
     s_true.initial_state, s_true.initial_velocity = {}, {}
     s_true.validate()
-    R_x, eps_e = remainder_bound(name, s_true, ch, B_r, E_r, terms, picks, e_star)
+    from ..experiment import get_experiment
+    pm = TimedPeriodMap(get_experiment(name).build(s_true).loop, len(ch.error_names))
+    k0 = int(np.rint(t[mask][0] / ch.period))
+    w0 = fundamental_frequency(terms)
+    if w0 > 0:  # the remainder is periodic in the phase ω0 t: its response is computed, the rest bounded
+        steps = 2 * np.pi / w0 / ch.period
+        picks = k0 + np.rint(np.arange(samples) * steps / samples).astype(int)
+        R1_x, R1_e = remainder_samples(pm, ch, B_r, E_r, terms, picks, e_star)
+        theta = w0 * picks * ch.period
+        e_2, _, fit_residual = periodic_remainder_response(ch, R1_x, R1_e, theta, w0, t)
+        _, dx2, _ = periodic_remainder_response(ch, R1_x, R1_e, theta, w0, picks * ch.period)
+        H = int(min(12, (len(theta) - 1) // 2))
+        F = _fourier_design(theta, H)
+        r_fit = F @ np.linalg.lstsq(F, R1_x, rcond=None)[0]
+        re_fit = F @ np.linalg.lstsq(F, R1_e, rcond=None)[0]
+        R_x, R_e = remainder_samples(pm, ch, B_r, E_r, terms, picks, e_star, dx2, r_fit, re_fit)
+        order = 2
+        if not np.abs(R_x).max() < np.abs(R1_x).max():  # the correction does not shrink the remainder
+            R_x, R_e, e_2, order = R1_x, R1_e, np.zeros_like(e_lin), 1
+    else:
+        ks = np.rint(t[mask] / ch.period).astype(int)
+        picks = ks[np.linspace(0, len(ks) - 2, min(samples, len(ks) - 1)).astype(int)]
+        R_x, R_e = remainder_samples(pm, ch, B_r, E_r, terms, picks, e_star)
+        e_2, fit_residual, R1_x, order = np.zeros_like(e_lin), 0.0, R_x, 1
+    eps_e = np.max(np.abs(R_e), axis=0)
     b_struct, info = structured_remainder_bound(ch, R_x)
     b_rem = b_struct + eps_e
-    env = np.abs(e_lin) + b_rem + b_disturbance
+    b_first, _ = structured_remainder_bound(ch, R1_x)
+    env = np.abs(e_lin + e_2) + b_rem + b_disturbance
+    env_first = np.abs(e_lin) + b_first + np.max(np.abs(R1_e), axis=0) + b_disturbance
     e = error_of_arrays(result.arrays)
     k = min(len(e), len(env))
     m = mask[:k]
     radius = float(np.linalg.norm(env[:k], axis=1)[m].max())
+    radius_first = float(np.linalg.norm(env_first[:k], axis=1)[m].max())
     e_norm = np.linalg.norm(e[:k], axis=1)
     observed = float(e_norm[m].max())
     contained = np.all(np.abs(e[:k]) <= env[:k] * (1 + 1e-9), axis=1)
@@ -329,9 +441,15 @@ def model_error_bound(result, ch: LoopChannels, b_disturbance: np.ndarray, sampl
         "model error inside the map: the one-period map of the true loop (robot with the seed's parameter "
         "errors, controller with its nominal model) linearised at its fixed point",
         "reference response analytic: frequency response of the discrete map to the known sum of sinusoids",
-        f"nonlinear remainder inside the set spanned by its {len(picks)} samples on the linear steady trajectory "
-        f"({info['directions']} main directions with their largest amplitudes, the rest per component): a sampling "
-        "argument, not a proof; it enters through the exact l1 bound",
+        ("nonlinear remainder periodic in the reference's phase: its Fourier series (fitted on "
+         f"{len(picks)} samples over one reference period) goes through the frequency response; what is left, "
+         "sampled again on the corrected trajectory, " if order == 2 else
+         f"nonlinear remainder, sampled at {len(picks)} points of the linear steady trajectory, ")
+        + f"is taken to stay inside the set spanned by its samples ({info['directions']} main directions with "
+        "their largest amplitudes, the rest per component): a sampling argument, not a proof; it enters "
+        "through the exact l1 bound",
+        "deviations from the computed trajectory (the disturbances' response) change the remainder only to "
+        "first order (as in the disturbance bound)",
         "friction and encoder channels as in the disturbance bound",
         "no push; no simulation of the run",
     ]
@@ -341,9 +459,16 @@ def model_error_bound(result, ch: LoopChannels, b_disturbance: np.ndarray, sampl
         "ratio": radius / observed if observed > 0 else float("inf"),
         "observed_max": observed,
         "linear_max": float(np.linalg.norm(e_lin[:k], axis=1)[m].max()),
+        "corrected_max": float(np.linalg.norm((e_lin + e_2)[:k], axis=1)[m].max()),
         "b_remainder": [float(v) for v in b_rem],
         "remainder_state_max": float(np.abs(R_x).max()),
         "remainder_directions": info,
+        "order": order,
+        "fundamental_frequency": float(w0),
+        "first_order_remainder_state_max": float(np.abs(R1_x).max()),
+        "fourier_fit_residual": float(fit_residual),
+        "radius_first_order": radius_first,
+        "ratio_first_order": radius_first / observed if observed > 0 else float("inf"),
         "remainder_samples": int(len(picks)),
         "contained_fraction": float(np.mean(contained[m])),
         "inside_fraction": float(np.mean(e_norm[m] <= radius)),
