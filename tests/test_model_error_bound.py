@@ -73,3 +73,39 @@ def test_model_error_bound_contains_a_furuta_run():
     assert me["inside_fraction"] == 1.0 and me["contained_fraction"] == 1.0
     assert 1.0 < me["ratio"] <= 5.0  # the goal of the issue, on the Furuta
     assert any(a.startswith("model-error bound") for a in res.metrics["bound"]["assumptions"])
+
+
+def test_fundamental_frequency_of_the_shipped_references():
+    from eic_drake.analysis.model_error import fundamental_frequency
+    assert fundamental_frequency([[[0.5, 1.0, 0.0], [0.3, 1.5, 0.0]]]) == pytest.approx(0.5)
+    assert fundamental_frequency([[[0.5, 1.5, 0.0]], [[0.4, 3.0, 0.0]]]) == pytest.approx(1.5)
+    assert fundamental_frequency([[[0.5, 1.0, 0.0], [0.3, np.sqrt(2.0), 0.0]]]) == 0.0
+
+
+def test_periodic_remainder_response_is_the_steady_state_of_the_recursion():
+    from eic_drake.analysis.model_error import periodic_remainder_response
+    ch, rng = _toy(2)
+    w0, T = 0.5, ch.period
+    c0, c1, c2 = rng.normal(size=(3, 4))
+    ce = rng.normal(size=(3, 2))
+
+    def r(theta):  # a DC part and two harmonics
+        return c0 + c1 * np.cos(theta) + c2 * np.sin(3 * theta)
+
+    def re(theta):
+        return ce[0] + ce[1] * np.sin(theta) + ce[2] * np.cos(2 * theta)
+
+    theta = np.linspace(0, 2 * np.pi, 96, endpoint=False)
+    R_x = np.array([r(th) for th in theta])
+    R_e = np.array([re(th) for th in theta])
+    K = 3000
+    x = np.zeros(4)
+    e_rec = np.zeros((K + 1, 2))
+    for k in range(K):
+        th = w0 * k * T
+        e_rec[k + 1] = ch.E_x @ x + re(th)
+        x = ch.A @ x + r(th)
+    t = np.arange(K + 1) * T
+    e2, _, fit = periodic_remainder_response(ch, R_x, R_e, theta, w0, t)
+    assert fit < 1e-12
+    assert np.max(np.abs(e2[-200:] - e_rec[-200:])) < 1e-9

@@ -9,18 +9,23 @@ the controller with its nominal model) holds the model error exactly. With the r
 
 - ``A, B, E_x, E_w``: :func:`~eic_drake.analysis.bound.loop_channels` (friction and encoder
   channels ``w``, bounded as in docs/bounds.md#certified-bound);
-- ``B_r, E_r``: central differences of ``Φ`` in the reference, three probe sinusoids per
-  actuated coordinate (:func:`reference_channels`);
+- ``B_r, E_r``: central differences of ``Φ`` in the reference, one probe reference at
+  several sample times (:func:`reference_channels`);
 - the reference is a known sum of sinusoids, so the linear part's steady response is
   analytic: per term ``ρ(t) = Im{ĉ e^{iωt}}``, ``X = (e^{iωT} I − A)⁻¹ B_r ĉ`` and
   ``e_lin(t_{k+1}) = Im{(E_x X + E_r ĉ − e^{iωT} ĉ_q) e^{iωkT}}`` (frequency response of
   the discrete map; the terms add);
-- the nonlinear remainder ``r, r_e`` is bounded by sampling: evaluated at ``samples`` points
-  ``(x* + δx_lin(t_k), ρ_k)`` of the linear steady trajectory, it is written as a few main
-  directions (SVD of the samples) with bounded amplitudes plus a small rest bounded per
-  component, and enters through the exact ℓ1 bound (:func:`structured_remainder_bound`).
+- the nonlinear remainder ``r, r_e``: for a periodic reference (frequencies multiples of a
+  fundamental ``ω0``) it is a function of the phase along the linear steady trajectory;
+  sampled over one period and fitted by a Fourier series, its response goes through the
+  same frequency response (``e_2``, :func:`periodic_remainder_response`). What is left,
+  sampled again on the corrected trajectory, is written as a few main directions (SVD of
+  the samples) with bounded amplitudes plus a small rest bounded per component, and enters
+  through the exact ℓ1 bound (:func:`structured_remainder_bound`). When the correction does
+  not shrink the remainder (or the reference is not periodic), the remainder at the linear
+  points is bounded that way instead and ``e_2 = 0``.
 
-Then per sample and component ``|e_j(k)| ≤ |e_lin,j(k)| + b_rem,j + ε_e,j + b_j`` and the
+Then per sample and component ``|e_j(k)| ≤ |e_lin,j(k) + e_2,j(k)| + b_rem,j + ε_e,j + b_j`` and the
 radius is the largest ``‖·‖₂`` of that envelope over the steady window. What it assumes
 (listed in ``bound.model_error.assumptions``): the remainder on the true trajectory is
 within its sampled maximum on the linear one (a sampling argument, not a proof); the
@@ -37,9 +42,6 @@ from pydrake.systems.analysis import Simulator
 
 from ..errors import EicError
 from .bound import LoopChannels, l1_bound
-
-# Probe sinusoids (ω, φ): ρ_j ∝ [sin φ, ω cos φ, −ω² sin φ] = [1, 0, −1], [0, 1, 0], [1, 0, −4].
-_PROBES = ((1.0, np.pi / 2), (1.0, 0.0), (2.0, np.pi / 2))
 
 
 class TimedPeriodMap:
@@ -98,11 +100,13 @@ def _reference_vector(terms_by_coordinate, n: int, t: float) -> np.ndarray:
 
 
 def reference_channels(name: str, scenario, ch: LoopChannels, h: float = 1e-4) -> tuple:
-    """``(B_r, E_r)``: ``∂Φ/∂ρ`` over the dynamic states and ``∂e/∂ρ``, by probe references.
+    """``(B_r, E_r, names)``: ``∂Φ/∂ρ`` over the dynamic states and ``∂e/∂ρ``, by a probe reference.
 
-    For each actuated coordinate ``j`` and probe ``(ω, φ)``, the loop is built with the
-    reference ``±h sin(ωt + φ)`` on ``j`` alone and ``Φ(x*)`` evaluated at ``t = 0``, where
-    ``ρ_j = ±h [sin φ, ω cos φ, −ω² sin φ]``; three probes give the three columns.
+    The loop is built twice, with the reference ``±h Σ_p sin(ω_jp t + φ_jp)`` on every
+    actuated coordinate ``j`` (two terms each, frequencies distinct across coordinates),
+    and ``Φ(x*, t_m)`` evaluated at ``6n`` sample times: the controller is time-invariant
+    apart from the reference, so ``Φ(x*, t_m) − Φ(x*, t_m)|_{−h}`` is ``2 B_r ρ(t_m)`` to
+    second order, and the ``ρ(t_m)`` span the ``3n`` reference entries (least squares).
 
     Parameters
     ----------
@@ -117,28 +121,26 @@ def reference_channels(name: str, scenario, ch: LoopChannels, h: float = 1e-4) -
     """
     from ..experiment import get_experiment
     idx, x_star = ch.included, ch.x_star
-    P = np.array([[np.sin(p), w * np.cos(p), -w * w * np.sin(p)] for w, p in _PROBES]).T  # (3, 3)
     base = get_experiment(name).build(scenario)
     part = base.loop.partition
     n, N = part.n, len(part.joint_names)
     actuated = list(part.actuated_names)
-    B_r = np.zeros((idx.size, 3 * n))
-    E_r = np.zeros((N, 3 * n))
-    for j, joint in enumerate(actuated):
-        dX, dE = [], []
-        for w, p in _PROBES:
-            out = []
-            for sign in (1.0, -1.0):
-                s = copy.deepcopy(scenario)
-                s.reference = {joint: [[sign * h, w, p]]}
-                s.validate()
-                loop = get_experiment(name).build(s).loop
-                out.append(TimedPeriodMap(loop, N)(x_star, 0))
-            dX.append((out[0][idx] - out[1][idx]) / (2 * h))
-            dE.append((ch.error_of(out[0]) - ch.error_of(out[1])) / (2 * h))
-        cols = [j, n + j, 2 * n + j]
-        B_r[:, cols] = np.array(dX).T @ np.linalg.inv(P)
-        E_r[:, cols] = np.array(dE).T @ np.linalg.inv(P)
+    probe = [[[1.0, 1.0 + 0.7 * j, 0.3 * j], [1.0, 2.3 + 0.9 * j, 1.1 + 0.5 * j]] for j in range(n)]
+    ks = np.rint(np.arange(6 * n) * 0.29 / ch.period).astype(int)
+    rho = np.array([_reference_vector([np.asarray(p) for p in probe], n, k * ch.period) for k in ks])  # (6n, 3n)
+    outs = []
+    for sign in (1.0, -1.0):
+        s = copy.deepcopy(scenario)
+        s.reference = {joint: [[sign * h * A, w, p] for A, w, p in probe[j]] for j, joint in enumerate(actuated)}
+        s.validate()
+        pm = TimedPeriodMap(get_experiment(name).build(s).loop, N)
+        outs.append([pm(x_star, int(k)) for k in ks])
+    dX = np.array([(a[idx] - b[idx]) / (2 * h) for a, b in zip(*outs)])           # (6n, k)
+    dE = np.array([(ch.error_of(a) - ch.error_of(b)) / (2 * h) for a, b in zip(*outs)])
+    if np.linalg.cond(rho) > 1e8:
+        raise EicError("the probe reference does not span the reference entries")
+    B_r = np.linalg.lstsq(rho, dX, rcond=None)[0].T
+    E_r = np.linalg.lstsq(rho, dE, rcond=None)[0].T
     return B_r, E_r, actuated
 
 
@@ -358,7 +360,7 @@ def periodic_remainder_response(ch: LoopChannels, R_x, R_e, theta, w0: float, t,
     return e2, dx, fit_residual
 
 
-def model_error_bound(result, ch: LoopChannels, b_disturbance: np.ndarray, samples: int = 96) -> dict:
+def model_error_bound(result, ch: LoopChannels, b_disturbance: np.ndarray, samples: int = 64) -> dict:
     """The bound of the module docstring for a finished run (the ``bound.model_error`` section).
 
     Parameters
