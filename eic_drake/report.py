@@ -15,7 +15,7 @@ import numpy as np
 from .errors import ConfigurationError
 from .robots import joint_damping, make_plant, partition_of, resolve_robot
 
-__all__ = ["describe", "format_table", "metrics_rows", "print_metrics"]
+__all__ = ["describe", "describe_nominals", "format_table", "metrics_rows", "print_metrics"]
 
 
 def format_table(rows, headers) -> str:
@@ -105,6 +105,55 @@ def describe(robot: str, q=None, weld: str = "") -> dict:
         "falling_rate": unstable_rate(plant, part, up),
         "description": desc.source,
     }
+
+
+def describe_nominals(robot: str, names=("all",), samples: int = 200, seed: int = 0) -> dict:
+    """C1–C3 and ``ρ(I − D⁻¹ D̄)`` of nominal models of ``robot`` (docs/gp.md#conventions).
+
+    Each nominal is built as the GP experiments build it (the robot description's
+    coordinates and input: volts behind the Furuta's motor) and compared with the URDF's
+    own model over :func:`~eic_drake.nominal.operating_samples` (max, median, upright).
+
+    Parameters
+    ----------
+    robot : str
+        Shipped robot name (its description lists ``nominal_models``).
+    names : sequence of str
+        Nominal model names, or ``("all",)`` for every model the description lists.
+    samples : int
+        Seeded positions of the operating region.
+    seed : int
+        Their seed.
+
+    Returns
+    -------
+    dict
+        Name -> :func:`~eic_drake.nominal.nominal_report`.
+
+    Raises
+    ------
+    ConfigurationError
+        A name the robot's description does not list, or a robot with no nominal models.
+    """
+    from .gp.data import nominal_for
+    from .nominal import nominal_report
+    from .robot_description import nominal_models_of, robot_description
+
+    listed = list(nominal_models_of(robot))
+    if not listed:
+        raise ConfigurationError(f"robot '{robot}' lists no nominal models (nominal_models in its description)")
+    wanted = listed if list(names) == ["all"] else list(names)
+    unknown = [nm for nm in wanted if nm not in listed]
+    if unknown:
+        raise ConfigurationError(f"nominal model(s) {', '.join(unknown)} not written for robot '{robot}': "
+                                 f"use {', '.join(listed)} or all")
+    desc = robot_description(robot)
+    coords = "absolute" if desc.coordinates == "absolute" else "joint"
+    motor = desc.input.kind == "motor"
+    limit = float(desc.input.limit) if desc.input.limit is not None else 10.0
+    physical = nominal_for(robot, "physical", coords, motor, limit)
+    return {nm: nominal_report(nominal_for(robot, nm, coords, motor, limit), physical, samples, seed)
+            for nm in wanted}
 
 
 def metrics_rows(metrics: dict):

@@ -28,6 +28,19 @@ def test_describe_json_has_the_contract_keys(capsys):
     assert abs(json.loads(out)["gravity"][1] - 0.127 * 9.81 * 0.156 * np.sin(1.2)) < 1e-9
 
 
+
+def test_describe_reports_the_nominals_conditions_and_rho(capsys):
+    code, out, _ = run_cli(capsys, "describe", "furuta", "--json", "--nominal", "n2", "--nominal", "n2-literal")
+    assert code == 0
+    reports = json.loads(out)["nominal_reports"]
+    assert set(reports) == {"n2", "n2-literal"}
+    # The converted S^n2 meets the time-delay condition, the printed one does not (docs/gp.md#conventions).
+    assert reports["n2"]["rho_max"] < 1 < reports["n2-literal"]["rho_max"]
+    assert reports["n2"]["C1"] and reports["n2"]["C2"] and reports["n2"]["coupling_signs_match"]
+    assert not reports["n2-literal"]["coupling_signs_match"]
+    code, _, err = run_cli(capsys, "describe", "leg3", "--nominal", "n1")
+    assert code == 2 and "not written for robot 'leg3'" in err
+
 def test_run_writes_log_metrics_and_plots(tmp_path, capsys):
     out_dir = tmp_path / "run"
     code, out, _ = run_cli(capsys, "run", "furuta-eic", "--duration", "2", "--quiet", "--out", str(out_dir),

@@ -21,6 +21,8 @@ def register(sub):
     p.add_argument("--q", default=None, help="comma-separated joint positions (plant order); default zeros")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.add_argument("--weld", default="", help="link of a floating-base model to weld to the world")
+    p.add_argument("--nominal", action="append", default=None, metavar="NAME",
+                   help="also report C1-C3 and rho(I - D^-1 Dbar) of this nominal model (repeatable; 'all')")
     p.set_defaults(func=cmd_describe)
 
     p = sub.add_parser("list", help="list the experiments")
@@ -60,6 +62,10 @@ def cmd_describe(args):
         except ValueError:
             raise ConfigurationError(f"--q must be comma-separated numbers, got '{args.q}'") from None
     report = describe(args.robot, q, args.weld)
+    if args.nominal:
+        from ..report import describe_nominals
+
+        report["nominal_reports"] = describe_nominals(args.robot, args.nominal)
     if args.json:
         print(dump_json(report))
         return 0
@@ -79,6 +85,14 @@ def cmd_describe(args):
     if report["zero_is_hanging"]:
         print("note: q = 0 is a hanging equilibrium (potential minimum); experiments start at the upright above")
     print(f"description: {report['description']}")
+    if args.nominal:
+        rows = [(nm, r["C1"], r["C2"], "-" if r["C3"] is None else r["C3"], f"{r['rho_max']:.3g}",
+                 f"{r['rho_median']:.3g}", f"{r['rho_upright']:.3g}", r["coupling_signs_match"])
+                for nm, r in report["nominal_reports"].items()]
+        print(f"nominal models against the URDF's ({next(iter(report['nominal_reports'].values()))['samples']} "
+              "seeded positions; rho < 1 is the literal GP formulation's stability condition, docs/gp.md#formulations):")
+        print(format_table(rows, ["nominal", "C1", "C2", "C3", "rho max", "rho median", "rho upright",
+                                  "coupling signs match"]))
     return 0
 
 
