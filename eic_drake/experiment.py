@@ -378,12 +378,20 @@ def run_experiment(name: str, overrides: Optional[dict] = None, *, duration: Opt
 
     raise_if_pending()  # the command was interrupted during an earlier run: stop before building
     setup = experiment.build(scenario)  # a robot or controller that cannot be built creates no folder
+    created = out_dir is not None and not Path(out_dir).exists()
     path = check_output_dir(out_dir) if out_dir is not None else None
     if path is not None:
         from .io import clear_previous_run
 
         clear_previous_run(path)  # an earlier run's files never sit beside this run's
-    result = run_setup(name, scenario, setup, progress, experiment.extra_metrics)
+    try:
+        result = run_setup(name, scenario, setup, progress, experiment.extra_metrics)
+    except KeyboardInterrupt:
+        # Interrupted outside the simulation (before it started or while its metrics were
+        # computed): there is no log to keep, so the folder this call created goes too.
+        if created and path.is_dir() and not any(path.iterdir()):
+            path.rmdir()
+        raise
     if path is not None:
         save_result(result, path, plots=plots)
     return result

@@ -992,3 +992,20 @@ def test_disk_full_during_a_study_keeps_the_complete_records(tmp_path, monkeypat
     assert 1 <= len(lines) < 4 and records.read_text().endswith("\n")
     assert len(records.read_bytes()) <= 1500  # only what fitted before the disk filled, no partial line
     assert [json.loads(line)["status"] for line in lines] == ["ok"] * len(lines)
+
+
+def test_interrupt_before_the_simulation_leaves_no_empty_run_folder(tmp_path, monkeypatch):
+    """A Ctrl-C that lands before the simulation starts has no log to keep: no half folder."""
+    import eic_drake.experiment as experiment
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(experiment, "run_setup", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        experiment.run_experiment("furuta-eic", duration=0.05, out_dir=tmp_path / "run", plots=False)
+    assert not (tmp_path / "run").exists()
+    (tmp_path / "kept").mkdir()  # a folder the user made stays
+    with pytest.raises(KeyboardInterrupt):
+        experiment.run_experiment("furuta-eic", duration=0.05, out_dir=tmp_path / "kept", plots=False)
+    assert (tmp_path / "kept").is_dir()

@@ -181,7 +181,9 @@ def test_sigint_during_faults_stops_the_catalogue_at_the_interrupted_run(tmp_pat
         proc.communicate(timeout=60)
     assert proc.returncode == 130 and time.time() - t0 < 10, err_path.read_text()
     folders = sorted(p for p in out.iterdir() if p.is_dir())
-    assert 2 <= len(folders) <= 3  # baseline, (maybe one more), the interrupted one; not all 11
+    # baseline, (maybe one more), the interrupted one (absent if the signal came before its
+    # simulation started: no log to keep); not all 11
+    assert 1 <= len(folders) <= 3 and folders[0].name == "baseline"
     statuses = [json.loads((p / "metrics.json").read_text())["status"] for p in folders]
     assert statuses[-1] == "interrupted" or "interrupted" in err_path.read_text()
     assert all(verify_folder(p) == [] for p in folders)
