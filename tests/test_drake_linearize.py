@@ -131,3 +131,17 @@ def test_unsupported_loops_are_refused():
     ctx = loop.create_context(np.zeros(3), np.zeros(3))
     with pytest.raises(ConfigurationError, match="noise"):
         drake_linearize(loop, ctx, StateLayout(loop.diagram, ctx).get(ctx))
+
+
+def test_analyze_drake_prints_the_cross_check(capsys):
+    import json
+
+    from eic_drake import cli
+    assert cli.main(["analyze", "leg3-peic", "--drake", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    d = report["drake_linearize"]
+    # Against analyze at the same refined fixed point; analyze's own report linearises after
+    # 6 settling periods (the leg's residual there moves the radius by ~1e-5).
+    assert abs(d["spectral_radius"] - d["spectral_radius_analyze"]) < 1e-6
+    assert abs(d["spectral_radius"] - report["spectral_radius"]) < 1e-4
+    assert d["eigenvalue_error"] < 1e-6
