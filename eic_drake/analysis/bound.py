@@ -528,9 +528,12 @@ def certified_bound(result, kappa: float = 4.0, channels: Optional[LoopChannels]
 
 def _model_error_section(result, channels: LoopChannels, b: np.ndarray) -> dict:
     """:func:`~eic_drake.analysis.model_error.model_error_bound`, or why it is not available."""
+    from ..controllers.eic import EicFamilyController
     from .model_error import model_error_bound
-    if getattr(result.setup.loop.controller, "feedforward", None) is not None:
-        return {"available": False, "reason": "LQR: its feed-forward depends on the reference; not covered"}
+    if not isinstance(result.setup.loop.controller, EicFamilyController):
+        # The probe references need a law that sees the reference only through its input port
+        # (the LQR's regulator feed-forward and the flat cascade are built from its terms).
+        return {"available": False, "reason": "covers the EIC family only (EIC, NEIC, PEIC)"}
     try:
         return model_error_bound(result, channels, b)
     except EicError as exc:
