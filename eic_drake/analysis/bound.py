@@ -530,10 +530,14 @@ def _model_error_section(result, channels: LoopChannels, b: np.ndarray) -> dict:
     """:func:`~eic_drake.analysis.model_error.model_error_bound`, or why it is not available."""
     from ..controllers.eic import EicFamilyController
     from .model_error import model_error_bound
-    if not isinstance(result.setup.loop.controller, EicFamilyController):
+    ctrl = result.setup.loop.controller
+    if not isinstance(ctrl, EicFamilyController):
         # The probe references need a law that sees the reference only through its input port
         # (the LQR's regulator feed-forward and the flat cascade are built from its terms).
         return {"available": False, "reason": "covers the EIC family only (EIC, NEIC, PEIC)"}
+    if not getattr(ctrl.model, "plain", False):
+        # Each probe rebuilds the loop, and a learned model would be rebuilt (trained) with it.
+        return {"available": False, "reason": "covers the URDF model only (a learned model is rebuilt by each probe)"}
     try:
         return model_error_bound(result, channels, b)
     except EicError as exc:
