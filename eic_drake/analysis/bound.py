@@ -496,17 +496,11 @@ def certified_bound(result, kappa: float = 4.0, channels: Optional[LoopChannels]
         "the deterministic loop (same plant, parameter errors, viscous friction, delay, reference, impact) "
         "is simulated, not bounded",
     ]
-    model_error = _model_error_section(result, channels, b)
-    if model_error.get("available"):
-        assumptions = assumptions + [f"model-error bound (radius_model_error): {a}" for a in model_error["assumptions"]]
     return {
         "available": True,
         "radius": radius,
         "norm": "max over the steady window of ||e_q||_2, e_q = [q_a - q_a^d; q_u - q_u^e] (controller coordinates)",
         "assumptions": assumptions,
-        "radius_model_error": model_error.get("radius"),
-        "ratio_model_error": model_error.get("ratio"),
-        "model_error": model_error,
         "ratio": radius / observed if observed > 0 else float("inf"),
         "observed_max": observed,
         "b": [float(x) for x in b],
@@ -524,24 +518,6 @@ def certified_bound(result, kappa: float = 4.0, channels: Optional[LoopChannels]
         "kappa": float(kappa),
         "noise_std": float(gap.noise_std),
     }
-
-
-def _model_error_section(result, channels: LoopChannels, b: np.ndarray) -> dict:
-    """:func:`~eic_drake.analysis.model_error.model_error_bound`, or why it is not available."""
-    from ..controllers.eic import EicFamilyController
-    from .model_error import model_error_bound
-    ctrl = result.setup.loop.controller
-    if not isinstance(ctrl, EicFamilyController):
-        # The probe references need a law that sees the reference only through its input port
-        # (the LQR's regulator feed-forward and the flat cascade are built from its terms).
-        return {"available": False, "reason": "covers the EIC family only (EIC, NEIC, PEIC)"}
-    if not getattr(ctrl.model, "plain", False):
-        # Each probe rebuilds the loop, and a learned model would be rebuilt (trained) with it.
-        return {"available": False, "reason": "covers the URDF model only (a learned model is rebuilt by each probe)"}
-    try:
-        return model_error_bound(result, channels, b)
-    except EicError as exc:
-        return {"available": False, "reason": str(exc)}
 
 
 def bound_metrics(result) -> dict:

@@ -478,3 +478,49 @@ def model_error_bound(result, ch: LoopChannels, b_disturbance: np.ndarray, sampl
         "assumptions": assumptions,
         "seconds": float(time.perf_counter() - start),
     }
+
+
+def model_error_metrics(result) -> dict:
+    """Metrics hook after :func:`~eic_drake.analysis.bound.bound_metrics`: adds the model-error bound to ``bound``.
+
+    Adds ``bound.model_error`` (:func:`model_error_bound`, or why it is not available),
+    ``bound.radius_model_error``, ``bound.ratio_model_error``, and the section's assumptions
+    to ``bound.assumptions`` (prefixed "model-error bound"). Never raises.
+
+    Parameters
+    ----------
+    result : RunResult
+        A finished run whose metrics hold the ``bound`` section.
+    """
+    from ..controllers.eic import EicFamilyController
+    from ..experiment import get_experiment
+    from .bound import analysis_copy, loop_channels
+
+    bound = dict(result.metrics.get("bound") or {})
+    if not bound.get("available"):
+        return {}
+    ctrl = result.setup.loop.controller
+    if not isinstance(ctrl, EicFamilyController):
+        # The probe references need a law that sees the reference only through its input port
+        # (the LQR's regulator feed-forward and the flat cascade are built from its terms).
+        me = {"available": False, "reason": "covers the EIC family only (EIC, NEIC, PEIC)"}
+    elif not getattr(ctrl.model, "plain", False):
+        # Each probe rebuilds the loop, and a learned model would be rebuilt (trained) with it.
+        me = {"available": False, "reason": "covers the URDF model only (a learned model is rebuilt by each probe)"}
+    elif result.scenario.disturbance is not None:
+        me = {"available": False, "reason": "the model-error bound does not cover a push (its response is not bounded)"}
+    else:
+        try:
+            ch = loop_channels(get_experiment(result.name).build(analysis_copy(result.scenario)))
+            me = model_error_bound(result, ch, np.asarray(bound["b"], float))
+        except EicError as exc:
+            me = {"available": False, "reason": str(exc)}
+        except Exception as exc:  # a run must finish even if the analysis fails
+            me = {"available": False, "reason": f"{type(exc).__name__}: {exc}"}
+    bound["model_error"] = me
+    bound["radius_model_error"] = me.get("radius")
+    bound["ratio_model_error"] = me.get("ratio")
+    if me.get("available"):
+        bound["assumptions"] = list(bound.get("assumptions", [])) + [f"model-error bound (radius_model_error): {a}"
+                                                                     for a in me["assumptions"]]
+    return {"bound": bound}
