@@ -5,10 +5,12 @@
     reference ─────────────────────────────┐
                                            ▼
     plant ──state──► EncoderSensor ──► StateEstimator ──► controller ──u──► Saturation ─┬─► plant
-      ▲  (with the reality gap's            (α-β-γ filter)   (periodic)                 │  (or DcMotor ─► plant)
-      │   parameter errors)                                                              │
-      ├──── friction (Drake primitives) ◄── state                                        │
-      └──── push (PushForce, when the scenario has a disturbance) ◄── state
+      ▲  (with the reality gap's            (α-β-γ filter)   (periodic)                 │  (or MotorGain ─► plant)
+      │   parameter errors and the viscous                                               │
+      │   friction / back-EMF as joint damping)                                          │
+      ├──── Coulomb friction (Drake primitives) ◄── state                                │
+      ├──── push (PushForce, when the scenario has a disturbance) ◄── state
+      state ──► RunMonitor (a check once per control period, armed by simulate)
 
 Blocks and their equations: docs/architecture.md#blocks-of-a-closed-loop and
 docs/simulation.md.
@@ -30,13 +32,15 @@ from typing import Callable, Optional
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import JointIndex
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Saturation, VectorLogSink
 
 from .errors import ConfigurationError
 from .estimator import StateEstimator
-from .gap import RealityGap, apply_parameter_errors, friction_system, quantization_steps
-from .motor import DcMotor, DcMotorParameters
+from .gap import RealityGap, apply_parameter_errors, friction_system, quantization_steps, viscous_damping
+from .monitor import RunMonitor
+from .motor import DcMotorParameters, MotorGain, motor_damping
 from .push import Impact, PushForce
 from .robots import Partition, add_robot, finalize_plant, partition_of
 from .sensors import EncoderSensor
@@ -80,6 +84,13 @@ class ClosedLoop:
         Handles returned by the ``extra`` callback.
     push : PushForce or None
         The impact block (when the loop was built with an ``impact``).
+    monitor : RunMonitor or None
+        The once-per-period check that ends a run (armed by
+        :func:`~eic_drake.simulation.simulate`, docs/simulation.md#monitor).
+    joint_damping : (N,) ndarray or None
+        Viscous damping added to the URDF's per plant velocity (the gap's viscous
+        friction and the motor's back-EMF), set in the plant context by
+        :meth:`create_context` (docs/simulation.md#friction).
     """
 
     diagram: object
@@ -97,6 +108,8 @@ class ClosedLoop:
     parameter_factors: dict = dataclasses.field(default_factory=dict)
     extra: dict = dataclasses.field(default_factory=dict)
     push: Optional[PushForce] = None
+    monitor: Optional[RunMonitor] = None
+    joint_damping: Optional[np.ndarray] = None
 
     @property
     def impact(self) -> Optional[Impact]:
@@ -115,6 +128,8 @@ class ClosedLoop:
         context = self.diagram.CreateDefaultContext()
         plant_context = self.plant.GetMyMutableContextFromRoot(context)
         self.parameter_factors = apply_parameter_errors(self.plant, plant_context, self.gap, self.seed)
+        if self.joint_damping is not None and np.any(self.joint_damping != 0):
+            add_joint_damping(self.plant, plant_context, self.joint_damping)
         self.plant.SetPositions(plant_context, q0)
         self.plant.SetVelocities(plant_context, v0)
         self.estimator.set_initial_state(self.estimator.GetMyMutableContextFromRoot(context), q0, v0)
@@ -122,6 +137,32 @@ class ClosedLoop:
         self.sensor.seed_noise(sensor_context, self.seed)
         self.sensor.set_initial_positions(sensor_context, q0)
         return context
+
+
+def add_joint_damping(plant: MultibodyPlant, plant_context, extra) -> None:
+    """Add ``extra`` (per plant velocity) to the joints' damping in ``plant_context``.
+
+    ``MultibodyPlant`` applies joint damping as ``τ = −d q̇``: the same force as a viscous
+    friction or back-EMF block, with no block to evaluate.
+
+    Parameters
+    ----------
+    plant : MultibodyPlant
+        The simulated plant (finalized).
+    plant_context : Context
+        Its context (joint damping is a parameter there).
+    extra : (N,) array_like
+        Damping to add per generalized velocity (N m s/rad or N s/m).
+    """
+    extra = np.asarray(extra, float)
+    for i in range(plant.num_joints()):
+        joint = plant.get_joint(JointIndex(i))
+        nv = joint.num_velocities()
+        if nv == 0:
+            continue
+        add = extra[joint.velocity_start():joint.velocity_start() + nv]
+        if np.any(add != 0):
+            joint.SetDampingVector(plant_context, joint.GetDampingVector(plant_context) + add)
 
 
 def build_closed_loop(robot: str, controller_factory: Callable, *, rate: float, gap: RealityGap, seed: int,
@@ -177,12 +218,16 @@ def build_closed_loop(robot: str, controller_factory: Callable, *, rate: float, 
         raise ConfigurationError(f"input limit must be positive, got {limit.tolist()}")
     saturation = builder.AddNamedSystem("saturation", Saturation(-limit, limit))
     builder.Connect(controller.GetOutputPort("u"), saturation.get_input_port())
+    # Viscous terms (the gap's viscous friction, the motor's back-EMF) are exact joint
+    # damping: added to the URDF's in the plant context (create_context), not blocks
+    # evaluated at every derivative (docs/simulation.md#friction).
+    damping = viscous_damping(partition, gap)
     if motor is not None:
         vel_idx = [plant.GetJointByName(nm).velocity_start() for nm in partition.actuator_joint_order]
-        dc = builder.AddNamedSystem("motor", DcMotor(motor, N, vel_idx))
-        builder.Connect(saturation.get_output_port(), dc.GetInputPort("voltage"))
-        builder.Connect(plant.get_state_output_port(), dc.GetInputPort("plant_state"))
-        builder.Connect(dc.GetOutputPort("torque"), plant.get_actuation_input_port())
+        dc = builder.AddNamedSystem("motor", MotorGain(motor, len(vel_idx)))
+        builder.Connect(saturation.get_output_port(), dc.get_input_port())
+        builder.Connect(dc.get_output_port(), plant.get_actuation_input_port())
+        damping = damping + motor_damping(motor, N, vel_idx)
     else:
         builder.Connect(saturation.get_output_port(), plant.get_actuation_input_port())
 
@@ -228,7 +273,11 @@ def build_closed_loop(robot: str, controller_factory: Callable, *, rate: float, 
         builder.Connect(port, sink.get_input_port())
         loggers[key] = sink
 
+    monitor = builder.AddNamedSystem("monitor", RunMonitor(plant.num_multibody_states(), period))
+    builder.Connect(plant.get_state_output_port(), monitor.get_input_port())
+
     diagram = builder.Build()
     diagram.set_name("closed_loop")
     return ClosedLoop(diagram, plant, partition, controller, sensor, estimator, reference, loggers,
-                      period, gap, seed, limit, extra=extra_handles, push=push)
+                      period, gap, seed, limit, extra=extra_handles, push=push, monitor=monitor,
+                      joint_damping=damping)

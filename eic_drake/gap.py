@@ -6,9 +6,12 @@ Each option is named, seeded and switchable (:class:`RealityGap`):
   are scaled by ``1 ± parameter_error`` (sign drawn per body and quantity from ``seed``),
   through the plant context's parameters (``RigidBody.SetSpatialInertiaInBodyFrame``);
   ``com_error`` scales each centre-of-mass offset by ``1 ± com_error`` the same way.
-- ``coulomb_*``, ``viscous_*``: joint friction ``τ_f = −F_c sat(q̇ / v_s) − b q̇`` applied
-  through the plant's ``applied_generalized_force`` port (:class:`JointFriction`, C++
-  primitives; Coulomb friction regularised linearly below ``v_s = friction_velocity``).
+- ``coulomb_*``, ``viscous_*``: joint friction ``τ_f = −F_c sat(q̇ / v_s) − b q̇``. In the
+  closed loop the Coulomb term drives the plant's ``applied_generalized_force`` port
+  (:class:`CoulombFriction`, two C++ primitives; regularised linearly below
+  ``v_s = friction_velocity``) and the viscous term is added to the joints' damping in
+  the plant context (:func:`viscous_damping`); :class:`JointFriction` is the unfolded
+  form of both (docs/simulation.md#friction).
 - ``encoder_counts``: position quantisation to ``2π / counts`` rad (revolute joints) or
   ``1e-5 m`` per count-equivalent for prismatic joints (``linear_resolution``).
 - ``noise_std``: Gaussian position noise (rad or m), seeded.
@@ -250,8 +253,77 @@ class JointFriction(Diagram):
         builder.Connect(self.GetOutputPort("generalized_force"), force_port)
 
 
-def friction_system(partition: Partition, gap: RealityGap) -> Optional[JointFriction]:
-    """The gap's joint friction (plant order), or ``None`` when the gap has none.
+class CoulombFriction(Diagram):
+    """Regularised Coulomb friction ``τ_c = sat_{±F_c}(−(F_c / v_s) q̇)`` from two C++ primitives.
+
+    Equal to ``−F_c sat(q̇ / v_s)`` (the Coulomb term of :class:`JointFriction`) up to
+    rounding: a ``MatrixGain`` ``−diag(F_c / v_s) [0 I]`` and a ``Saturation`` at
+    ``±F_c``. Input ``plant_state`` ([q; q̇]), output ``generalized_force`` (plant order).
+
+    Parameters
+    ----------
+    coulomb : (N,) array_like
+        ``F_c`` per joint (N m or N), plant order.
+    velocity_scale : float
+        ``v_s`` (rad/s or m/s).
+    """
+
+    def __init__(self, coulomb, velocity_scale: float):
+        super().__init__()
+        fc = np.asarray(coulomb, float)
+        N = fc.size
+        gain = np.hstack([np.zeros((N, N)), -np.diag(fc / velocity_scale)])
+        builder = DiagramBuilder()
+        slope = builder.AddNamedSystem("slope", MatrixGain(gain))
+        sat = builder.AddNamedSystem("limit", Saturation(-fc, fc))
+        builder.Connect(slope.get_output_port(), sat.get_input_port())
+        builder.ExportInput(slope.get_input_port(), "plant_state")
+        builder.ExportOutput(sat.get_output_port(), "generalized_force")
+        builder.BuildInto(self)
+        self.coulomb, self.velocity_scale = fc, velocity_scale
+
+    def connect(self, builder, state_port, force_port):
+        """Wire ``state_port`` → this block → ``force_port`` in ``builder``.
+
+        Parameters
+        ----------
+        builder : DiagramBuilder
+            The builder this block was added to.
+        state_port : OutputPort
+            The plant's state output ``[q; q̇]``.
+        force_port : InputPort
+            The plant's ``applied_generalized_force`` input.
+        """
+        builder.Connect(state_port, self.GetInputPort("plant_state"))
+        builder.Connect(self.GetOutputPort("generalized_force"), force_port)
+
+
+def _friction_values(partition: Partition, gap: RealityGap):
+    fc = np.array([gap.coulomb_actuated if a else gap.coulomb_unactuated for a in partition.actuated], float)
+    b = np.array([gap.viscous_actuated if a else gap.viscous_unactuated for a in partition.actuated], float)
+    return fc, b
+
+
+def friction_system(partition: Partition, gap: RealityGap) -> Optional[CoulombFriction]:
+    """The gap's Coulomb friction (plant order), or ``None`` when the gap has none.
+
+    The viscous part is joint damping (:func:`viscous_damping`).
+
+    Parameters
+    ----------
+    partition : Partition
+        Which joints are actuated (they get the actuated friction values).
+    gap : RealityGap
+        The friction options.
+    """
+    fc, _ = _friction_values(partition, gap)
+    if not np.any(fc > 0):
+        return None
+    return CoulombFriction(fc, gap.friction_velocity)
+
+
+def unfolded_friction_system(partition: Partition, gap: RealityGap) -> Optional[JointFriction]:
+    """The gap's whole friction as one block, Coulomb and viscous (the unfolded reference form).
 
     Parameters
     ----------
@@ -262,9 +334,21 @@ def friction_system(partition: Partition, gap: RealityGap) -> Optional[JointFric
     """
     if not gap.has_friction:
         return None
-    fc = [gap.coulomb_actuated if a else gap.coulomb_unactuated for a in partition.actuated]
-    b = [gap.viscous_actuated if a else gap.viscous_unactuated for a in partition.actuated]
+    fc, b = _friction_values(partition, gap)
     return JointFriction(fc, b, gap.friction_velocity)
+
+
+def viscous_damping(partition: Partition, gap: RealityGap) -> np.ndarray:
+    """The gap's viscous friction ``b`` per joint (plant order), applied as joint damping.
+
+    Parameters
+    ----------
+    partition : Partition
+        Which joints are actuated (they get the actuated friction values).
+    gap : RealityGap
+        The friction options.
+    """
+    return _friction_values(partition, gap)[1]
 
 
 def quantization_steps(partition: Partition, plant: MultibodyPlant, gap: RealityGap) -> np.ndarray:

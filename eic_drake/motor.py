@@ -8,6 +8,11 @@ a static map (the electrical time constant L_m / R_m ≈ 70 µs is far below the
 control period and is neglected). :class:`DcMotor` is a Drake diagram of C++ primitives
 (no Python in the integrator loop): input ports ``voltage`` and ``plant_state``, output
 ``torque``.
+
+The closed loop uses the map folded (docs/simulation.md#motor): :class:`MotorGain`, the
+stall term ``a V`` (``a = η_g K_g η_m k_t / R_m``, one ``Gain``), drives the plant, and the
+back-EMF term ``− c θ̇`` (``c = a K_g k_m``) is viscous damping added to the motor joint's
+damping in the plant context (:func:`motor_damping`). The two forms agree to rounding.
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ import dataclasses
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import MatrixGain, Multiplexer
+from pydrake.systems.primitives import Gain, MatrixGain, Multiplexer
 
 from .dynamics import ActuatorMap
 
@@ -124,3 +129,45 @@ class DcMotor(Diagram):
         builder.ExportOutput(gain.get_output_port(), "torque")
         builder.BuildInto(self)
         self.params = params
+
+
+class MotorGain(Gain):
+    """The stall term of the folded motor, ``τ = a V`` (``a`` = :attr:`DcMotorParameters.torque_per_volt`).
+
+    One C++ ``Gain``; the back-EMF term is joint damping (:func:`motor_damping`).
+    Input ``voltage`` (k), output ``torque`` (k).
+
+    Parameters
+    ----------
+    params : DcMotorParameters
+        Motor and gearbox constants.
+    num_motors : int
+        Number of motors k (one voltage entry each).
+    """
+
+    def __init__(self, params: DcMotorParameters, num_motors: int):
+        super().__init__(params.torque_per_volt, int(num_motors))
+        self.params = params
+
+
+def motor_damping(params: DcMotorParameters, num_velocities: int, joint_velocity_indices) -> np.ndarray:
+    """Back-EMF damping per plant velocity: ``c = η_g K_g² η_m k_t k_m / R_m`` at each motor joint.
+
+    Parameters
+    ----------
+    params : DcMotorParameters
+        Motor and gearbox constants.
+    num_velocities : int
+        Plant velocities N.
+    joint_velocity_indices : sequence of int
+        Plant velocity index of each motor's joint.
+
+    Returns
+    -------
+    (N,) ndarray
+        ``c`` at the motor joints, 0 elsewhere (N m s / rad).
+    """
+    d = np.zeros(int(num_velocities))
+    for vi in joint_velocity_indices:
+        d[int(vi)] += params.back_emf_damping
+    return d

@@ -1,7 +1,8 @@
 """Run a closed loop with Drake's ``Simulator``: one ``AdvanceTo`` watched by a monitor.
 
 The integrator is set by a Drake ``SimulatorConfig`` (``ApplySimulatorConfig``; steps
-never exceed the control period). A ``Simulator`` monitor, called after every step,
+never exceed the control period). The loop's :class:`~eic_drake.monitor.RunMonitor`,
+a periodic publish at the control period, checks the plant state at every sample and
 ends the run early (docs/simulation.md#monitor) with status
 
 - ``"diverged"``: a non-finite plant state, an unactuated coordinate beyond
@@ -182,36 +183,45 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
     n = loop.partition.n
     N = len(loop.partition.joint_names)
     Tu, Ta = T[n:], T[:n]
-    plant_context = loop.plant.GetMyContextFromRoot(context)
     state = {"status": "ok", "reason": "", "next_mark": 1.0, "printed": -1.0}
     start = time.perf_counter()
 
     q_up = np.zeros(N) if upright is None else np.asarray(upright, float)
+    ub = float(unactuated_bound)
+    ab = math.inf if actuated_bound is None else float(actuated_bound)
+    has_u = Tu.shape[0] > 0
 
     def stop(status, reason):
         state["status"], state["reason"] = status, reason
         return EventStatus.ReachedTermination(loop.diagram, reason)
 
-    def monitor(root_context):
-        x = plant_context.get_continuous_state_vector().CopyToVector()
+    def check(t, x):
+        # A NaN fails every comparison below, so the finite test comes first.
         if not math.isfinite(float(x @ x)):
             return stop("diverged", "non-finite plant state")
-        if np.abs(Tu @ (x[:N] - q_up)).max(initial=0.0) > unactuated_bound:
+        d = x[:N] - q_up
+        if has_u and not np.abs(Tu @ d).max() <= ub:
             return stop("diverged", f"balance lost: |q_u - upright| > {unactuated_bound} rad")
-        if actuated_bound is not None and np.abs(Ta @ (x[:N] - q_up)).max() > actuated_bound:
+        if ab < math.inf and not np.abs(Ta @ d).max() <= ab:
             return stop("diverged", f"actuated coordinate beyond {actuated_bound}")
         wall = time.perf_counter() - start
         if wall > wall_limit:
             return stop("wall_limit", f"wall-clock limit ({wall_limit:g} s) reached")
-        if progress and root_context.get_time() >= state["next_mark"] - 1e-12:
+        if progress and t >= state["next_mark"] - 1e-12:
             # The next progress mark is computed, not taken from a stored list.
-            t = root_context.get_time()
             print(f"  {label} t = {t:5.1f} / {duration:g} s  ({wall:5.1f} s wall)", file=sys.stderr, flush=True)
             state["next_mark"] = math.floor(t + 1e-12) + 1.0
             state["printed"] = t
         return EventStatus.Succeeded()
 
-    simulator.set_monitor(monitor)
+    monitor = getattr(loop, "monitor", None)
+    if monitor is not None:
+        # Once per control period, at the loggers' sample times (eic_drake.monitor).
+        monitor.arm(check)
+    else:
+        plant_context = loop.plant.GetMyContextFromRoot(context)
+        simulator.set_monitor(lambda root: check(root.get_time(),
+                                                 plant_context.get_continuous_state_vector().CopyToVector()))
     try:
         simulator.Initialize()
         simulator.AdvanceTo(duration)
@@ -224,14 +234,21 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
             raise
         state["status"] = "diverged"
         state["reason"] = f"non-finite input: {str(exc).strip().splitlines()[0]}"
+    finally:
+        if monitor is not None:
+            monitor.arm(None)
     wall = time.perf_counter() - start
     stopped = state["status"] != "ok"
     if progress and not stopped and state["printed"] < duration - 1e-9:
         print(f"  {label} t = {duration:5.1f} / {duration:g} s  ({wall:5.1f} s wall)", file=sys.stderr, flush=True)
-    if stopped and state["status"] != "interrupted":
-        # Publish the final state so the log reaches the stop time.
-        loop.diagram.ForcedPublish(context)
     logs = {k: sink.FindLog(context) for k, sink in loop.loggers.items()}
+    if stopped and state["status"] != "interrupted":
+        # The monitor stops at a sample the loggers have published; a stop between
+        # samples (a NaN input refused mid-step) publishes the final state so the log
+        # reaches the stop time.
+        times = logs["state"].sample_times()
+        if times.size == 0 or times[-1] < context.get_time():
+            loop.diagram.ForcedPublish(context)
     # An interrupt can land between two loggers' publishes: keep the samples every logger has.
     keep = min(log.num_samples() for log in logs.values()) if state["status"] == "interrupted" else None
     data = {k: log.data()[:, :keep].T for k, log in logs.items()}
