@@ -41,6 +41,7 @@ import sys
 from typing import Optional
 
 import numpy as np
+from pydrake.systems.analysis import SimulatorConfig
 
 from eic_drake.closed_loop import build_closed_loop
 from eic_drake.controllers.ceic import VARIANTS, CascadeGains, CeicController
@@ -52,6 +53,7 @@ from eic_drake.errors import ConfigurationError
 from eic_drake.experiment import Experiment, Setup, closed_loop_setup, initial_conditions, reference_terms
 from eic_drake.robots import make_plant, partition_of
 from eic_drake.scenario import Gains, Scenario
+from eic_drake.simulation import fixed_step_rk2
 from eic_drake.trajectory import SumOfSinusoids
 
 #: Paper 001's gains (section V) and initial state (absolute angles → relative joints).
@@ -94,6 +96,8 @@ class Cart3Scenario(Scenario):
     actuated_bound: Optional[float] = 10.0
     #: ``absolute`` link angles (the paper's) or the URDF's ``joint`` angles.
     coordinates: str = "absolute"
+    #: Fixed-step RK2 at the control period (docs/simulation.md#integrator).
+    simulator_config: SimulatorConfig = dataclasses.field(default_factory=fixed_step_rk2)
 
     def validate(self):
         super().validate()

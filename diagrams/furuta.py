@@ -12,10 +12,11 @@ from eic_drake.eic_setup import EicScenario, build_eic_setup
 from eic_drake.experiment import Experiment
 from eic_drake.lqr_setup import LqrScenario, LqrWeights, build_lqr_setup
 from eic_drake.scenario import Disturbance, Gains
+from eic_drake.simulation import fixed_step_rk2
 
 
 def furuta_eic_scenario() -> EicScenario:
-    """Default scenario of ``furuta-eic``."""
+    """Default scenario of ``furuta-eic`` (fixed-step RK2 at the control period, docs/simulation.md#integrator)."""
     return EicScenario(
         robot="furuta", duration=30.0, seed=0, gap="mild",
         reference={"theta1": [[0.5, 1.0], [0.3, 1.5]]},
@@ -24,7 +25,7 @@ def furuta_eic_scenario() -> EicScenario:
         disturbance=Disturbance(time=17.0, impulse=0.05, duration=0.05),
         rate=400.0, estimator_bandwidth=150.0, input_limit=10.0, steady_window=5.0,
         unactuated_bound=1.2, controller="eic", coordinates="joint", bem_velocity="measured",
-        motor=True)
+        motor=True, simulator_config=fixed_step_rk2())
 
 
 furuta_eic = Experiment(

@@ -16,9 +16,11 @@ reference velocity. 200 Hz. ``--set robot=leg3_b2`` runs the literal Appendix-B2
 from eic_drake.eic_setup import EicScenario, NeicScenario, PeicScenario, build_eic_setup
 from eic_drake.experiment import Experiment
 from eic_drake.scenario import Gains
+from eic_drake.simulation import fixed_step_rk2
 
 
 def _common(cls, **extra):
+    # Fixed-step RK2 at the control period (docs/simulation.md#integrator).
     return cls(
         robot="leg3", duration=30.0, seed=0, gap="mild",
         reference={"theta1": [[0.5, 1.5]], "theta2": [[0.4, 3.0]]},
@@ -27,7 +29,7 @@ def _common(cls, **extra):
         start_at_reference_velocity=True, disturbance=None,
         rate=200.0, estimator_bandwidth=100.0, input_limit=20.0, steady_window=5.0,
         unactuated_bound=1.2, actuated_bound=3.0, coordinates="absolute", bem_velocity="reference",
-        motor=False, **extra)
+        motor=False, simulator_config=fixed_step_rk2(), **extra)
 
 
 def leg3_eic_scenario() -> EicScenario:

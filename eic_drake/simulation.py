@@ -33,7 +33,7 @@ from .errors import ConfigurationError
 from .push import Impact
 from .schema import check_simulate_inputs
 
-__all__ = ["Impact", "RunLog", "STATUSES", "WALL_LIMIT", "simulate", "make_simulator"]
+__all__ = ["Impact", "RunLog", "STATUSES", "WALL_LIMIT", "simulate", "make_simulator", "fixed_step_rk2"]
 
 #: Wall-clock seconds after which a run stops with status ``wall_limit`` (not scaled by duration).
 WALL_LIMIT = 600.0
@@ -83,6 +83,21 @@ class RunLog:
     diverged_at: Optional[float]
     reason: str
     wall_s: float
+
+
+def fixed_step_rk2() -> SimulatorConfig:
+    """Fixed-step RK2 at the control period: the default of the shipped platforms' experiments.
+
+    ``SimulatorConfig(integration_scheme="runge_kutta2", use_error_control=False)``; the
+    step is the control period because :func:`make_simulator` caps ``max_step_size`` at
+    it. The evidence (one-period error 56–9900× below the encoder step, errors of the
+    README rows unchanged over 5 seeds) is in docs/simulation.md#integrator.
+
+    Returns
+    -------
+    SimulatorConfig
+    """
+    return SimulatorConfig(integration_scheme="runge_kutta2", use_error_control=False)
 
 
 def make_simulator(loop: ClosedLoop, context, config: Optional[SimulatorConfig] = None) -> Simulator:

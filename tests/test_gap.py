@@ -6,7 +6,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
 from eic_drake.errors import ConfigurationError
-from eic_drake.gap import RealityGap, apply_parameter_errors, friction_system, gap_preset
+from eic_drake.gap import RealityGap, apply_parameter_errors, gap_preset, unfolded_friction_system
 from eic_drake.robots import make_plant, partition_of
 
 
@@ -49,7 +49,7 @@ def test_friction_opposes_motion_and_is_smooth_at_zero():
     gap = RealityGap(coulomb_actuated=0.02, viscous_actuated=0.002, coulomb_unactuated=0.001)
     for v in (-2.0, -0.004, 0.0, 0.004, 2.0):
         builder = DiagramBuilder()
-        fr = builder.AddSystem(friction_system(part, gap))
+        fr = builder.AddSystem(unfolded_friction_system(part, gap))
         src = builder.AddSystem(ConstantVectorSource([0.0, 0.0, v, -v]))
         builder.Connect(src.get_output_port(), fr.GetInputPort("plant_state_scaled"))
         builder.Connect(src.get_output_port(), fr.GetInputPort("plant_state_viscous"))
