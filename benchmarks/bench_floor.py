@@ -22,6 +22,11 @@ its steps and measure the fall instead of the loop), unbounded, over the same si
 ``--set simulator_config.integration_scheme=runge_kutta2`` where the scenario has it).
 ``--integrator SCHEME`` is the shortcut for a fixed step at the control period:
 ``--set simulator_config.integration_scheme=SCHEME --set simulator_config.use_error_control=false``.
+The last columns are the law run's integrator steps and derivative evaluations per
+control period and its error-control step cuts (``RunLog.integrator_stats``); the header
+states the load average before and after (the ratios to the floors measured in the same
+run are what compares across loads).
+
 Targets (issue 14): furuta-eic, leg3-peic/neic ≥ 40× real time, cart3-ceic-tuned ≥ 30×,
 each within 3× of the Python-zero floor; controller step ≤ 30 µs (Furuta), ≤ 50 µs
 (3-link, cart). Run it with ``nice`` on an otherwise quiet machine.
@@ -32,6 +37,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import statistics
 import time
 
@@ -125,7 +131,12 @@ def _run(name, overrides, duration, variant):
     cpu = time.process_time() - start
     wall = time.perf_counter() - wall
     step = setup.loop.controller.profiler.summary() if variant == "law" else None
-    return {"cpu_s": cpu, "wall_s": wall, "sim_s": float(log.t[-1]), "status": log.status, "step": step}
+    periods = max(float(log.t[-1]) / setup.loop.period, 1.0)
+    stats = log.integrator_stats
+    return {"cpu_s": cpu, "wall_s": wall, "sim_s": float(log.t[-1]), "status": log.status, "step": step,
+            "steps_per_period": stats.get("steps", 0) / periods,
+            "derivatives_per_period": stats.get("derivative_evaluations", 0) / periods,
+            "step_cuts": stats.get("error_control_shrinkages", 0)}
 
 
 def measure(name, overrides=None, duration=30.0, repeats=3) -> dict:
@@ -159,6 +170,9 @@ def measure(name, overrides=None, duration=30.0, repeats=3) -> dict:
         "cpp_zero_cpu_s": med["cpp_zero"], "cpp_zero_realtime_factor": duration / med["cpp_zero"],
         "ratio_to_python_zero": med["law"] / med["python_zero"], "ratio_to_cpp_zero": med["law"] / med["cpp_zero"],
         "repeats": repeats, "cpu_s_all": [r["cpu_s"] for r in law],
+        "steps_per_period": law[-1]["steps_per_period"], "derivatives_per_period": law[-1]["derivatives_per_period"],
+        "step_cuts": law[-1]["step_cuts"],
+        "python_zero_steps_per_period": runs["python_zero"][-1]["steps_per_period"],
     }
 
 
@@ -188,21 +202,26 @@ def main():
     if args.integrator:
         overrides.setdefault("simulator_config", {}).update(integration_scheme=args.integrator,
                                                             use_error_control=False)
+    load_before = os.getloadavg()
     rows = [measure(name, overrides, args.duration, args.repeats) for name in args.experiments]
+    load_after = os.getloadavg()
     if args.json:
         print(json.dumps({"duration": args.duration, "overrides": overrides, "integrator": args.integrator,
-                          "rows": rows}, indent=2))
+                          "load_average_before": load_before, "load_average_after": load_after,
+                          "cpu_count": os.cpu_count(), "rows": rows}, indent=2))
         return
     print(f"{args.duration:g} s runs, CPU time, medians of {args.repeats} round-robin repeats"
-          + (f", fixed-step {args.integrator}" if args.integrator else ""))
+          + (f", fixed-step {args.integrator}" if args.integrator else "")
+          + f"; load average {load_before[0]:.2f} before, {load_after[0]:.2f} after ({os.cpu_count()} CPUs)")
     print(f"{'experiment':<18}{'status':<9}{'CPU s':>7}{'x RT':>7}{'step med':>10}{'p95':>7}"
-          f"{'py-zero x RT':>14}{'C++-zero x RT':>15}{'/py-zero':>10}{'/C++-zero':>11}")
+          f"{'py-zero x RT':>14}{'C++-zero x RT':>15}{'/py-zero':>10}{'/C++-zero':>11}{'steps/T':>9}{'f/T':>6}{'cuts':>6}")
     for r in rows:
         med = f"{r['step_median_us']:.1f}" if r["step_median_us"] is not None else "-"
         p95 = f"{r['step_p95_us']:.0f}" if r["step_p95_us"] is not None else "-"
         print(f"{r['experiment']:<18}{r['status']:<9}{r['cpu_s']:7.2f}{r['realtime_factor']:7.1f}{med:>10}{p95:>7}"
               f"{r['python_zero_realtime_factor']:14.1f}{r['cpp_zero_realtime_factor']:15.1f}"
-              f"{r['ratio_to_python_zero']:10.2f}{r['ratio_to_cpp_zero']:11.2f}")
+              f"{r['ratio_to_python_zero']:10.2f}{r['ratio_to_cpp_zero']:11.2f}"
+              f"{r['steps_per_period']:9.2f}{r['derivatives_per_period']:6.2f}{r['step_cuts']:6d}")
 
 
 if __name__ == "__main__":

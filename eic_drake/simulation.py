@@ -70,6 +70,10 @@ class RunLog:
         Why it stopped (empty when ok).
     wall_s : float
         Wall-clock seconds of the simulation.
+    integrator_stats : dict
+        The run's integrator and simulator counts: ``steps``, ``derivative_evaluations``,
+        ``error_control_shrinkages`` (step cuts), ``publishes``, ``discrete_updates``
+        (docs/simulation.md#speed).
     """
 
     t: np.ndarray
@@ -83,6 +87,7 @@ class RunLog:
     diverged_at: Optional[float]
     reason: str
     wall_s: float
+    integrator_stats: dict = dataclasses.field(default_factory=dict)
 
 
 def fixed_step_rk2() -> SimulatorConfig:
@@ -202,23 +207,31 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
     start = time.perf_counter()
 
     q_up = np.zeros(N) if upright is None else np.asarray(upright, float)
+    # The check runs once per control period in Python: plain floats over the few
+    # nonzero entries of each row of T are ~4x cheaper than small numpy products.
+    ql = q_up.tolist()
+    u_rows = [[(j, float(c)) for j, c in enumerate(row) if c != 0] for row in np.asarray(Tu, float)]
+    a_rows = [[(j, float(c)) for j, c in enumerate(row) if c != 0] for row in np.asarray(Ta, float)] \
+        if actuated_bound is not None else []
     ub = float(unactuated_bound)
     ab = math.inf if actuated_bound is None else float(actuated_bound)
-    has_u = Tu.shape[0] > 0
+    isfinite = math.isfinite
 
     def stop(status, reason):
         state["status"], state["reason"] = status, reason
         return EventStatus.ReachedTermination(loop.diagram, reason)
 
     def check(t, x):
-        # A NaN fails every comparison below, so the finite test comes first.
-        if not math.isfinite(float(x @ x)):
+        xl = x.tolist()
+        # A NaN or an infinity makes the sum non-finite (inf - inf is NaN).
+        if not isfinite(sum(xl)):
             return stop("diverged", "non-finite plant state")
-        d = x[:N] - q_up
-        if has_u and not np.abs(Tu @ d).max() <= ub:
-            return stop("diverged", f"balance lost: |q_u - upright| > {unactuated_bound} rad")
-        if ab < math.inf and not np.abs(Ta @ d).max() <= ab:
-            return stop("diverged", f"actuated coordinate beyond {actuated_bound}")
+        for row in u_rows:
+            if not abs(sum(c * (xl[j] - ql[j]) for j, c in row)) <= ub:
+                return stop("diverged", f"balance lost: |q_u - upright| > {unactuated_bound} rad")
+        for row in a_rows:
+            if not abs(sum(c * (xl[j] - ql[j]) for j, c in row)) <= ab:
+                return stop("diverged", f"actuated coordinate beyond {actuated_bound}")
         wall = time.perf_counter() - start
         if wall > wall_limit:
             return stop("wall_limit", f"wall-clock limit ({wall_limit:g} s) reached")
@@ -273,4 +286,13 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
                   u=data["u"], reference=data["reference"],
                   diagnostics=data["diagnostics"], extra=extra,
                   status=state["status"], diverged_at=float(context.get_time()) if stopped else None,
-                  reason=state["reason"], wall_s=wall)
+                  reason=state["reason"], wall_s=wall, integrator_stats=_stats(simulator))
+
+
+def _stats(simulator) -> dict:
+    ig = simulator.get_integrator()
+    return {"steps": int(ig.get_num_steps_taken()),
+            "derivative_evaluations": int(ig.get_num_derivative_evaluations()),
+            "error_control_shrinkages": int(ig.get_num_step_shrinkages_from_error_control()),
+            "publishes": int(simulator.get_num_publishes()),
+            "discrete_updates": int(simulator.get_num_discrete_updates())}
