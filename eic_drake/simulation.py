@@ -262,6 +262,7 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
             raise
         state["status"] = "diverged"
         state["reason"] = f"non-finite input: {str(exc).strip().splitlines()[0]}"
+        state["refused"] = True
     finally:
         if monitor is not None:
             monitor.arm(None)
@@ -270,13 +271,12 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
     if progress and not stopped and state["printed"] < duration - 1e-9:
         print(f"  {label} t = {duration:5.1f} / {duration:g} s  ({wall:5.1f} s wall)", file=sys.stderr, flush=True)
     logs = {k: sink.FindLog(context) for k, sink in loop.loggers.items()}
-    if stopped and state["status"] != "interrupted":
-        # The monitor stops at a sample the loggers have published; a stop between
-        # samples (a NaN input refused mid-step) publishes the final state so the log
-        # reaches the stop time.
-        times = logs["state"].sample_times()
-        if times.size == 0 or times[-1] < context.get_time():
-            loop.diagram.ForcedPublish(context)
+    if state.get("refused") or (monitor is None and stopped and state["status"] != "interrupted"):
+        # A NaN input refused by the plant: publish the final state (the updated input
+        # included), so the log shows the input that stopped the run; likewise after a
+        # Simulator-monitor stop between samples. The RunMonitor stops at a sample the
+        # loggers have already published (no second copy).
+        loop.diagram.ForcedPublish(context)
     # An interrupt can land between two loggers' publishes: keep the samples every logger has.
     keep = min(log.num_samples() for log in logs.values()) if state["status"] == "interrupted" else None
     data = {k: log.data()[:, :keep].T for k, log in logs.items()}
