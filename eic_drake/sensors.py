@@ -7,8 +7,9 @@
                                                     ▲
                      RandomSource (Gaussian, period T) ─► Gain σ
 
-- the quantiser is the one Python block, :class:`Quantizer`, ``y = δ floor(q / δ + ½)``
-  (Drake has no quantiser; joints with ``δ = 0`` pass through);
+- the quantiser ``y = δ floor(q / δ + ½)`` is :class:`PrimitiveQuantizer`, five C++
+  primitives (Drake has no quantiser block), when every joint is quantised; with some
+  joints at ``δ = 0`` (passed through) it is :class:`Quantizer`, a small Python block;
 - ``w_k`` comes from a ``RandomSource`` sampled every period; its stream is seeded by
   :meth:`EncoderSensor.seed_noise` (``SetRandomContext`` with a ``RandomGenerator(seed)``),
   so a run is repeatable;
@@ -25,7 +26,8 @@ from __future__ import annotations
 import numpy as np
 from pydrake.common import RandomDistribution, RandomGenerator
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import Adder, Demultiplexer, DiscreteTimeDelay, Gain, PassThrough, RandomSource, ZeroOrderHold
+from pydrake.systems.primitives import (Adder, AffineSystem, Demultiplexer, DiscreteTimeDelay, Gain, PassThrough,
+                                        RandomSource, WrapToSystem, ZeroOrderHold)
 
 from .errors import ConfigurationError
 
@@ -67,6 +69,50 @@ class Quantizer(LeafSystem):
 
     def _calc(self, context, output):
         output.SetFromVector(self.quantize(self.get_input_port(0).Eval(context)))
+
+
+class PrimitiveQuantizer(Diagram):
+    """``y = δ floor(q / δ + ½)`` per entry from C++ primitives (every ``δ_i > 0``).
+
+    ``a = q / δ + ½`` (an ``AffineSystem`` without state, ``D = diag(1/δ)``), its
+    fractional part ``w = a − floor(a)`` (a ``WrapToSystem`` to ``[0, 1)``), then
+    ``y = δ (a − w)`` (``Gain(−1)``, ``Adder``, ``Gain(δ)``). ``a − w`` is ``floor(a)``
+    exactly, so ``y`` equals :meth:`Quantizer.quantize` bit for bit except where
+    ``q / δ + ½`` is within one rounding of an integer (an exact tie, where
+    ``q · (1/δ)`` and ``q / δ`` may round to the two neighbours). Input ``u``, output
+    ``y``, direct feedthrough, no state (docs/simulation.md#sensors).
+
+    Parameters
+    ----------
+    step : (N,) array_like
+        Quantisation step per entry (all > 0).
+    """
+
+    def __init__(self, step):
+        super().__init__()
+        step = np.asarray(step, float).ravel()
+        if not np.all(step > 0) or not np.all(np.isfinite(step)):
+            raise ConfigurationError("PrimitiveQuantizer needs every quantisation step finite and > 0 "
+                                     "(use Quantizer to pass some entries through)")
+        n = step.size
+        b = DiagramBuilder()
+        scale = b.AddNamedSystem("scale", AffineSystem(np.zeros((0, 0)), np.zeros((0, n)), np.zeros(0),
+                                                       np.zeros((n, 0)), np.diag(1.0 / step), np.full(n, 0.5)))
+        frac = b.AddNamedSystem("fraction", WrapToSystem(n))
+        for i in range(n):
+            frac.set_interval(i, 0.0, 1.0)
+        neg = b.AddNamedSystem("negate", Gain(-1.0, n))
+        floor = b.AddNamedSystem("floor", Adder(2, n))
+        out = b.AddNamedSystem("step", Gain(step))
+        b.Connect(scale.get_output_port(), frac.get_input_port())
+        b.Connect(frac.get_output_port(), neg.get_input_port())
+        b.Connect(scale.get_output_port(), floor.get_input_port(0))
+        b.Connect(neg.get_output_port(), floor.get_input_port(1))
+        b.Connect(floor.get_output_port(), out.get_input_port())
+        b.ExportInput(scale.get_input_port(), "u")
+        b.ExportOutput(out.get_output_port(), "y")
+        b.BuildInto(self)
+        self._step = step
 
 
 class EncoderSensor(Diagram):
@@ -112,7 +158,7 @@ class EncoderSensor(Diagram):
         builder.ExportInput(split.get_input_port(), "plant_state")
         signal = split.get_output_port(0)
         if np.any(step > 0):
-            quant = builder.AddNamedSystem("quantizer", Quantizer(step))
+            quant = builder.AddNamedSystem("quantizer", PrimitiveQuantizer(step) if np.all(step > 0) else Quantizer(step))
             builder.Connect(signal, quant.get_input_port(0))
             signal = quant.get_output_port(0)
         self._noise = None

@@ -149,3 +149,23 @@ def test_folded_motor_and_friction_equal_the_unfolded_blocks(robot, preset, moto
         scale = max(scale, float(np.abs(xdot[1]).max()))
     assert scale > 1.0  # the forces are not trivially zero
     assert worst <= 1e-12 * scale, (worst, scale)
+
+
+def test_primitive_quantizer_equals_the_python_quantizer_bit_for_bit():
+    from eic_drake.sensors import PrimitiveQuantizer, Quantizer
+
+    step = np.array([2 * np.pi / 4096, 1e-5, 2 * np.pi / 1000])
+    prim, ref = PrimitiveQuantizer(step), Quantizer(step)
+    pc, rc = prim.CreateDefaultContext(), ref.CreateDefaultContext()
+    rng = np.random.default_rng(11)
+    for scale in (1e-4, 1e-2, 1.0, 30.0):
+        for _ in range(300):
+            q = rng.normal(size=3) * scale
+            prim.get_input_port(0).FixValue(pc, q)
+            y = prim.get_output_port(0).Eval(pc)
+            assert np.array_equal(y, ref.quantize(q)), q
+            assert np.all(np.abs(y - q) <= step / 2 * (1 + 1e-12))
+    from eic_drake.errors import ConfigurationError
+
+    with pytest.raises(ConfigurationError, match="finite and > 0"):
+        PrimitiveQuantizer([1e-3, 0.0])
