@@ -1,7 +1,8 @@
 """Run a closed loop with Drake's ``Simulator``: one ``AdvanceTo`` watched by a monitor.
 
 The integrator is set by a Drake ``SimulatorConfig`` (``ApplySimulatorConfig``; steps
-never exceed the control period). A ``Simulator`` monitor, called after every step,
+never exceed the control period). The loop's :class:`~eic_drake.monitor.RunMonitor`,
+a periodic publish at the control period, checks the plant state at every sample and
 ends the run early (docs/simulation.md#monitor) with status
 
 - ``"diverged"``: a non-finite plant state, an unactuated coordinate beyond
@@ -32,7 +33,7 @@ from .errors import ConfigurationError
 from .push import Impact
 from .schema import check_simulate_inputs
 
-__all__ = ["Impact", "RunLog", "STATUSES", "WALL_LIMIT", "simulate", "make_simulator"]
+__all__ = ["Impact", "RunLog", "STATUSES", "WALL_LIMIT", "simulate", "make_simulator", "fixed_step_rk2"]
 
 #: Wall-clock seconds after which a run stops with status ``wall_limit`` (not scaled by duration).
 WALL_LIMIT = 600.0
@@ -69,6 +70,10 @@ class RunLog:
         Why it stopped (empty when ok).
     wall_s : float
         Wall-clock seconds of the simulation.
+    integrator_stats : dict
+        The run's integrator and simulator counts: ``steps``, ``derivative_evaluations``,
+        ``error_control_shrinkages`` (step cuts), ``publishes``, ``discrete_updates``
+        (docs/simulation.md#speed).
     """
 
     t: np.ndarray
@@ -82,6 +87,22 @@ class RunLog:
     diverged_at: Optional[float]
     reason: str
     wall_s: float
+    integrator_stats: dict = dataclasses.field(default_factory=dict)
+
+
+def fixed_step_rk2() -> SimulatorConfig:
+    """Fixed-step RK2 at the control period: the default of the shipped platforms' experiments.
+
+    ``SimulatorConfig(integration_scheme="runge_kutta2", use_error_control=False)``; the
+    step is the control period because :func:`make_simulator` caps ``max_step_size`` at
+    it. The evidence (one-period error 56–9900× below the encoder step, errors of the
+    README rows unchanged over 5 seeds) is in docs/simulation.md#integrator.
+
+    Returns
+    -------
+    SimulatorConfig
+    """
+    return SimulatorConfig(integration_scheme="runge_kutta2", use_error_control=False)
 
 
 def make_simulator(loop: ClosedLoop, context, config: Optional[SimulatorConfig] = None) -> Simulator:
@@ -182,36 +203,53 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
     n = loop.partition.n
     N = len(loop.partition.joint_names)
     Tu, Ta = T[n:], T[:n]
-    plant_context = loop.plant.GetMyContextFromRoot(context)
     state = {"status": "ok", "reason": "", "next_mark": 1.0, "printed": -1.0}
     start = time.perf_counter()
 
     q_up = np.zeros(N) if upright is None else np.asarray(upright, float)
+    # The check runs once per control period in Python: plain floats over the few
+    # nonzero entries of each row of T are ~4x cheaper than small numpy products.
+    ql = q_up.tolist()
+    u_rows = [[(j, float(c)) for j, c in enumerate(row) if c != 0] for row in np.asarray(Tu, float)]
+    a_rows = [[(j, float(c)) for j, c in enumerate(row) if c != 0] for row in np.asarray(Ta, float)] \
+        if actuated_bound is not None else []
+    ub = float(unactuated_bound)
+    ab = math.inf if actuated_bound is None else float(actuated_bound)
+    isfinite = math.isfinite
 
     def stop(status, reason):
         state["status"], state["reason"] = status, reason
         return EventStatus.ReachedTermination(loop.diagram, reason)
 
-    def monitor(root_context):
-        x = plant_context.get_continuous_state_vector().CopyToVector()
-        if not math.isfinite(float(x @ x)):
+    def check(t, x):
+        xl = x.tolist()
+        # A NaN or an infinity makes the sum non-finite (inf - inf is NaN).
+        if not isfinite(sum(xl)):
             return stop("diverged", "non-finite plant state")
-        if np.abs(Tu @ (x[:N] - q_up)).max(initial=0.0) > unactuated_bound:
-            return stop("diverged", f"balance lost: |q_u - upright| > {unactuated_bound} rad")
-        if actuated_bound is not None and np.abs(Ta @ (x[:N] - q_up)).max() > actuated_bound:
-            return stop("diverged", f"actuated coordinate beyond {actuated_bound}")
+        for row in u_rows:
+            if not abs(sum(c * (xl[j] - ql[j]) for j, c in row)) <= ub:
+                return stop("diverged", f"balance lost: |q_u - upright| > {unactuated_bound} rad")
+        for row in a_rows:
+            if not abs(sum(c * (xl[j] - ql[j]) for j, c in row)) <= ab:
+                return stop("diverged", f"actuated coordinate beyond {actuated_bound}")
         wall = time.perf_counter() - start
         if wall > wall_limit:
             return stop("wall_limit", f"wall-clock limit ({wall_limit:g} s) reached")
-        if progress and root_context.get_time() >= state["next_mark"] - 1e-12:
+        if progress and t >= state["next_mark"] - 1e-12:
             # The next progress mark is computed, not taken from a stored list.
-            t = root_context.get_time()
             print(f"  {label} t = {t:5.1f} / {duration:g} s  ({wall:5.1f} s wall)", file=sys.stderr, flush=True)
             state["next_mark"] = math.floor(t + 1e-12) + 1.0
             state["printed"] = t
         return EventStatus.Succeeded()
 
-    simulator.set_monitor(monitor)
+    monitor = getattr(loop, "monitor", None)
+    if monitor is not None:
+        # Once per control period, at the loggers' sample times (eic_drake.monitor).
+        monitor.arm(check)
+    else:
+        plant_context = loop.plant.GetMyContextFromRoot(context)
+        simulator.set_monitor(lambda root: check(root.get_time(),
+                                                 plant_context.get_continuous_state_vector().CopyToVector()))
     try:
         simulator.Initialize()
         simulator.AdvanceTo(duration)
@@ -224,14 +262,21 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
             raise
         state["status"] = "diverged"
         state["reason"] = f"non-finite input: {str(exc).strip().splitlines()[0]}"
+        state["refused"] = True
+    finally:
+        if monitor is not None:
+            monitor.arm(None)
     wall = time.perf_counter() - start
     stopped = state["status"] != "ok"
     if progress and not stopped and state["printed"] < duration - 1e-9:
         print(f"  {label} t = {duration:5.1f} / {duration:g} s  ({wall:5.1f} s wall)", file=sys.stderr, flush=True)
-    if stopped and state["status"] != "interrupted":
-        # Publish the final state so the log reaches the stop time.
-        loop.diagram.ForcedPublish(context)
     logs = {k: sink.FindLog(context) for k, sink in loop.loggers.items()}
+    if state.get("refused") or (monitor is None and stopped and state["status"] != "interrupted"):
+        # A NaN input refused by the plant: publish the final state (the updated input
+        # included), so the log shows the input that stopped the run; likewise after a
+        # Simulator-monitor stop between samples. The RunMonitor stops at a sample the
+        # loggers have already published (no second copy).
+        loop.diagram.ForcedPublish(context)
     # An interrupt can land between two loggers' publishes: keep the samples every logger has.
     keep = min(log.num_samples() for log in logs.values()) if state["status"] == "interrupted" else None
     data = {k: log.data()[:, :keep].T for k, log in logs.items()}
@@ -241,4 +286,13 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
                   u=data["u"], reference=data["reference"],
                   diagnostics=data["diagnostics"], extra=extra,
                   status=state["status"], diverged_at=float(context.get_time()) if stopped else None,
-                  reason=state["reason"], wall_s=wall)
+                  reason=state["reason"], wall_s=wall, integrator_stats=_stats(simulator))
+
+
+def _stats(simulator) -> dict:
+    ig = simulator.get_integrator()
+    return {"steps": int(ig.get_num_steps_taken()),
+            "derivative_evaluations": int(ig.get_num_derivative_evaluations()),
+            "error_control_shrinkages": int(ig.get_num_step_shrinkages_from_error_control()),
+            "publishes": int(simulator.get_num_publishes()),
+            "discrete_updates": int(simulator.get_num_discrete_updates())}
