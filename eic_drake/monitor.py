@@ -30,7 +30,7 @@ class RunMonitor(LeafSystem):
     """
 
     def __init__(self, num_states: int, period: float):
-        super().__init__()
+        super().__init__(_autodiff_converter())  # ToAutoDiffXd: docs/bounds.md#drake-linearize
         self.DeclareVectorInputPort("plant_state", int(num_states))
         self.DeclarePeriodicPublishEvent(float(period), 0.0, self._publish)
         self._check: Optional[Callable] = None
@@ -58,3 +58,19 @@ class RunMonitor(LeafSystem):
         if check is None:
             return EventStatus.DidNothing()
         return check(context.get_time(), self.get_input_port().Eval(context))
+
+
+def _autodiff_converter():
+    """Scalar conversion to ``AutoDiffXd``: a block with the same input and no event (a check is not dynamics)."""
+    from pydrake.autodiffutils import AutoDiffXd
+    from pydrake.systems.framework import LeafSystem_, SystemScalarConverter
+
+    def make(source):
+        twin = LeafSystem_[AutoDiffXd]()
+        twin.DeclareVectorInputPort("plant_state", source.get_input_port().size())
+        twin.set_name(source.get_name())
+        return twin
+
+    converter = SystemScalarConverter()
+    converter._AddConstructor[AutoDiffXd, float](make)
+    return converter
