@@ -1,0 +1,303 @@
+"""Fast prediction of the structured GP: one vectorised kernel call, a low-rank exact variance.
+
+See docs/gp-speed.md. Two parts, both exact to rounding (tested against
+:class:`~eic_drake.gp.structured.StructuredGp`'s own code):
+
+- :class:`StructuredBasis`: the three exponential kernels ``E_b, E_A, E_g`` of every channel
+  against its centres (training or inducing inputs) in *one* matrix-vector product and one
+  ``exp``: with ``Y = Z / ℓ²`` and ``n = ‖Z / ℓ‖²`` precomputed row by row,
+  ``d² = n − 2 Y z + (1/ℓ²)·z²`` for all rows at once (docs/gp-speed.md#kernel-vector).
+  The mean's terms ``b`` and ``A`` are then one more product with a stacked weight matrix.
+- :class:`LowRankInverse`: the quadratic form ``k_*ᵀ K⁻¹ k_*`` of the variance without the
+  ``N × N`` triangular solve. With ``K = Q + σ² I`` (``Q`` the noise-free kernel matrix,
+  ``Q = U S Uᵀ``) and the eigenpairs ``s_i > τ`` kept,
+
+      k_*ᵀ K⁻¹ k_* = Σ_i (u_iᵀ k_*)² / (s_i + σ²) + ‖P_⊥ k_*‖² / σ²,
+
+  ``P_⊥ k_* = k_* − U_r U_rᵀ k_*`` (the part off the kept eigenvectors, formed as a vector so
+  the sum has no cancellation), exact up to the dropped eigenvalues, whose error is bounded
+  *per query* by ``τ_max ‖P_⊥ k_*‖² / σ⁴`` (``τ_max`` the largest dropped eigenvalue). When that bound exceeds ``rtol`` × the posterior variance the query
+  falls back to the exact triangular solve (docs/gp-speed.md#low-rank-variance).
+
+:class:`FastStructuredGp` wraps a fitted :class:`~eic_drake.gp.structured.StructuredGp`
+(whose fitting code is not touched) and answers ``terms``, ``mean`` and
+``mean_and_variance`` with the two parts above; every other attribute is the wrapped
+model's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import solve_triangular
+
+from ..errors import ModelError
+
+#: Eigenvalues of the noise-free kernel matrix kept: ``s_i > KEEP × σ²``.
+KEEP = 1e-4
+#: Relative error bound of the variance above which a query uses the exact solve.
+RTOL = 1e-7
+
+
+class StructuredBasis:
+    """All exponential kernel terms of a structured GP at one query, in one product.
+
+    Parameters
+    ----------
+    centres : list of (M_c, 3N) arrays
+        Per channel the inputs ``[q; q̇; q̈]`` the kernel vector is taken against.
+    hyper : dict
+        The structured GP's hyperparameters (``lg``, ``lb``, ``la``; see
+        :class:`~eic_drake.gp.structured.StructuredGp`).
+    scaling : dict
+        ``x_mean``, ``x_scale`` (2N,), ``a_scale`` (N,).
+    """
+
+    def __init__(self, centres, hyper, scaling):
+        C = len(centres)
+        N = int(np.asarray(scaling["a_scale"]).size)
+        self.C, self.N = C, N
+        xm, xs = np.asarray(scaling["x_mean"], float), np.asarray(scaling["x_scale"], float)
+        rows, norms, self.Zb, self.At, self.slices = [], [], [], [], []
+        start = 0
+        for c, X in enumerate(centres):
+            X = np.asarray(X, float)
+            if X.ndim != 2 or X.shape[1] != 3 * N:
+                raise ModelError(f"centres of channel {c} must be (M, {3 * N}), got {X.shape}")
+            Zb = (X[:, :2 * N] - xm) / xs
+            self.Zb.append(Zb)
+            self.At.append(np.ascontiguousarray(X[:, 2 * N:] / scaling["a_scale"]))
+            M = X.shape[0]
+            blocks = []
+            for key in ("lb", "la", "lg"):
+                inv2 = np.zeros(2 * N)
+                ell = np.asarray(hyper[key], float)[c]
+                inv2[:ell.size] = 1.0 / ell ** 2
+                blocks.append((inv2, M))
+                rows.append(np.hstack([Zb * inv2, np.broadcast_to(-0.5 * inv2, (M, 2 * N))]))  # −½‖z−Z‖²/ℓ² = Z·z/ℓ² − ½z²/ℓ² − ½‖Z‖²/ℓ²
+                norms.append(np.sum(Zb * Zb * inv2, 1))
+            self.slices.append(tuple(slice(start + k * M, start + (k + 1) * M) for k in range(3)))
+            start += 3 * M
+        self.R = start
+        #: ``−½ d² = G @ [z; z²; 1]`` for every row (b, A, g blocks of every channel).
+        self._G = np.ascontiguousarray(np.hstack([np.vstack(rows), -0.5 * np.concatenate(norms)[:, None]]))
+        self._inv_xs = 1.0 / xs
+        self._xm_s = xm / xs
+
+    def exp_terms(self, q, v) -> np.ndarray:
+        """``exp(−½ d²)`` of every row (R,), at the standardised ``z = [q; q̇]``.
+
+        Parameters
+        ----------
+        q, v : (N,) array_like
+            Plant positions and velocities.
+        """
+        zz = np.empty(4 * self.N + 1)
+        z = zz[:2 * self.N]
+        z[:self.N] = q
+        z[self.N:] = v
+        z *= self._inv_xs
+        z -= self._xm_s
+        np.multiply(z, z, out=zz[2 * self.N:4 * self.N])
+        zz[-1] = 1.0
+        arg = self._G @ zz
+        np.minimum(arg, 0.0, out=arg)
+        return np.exp(arg, out=arg)
+
+
+def structured_kernel(Z1, A1, Z2, A2, hyper, c: int) -> np.ndarray:
+    """The structured kernel of channel ``c`` (no noise) between two sets of standardised inputs.
+
+    ``k = σ_g² e_g + σ_b² e_b + (Σ_j σ_A,j² ã_j ã'_j) e_A`` (docs/gp-speed.md#kernel-vector).
+
+    Parameters
+    ----------
+    Z1, Z2 : (T1, 2N), (T2, 2N) arrays
+        Standardised ``[q; q̇]``.
+    A1, A2 : (T1, N), (T2, N) arrays
+        Scaled accelerations ``q̈ / s_q̈``.
+    hyper : dict
+        Hyperparameters of the structured GP.
+    c : int
+        Channel.
+    """
+    N = A1.shape[1]
+
+    def se(U, V, ell):
+        U, V = U / ell, V / ell
+        d = np.sum(U * U, 1)[:, None] + np.sum(V * V, 1)[None] - 2.0 * U @ V.T
+        return np.exp(-0.5 * np.maximum(d, 0.0))
+
+    Eb = se(Z1, Z2, hyper["lb"][c])
+    Ea = se(Z1[:, :N], Z2[:, :N], hyper["la"][c])
+    Eg = se(Z1[:, :N], Z2[:, :N], hyper["lg"][c])
+    P = (A1 * hyper["sa2"][c]) @ A2.T
+    return hyper["sb2"][c] * Eb + P * Ea + hyper["sg2"][c] * Eg
+
+
+class LowRankInverse:
+    """``kᵀ K⁻¹ k`` for ``K = Q + σ² I`` from the leading eigenpairs of ``Q``, with an error bound.
+
+    Parameters
+    ----------
+    Q : (M, M) array
+        The noise-free kernel matrix (symmetric positive semi-definite).
+    sigma2 : float
+        The diagonal ``σ² > 0`` added to ``Q`` (noise plus jitter).
+    L : (M, M) array, optional
+        Cholesky factor of ``K`` for the exact fallback (computed if not given).
+    keep : float
+        Eigenvalues ``s_i > keep × σ²`` are kept.
+    rtol : float
+        A query whose error bound exceeds ``rtol`` × its posterior variance is solved exactly.
+    """
+
+    def __init__(self, Q, sigma2: float, L=None, keep: float = KEEP, rtol: float = RTOL):
+        Q = np.asarray(Q, float)
+        if not sigma2 > 0:
+            raise ModelError(f"the low-rank variance needs a positive noise σ², got {sigma2}")
+        s, U = np.linalg.eigh(Q)
+        mask = s > keep * sigma2
+        self.sigma2 = float(sigma2)
+        self.rank = int(mask.sum())
+        self.dropped = float(np.max(np.abs(s[~mask]))) if np.any(~mask) else 0.0
+        self._U = np.ascontiguousarray(U[:, mask])              # (M, r)
+        self._Ut = np.ascontiguousarray(self._U.T)               # (r, M)
+        self._w = 1.0 / (s[mask] + sigma2)
+        self.rtol = float(rtol)
+        self._L = L if L is not None else np.linalg.cholesky(Q + sigma2 * np.eye(Q.shape[0]))
+
+    def quad(self, k, prior: float):
+        """``(kᵀ K⁻¹ k, exact)``: the form and whether the exact solve was used.
+
+        Parameters
+        ----------
+        k : (M,) array
+            Kernel vector of the query.
+        prior : float
+            The query's prior variance ``k(x, x)`` (the posterior is ``prior − kᵀK⁻¹k``).
+        """
+        p = self._Ut @ k
+        res = k - self._U @ p                  # k off the kept eigenvectors (no cancellation in the form)
+        rr = float(res @ res)
+        form = float(p @ (p * self._w)) + rr / self.sigma2
+        bound = self.dropped * rr / self.sigma2 ** 2 \
+            + 1e-15 * (np.sqrt(rr * float(k @ k)) / self.sigma2 + form)
+        if bound <= self.rtol * max(prior - form, 1e-300):
+            return form, False
+        u = solve_triangular(self._L, k, lower=True, check_finite=False)
+        return float(u @ u), True
+
+
+class FastStructuredGp:
+    """A :class:`~eic_drake.gp.structured.StructuredGp` with the fast exact prediction.
+
+    ``terms``, ``mean`` and ``mean_and_variance`` equal the wrapped model's to rounding
+    (mean to 1e-10, variance to 1e-6 relative, tested); any other attribute is the wrapped
+    model's (``set_active`` included, so the flags stay in one place).
+
+    Parameters
+    ----------
+    gp : StructuredGp
+        A fitted model.
+    keep, rtol : float
+        See :class:`LowRankInverse`.
+    """
+
+    def __init__(self, gp, keep: float = KEEP, rtol: float = RTOL):
+        self.gp = gp
+        h = gp.hyper
+        self.basis = StructuredBasis([gp.X] * gp.C, h, gp.scaling)
+        sigma2 = h["sn2"] + 1e-8  # structured.JITTER
+        self.inverses = []
+        for c in range(gp.C):
+            K = gp.kernel_matrix(c)
+            K[np.diag_indices_from(K)] -= sigma2[c]
+            self.inverses.append(LowRankInverse(K, float(sigma2[c]), gp._L[c], keep, rtol))
+        self._weights = _stacked_weights(self.basis, [gp._wb[c] for c in range(gp.C)],
+                                         [gp._wg[c] for c in range(gp.C)], [gp._W[c] for c in range(gp.C)])
+        self._hyper = h
+        self.approximation = "exact"
+
+    def __getattr__(self, name):
+        if name == "gp":
+            raise AttributeError(name)
+        return getattr(self.gp, name)
+
+    def terms(self, q, v):
+        """``(A(q), b(q, q̇))`` as :meth:`StructuredGp.terms`.
+
+        Parameters
+        ----------
+        q, v : (N,) array_like
+            Plant positions and velocities.
+        """
+        E = self.basis.exp_terms(np.asarray(q, float), np.asarray(v, float))
+        return self._terms_from(E)
+
+    def _terms_from(self, E):
+        C, N = self.gp.C, self.gp.N
+        out = self._weights @ E
+        mask = self.gp._mask
+        b = (self.gp.scaling["y_mean"] + out[:C]) * mask
+        A = out[C:].reshape(C, N) * mask[:, None]
+        return A, b
+
+    def mean(self, x) -> np.ndarray:
+        """``μ(x) = b + A q̈`` (C,), raw units.
+
+        Parameters
+        ----------
+        x : (3N,) array_like
+            ``[q; q̇; q̈]`` (plant coordinates).
+        """
+        x = np.asarray(x, float)
+        N = self.gp.N
+        A, b = self.terms(x[:N], x[N:2 * N])
+        return b + A @ x[2 * N:]
+
+    def mean_and_variance(self, x, include_noise: bool = False):
+        """``(μ(x), Σ̃(x))`` as :meth:`StructuredGp.mean_and_variance`.
+
+        Parameters
+        ----------
+        x : (3N,) array_like
+            ``[q; q̇; q̈]`` (plant coordinates).
+        include_noise : bool
+            Variance of a new measurement instead of the latent function's.
+        """
+        x = np.asarray(x, float)
+        gp, N = self.gp, self.gp.N
+        E = self.basis.exp_terms(x[:N], x[N:2 * N])
+        A, b = self._terms_from(E)
+        mu = b + A @ x[2 * N:]
+        return mu, _normalised_variance(self.basis, self.inverses, self._hyper, gp.scaling, E, x, N,
+                                        include_noise) * gp._mask
+
+
+def _stacked_weights(basis, wb, wg, W):
+    """``(C + C N, R)``: rows give ``b − ȳ`` and ``A`` (row-major) from the stacked kernel terms."""
+    C, N = basis.C, basis.N
+    out = np.zeros((C + C * N, basis.R))
+    for c in range(C):
+        sb, sa, sg = basis.slices[c]
+        out[c, sb] = wb[c]
+        out[c, sg] = wg[c]
+        out[C + c * N:C + (c + 1) * N, sa] = W[c]
+    return out
+
+
+def _normalised_variance(basis, inverses, h, scaling, E, x, N, include_noise):
+    """``Σ̃_c = (k(x,x) − k_*ᵀK⁻¹k_*) / k(x,x)`` per channel (docs/gp.md#variance)."""
+    at = x[2 * N:] / scaling["a_scale"]
+    var = np.empty(basis.C)
+    for c, inv in enumerate(inverses):
+        sb, sa, sg = basis.slices[c]
+        w = h["sa2"][c] * at
+        kstar = h["sb2"][c] * E[sb] + (basis.At[c] @ w) * E[sa] + h["sg2"][c] * E[sg]
+        kxx = h["sb2"][c] + h["sg2"][c] + float(w @ at)
+        form, _ = inv.quad(kstar, kxx)
+        post = max(kxx - form, 0.0)
+        if include_noise:
+            post, kxx = post + h["sn2"][c], kxx + h["sn2"][c]
+        var[c] = post / kxx
+    return var
