@@ -1,99 +1,159 @@
-"""GP speed: training time, per-call prediction cost, GP controller step and real-time factor.
+"""GP speed: per-step prediction cost (exact, fast exact, sparse) and furuta-eic-gp real-time factors.
 
-    python benchmarks/bench_gp.py [--duration 30] [--points 500] [--skip-runs]
+    python benchmarks/bench_gp.py [--points 500 1000 2000 5000] [--duration 30] [--repeats 3]
+        [--inducing 100] [--max-exact 2000] [--skip-runs] [--json]
 
-Prints, for N training points:
+Part 1, prediction (the structured GP of ``furuta-eic-gp``, hyperparameters of the exact fit
+on 500 points, conditioned on N points of the same data run): µs per call (median, p95 over
+2000 held-out queries, CPU time) of
 
-- fit time of one model (the Furuta's 2 channels, the leg's 3) on data from the simulated
-  robot with the ``hardware`` gap (targets issue 4: ≤ 5 s per model at N = 500);
-- median µs of ``mean`` (full, and one changed input as in the BEM), ``mean_and_variance``
-  and scikit-learn's ``predict`` for comparison;
-- for ``furuta-eic-gp`` (and ``leg3-peic-gp`` on the physical model) over a 30 s run: the
-  controller-step median and p95 (µs, logged by the controller; it includes the lazy
-  GpEstimator evaluation) and the simulated seconds per wall second (targets: ≤ 150 µs,
-  ≥ 10×).
+- ``m+v``: ``mean_and_variance`` (the GpEstimator's call, once per control period);
+- ``terms``: ``terms(q, q̇)`` (the law's call, ~4 per period: BEM candidates and the final model);
+- ``step``: ``m+v + 4 terms``, the GP's cost per control period;
 
-The machine's load average is printed with the figures: on a shared 2-core machine the
-timings scale with it. Models are trained in a temporary cache (not the user's).
+for ``reference`` (StructuredGp's own code: Cholesky solve), ``exact`` (FastStructuredGp: one
+stacked kernel product, low-rank eigen variance with exact fallback) and ``fitc`` (M
+inducing inputs). The exact models stop at ``--max-exact`` points (N = 5000 needs a 5000²
+eigendecomposition per channel); the fast path's largest relative variance error and mean
+error against the reference are printed with it, the sparse model's against the exact GP
+on the same N points.
+
+Part 2, closed loop: CPU seconds of one ``--duration`` s run (``time.process_time`` around
+``simulate``, build excluded; medians of ``--repeats`` round-robin rounds) and the real-time
+factor of ``furuta-eic-gp`` with ``gp_approximation`` reference / exact at N = 500 and fitc at
+every N, beside ``furuta-eic`` with the same ``hardware`` gap (the loop without the GP) and
+the ratio to it. Targets (issue 14): ``exact`` N = 500 ≥ 15×, ``fitc`` N = 2000 ≥ 15×.
+
+Models and data are cached under ``$EIC_DRAKE_CACHE``.
 """
 
+from __future__ import annotations
+
 import argparse
+import json
 import os
-import tempfile
+import statistics
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-def _median_us(fn, n=2000):
-    fn()
-    ts = np.empty(n)
-    for i in range(n):
-        s = time.perf_counter()
-        fn()
-        ts[i] = time.perf_counter() - s
-    return float(np.median(ts) * 1e6)
+from bench_floor import _run  # noqa: E402  (same measurement as the floor benchmark)
+
+from eic_drake.experiment import make_scenario  # noqa: E402
+from eic_drake.gp.fast_predict import FastStructuredGp  # noqa: E402
+from eic_drake.gp.sparse import SparseStructuredGp, sparse_data  # noqa: E402
+from eic_drake.gp.structured import StructuredGp  # noqa: E402
+from eic_drake.gp.training import cached_model  # noqa: E402
+
+
+def _thread_time(fn, queries, n=2000):
+    """Per-call µs (median, p95) with ``thread_time``: total of batches of 20 calls (the clock's resolution)."""
+    fn(queries[0])
+    batch, out = 20, []
+    for b in range(n // batch):
+        s = time.thread_time_ns()
+        for i in range(batch):
+            fn(queries[(b * batch + i) % len(queries)])
+        out.append((time.thread_time_ns() - s) * 1e-3 / batch)
+    return float(np.median(out)), float(np.percentile(out, 95))
+
+
+def prediction_rows(settings, points, inducing, max_exact):
+    """Part 1 rows (one per N and method)."""
+    base = cached_model(settings, 500)
+    base.set_active([True] * base.C)
+    rows = []
+    for N in points:
+        data = sparse_data(settings, N)
+        Xq = data["Xt"][:400]
+        models = {}
+        if N <= max_exact:
+            models["reference"] = base if N == 500 else StructuredGp(data["X"], data["Y"], base.hyper, base.scaling,
+                                                                     base.metadata)
+            models["reference"].set_active([True] * base.C)
+            models["exact"] = FastStructuredGp(models["reference"])
+        models["fitc"] = SparseStructuredGp(base, data["X"], data["Y"], inducing, "fitc")
+        ref = models.get("reference")
+        for method, m in models.items():
+            mv = _thread_time(lambda x: m.mean_and_variance(x), Xq)
+            te = _thread_time(lambda x: m.terms(x[:m.N], x[m.N:2 * m.N]), Xq)
+            row = {"N": N, "method": method, "mv_us": mv, "terms_us": te,
+                   "step_us": mv[0] + 4 * te[0], "inducing": getattr(m, "inducing", None)}
+            if ref is not None and m is not ref:
+                mr, vr = ref.predict_batch(Xq, return_variance=True)
+                mm, vm = m.predict_batch(Xq, return_variance=True)
+                row["mean_max_abs_error"] = float(np.max(np.abs(mm - mr)))
+                row["variance_max_rel_error"] = [float(v) for v in np.max(np.abs(vm - vr) / np.maximum(vr, 1e-300), 0)]
+                row["variance_median_rel_error"] = [float(v) for v in np.median(np.abs(vm - vr) / np.maximum(vr, 1e-300), 0)]
+            rows.append(row)
+    return rows
+
+
+def run_rows(points, duration, repeats, inducing):
+    """Part 2 rows: round-robin repeats of each loop, medians."""
+    configs = [("furuta-eic", {"gap": "hardware"}, "no GP")]
+    configs += [("furuta-eic-gp", {"points": 500, "gp_approximation": a}, f"{a} N=500") for a in ("reference", "exact")]
+    configs += [("furuta-eic-gp", {"points": N, "gp_approximation": "fitc", "gp_inducing": inducing},
+                 f"fitc N={N}") for N in points]
+    runs = {label: [] for _, _, label in configs}
+    for _ in range(repeats):
+        for name, over, label in configs:
+            runs[label].append(_run(name, over, duration, "law"))
+    rows = []
+    floor = statistics.median(r["cpu_s"] for r in runs["no GP"])
+    for name, over, label in configs:
+        rs = runs[label]
+        cpu = statistics.median(r["cpu_s"] for r in rs)
+        sim = statistics.median(r["sim_s"] for r in rs)
+        rows.append({"loop": label, "experiment": name, "overrides": over, "status": rs[-1]["status"],
+                     "cpu_s": cpu, "realtime_factor": sim / cpu, "ratio_to_no_gp": cpu / floor,
+                     "step_median_us": statistics.median(r["step"]["median"] for r in rs),
+                     "step_p95_us": statistics.median(r["step"]["p95"] for r in rs),
+                     "cpu_s_all": [r["cpu_s"] for r in rs]})
+    return rows
 
 
 def main():
+    """Command line (module docstring)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--points", type=int, nargs="+", default=[500, 1000, 2000, 5000])
     parser.add_argument("--duration", type=float, default=30.0)
-    parser.add_argument("--points", type=int, default=500)
-    parser.add_argument("--skip-runs", action="store_true", help="only training and prediction figures")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--inducing", type=int, default=100)
+    parser.add_argument("--max-exact", type=int, default=2000)
+    parser.add_argument("--skip-runs", action="store_true", help="only the prediction figures")
+    parser.add_argument("--skip-prediction", action="store_true", help="only the closed-loop figures")
+    parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
-    os.environ["EIC_DRAKE_CACHE"] = tempfile.mkdtemp(prefix="eic_gp_bench_")
+    from eic_drake.diagrams.gp import data_settings
 
-    from eic_drake.gp.data import collect, default_settings, draw, input_dims, nominal_for, residual_targets
-    from eic_drake.gp.fit import fit_gp
-
-    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; N = {args.points}")
-    models = {}
-    for robot, nominal in (("furuta", "n1"), ("leg3", "physical")):
-        settings = default_settings(robot, nominal=nominal)
-        data = collect(settings)
-        Y = residual_targets(data, nominal_for(settings))
-        idx, test = draw(data, args.points, 0)
-        start = time.perf_counter()
-        gp, regs = fit_gp(data.x[idx], Y[idx], input_dims=input_dims(data.partition, settings.inputs),
-                          return_regressors=True)
-        fit = time.perf_counter() - start
-        models[robot] = (gp, regs, data.x[test])
-        print(f"fit {robot:6s} ({gp.C} channels, d = {gp.d}): {fit:6.2f} s  "
-              f"({fit / gp.C:.2f} s per channel)")
-
-    for robot, (gp, regs, Xq) in models.items():
-        xs = [Xq[i] for i in range(min(200, len(Xq)))]
-        it = iter(range(10 ** 9))
-        full = _median_us(lambda: gp.mean(xs[next(it) % len(xs)] + 1e-9 * next(it)))
-        x = xs[0].copy()
-        col = int(gp.input_dims[len(gp.input_dims) // 3 - 1])
-
-        def candidate():
-            x[col] += 1e-6
-            return gp.mean(x)
-
-        gp.mean(x)
-        inc = _median_us(candidate)
-        both = _median_us(lambda: gp.mean_and_variance(xs[next(it) % len(xs)] + 1e-9 * next(it)))
-        Z = (np.asarray(xs)[:, gp.input_dims] - gp.x_mean) / gp.x_scale
-        sk = _median_us(lambda: [r.predict(Z[:1], return_std=True) for r in regs], n=300)
-        print(f"predict {robot:6s}: mean {full:6.1f} µs, mean with one changed input {inc:6.1f} µs, "
-              f"mean+variance {both:6.1f} µs, scikit-learn predict (mean+std, all channels) {sk:6.1f} µs")
-
-    if args.skip_runs:
+    settings = data_settings(make_scenario("furuta-eic-gp", {}))
+    out = {"load_average_start": os.getloadavg()[0], "cores": os.cpu_count(), "points": args.points,
+           "inducing": args.inducing, "duration": args.duration, "repeats": args.repeats}
+    if not args.skip_prediction:
+        out["prediction"] = prediction_rows(settings, args.points, args.inducing, args.max_exact)
+    if not args.skip_runs:
+        out["runs"] = run_rows(args.points, args.duration, args.repeats, args.inducing)
+    out["load_average_end"] = os.getloadavg()[0]
+    if args.json:
+        print(json.dumps(out, indent=2))
         return
-    from eic_drake.experiment import run_experiment
-
-    for name, over in (("furuta-eic-gp", {"points": args.points}),
-                       ("leg3-peic-gp", {"points": args.points, "nominal": "physical"})):
-        run_experiment(name, over, duration=0.5)  # train and cache outside the timing
-        r = run_experiment(name, over, duration=args.duration)
-        m = r.metrics
-        step = m.get("controller_step_us", {})
-        print(f"{name:14s} {str(over):40s} status {m['status']:8s} step median {step.get('median', float('nan')):6.1f} µs "
-              f"p95 {step.get('p95', float('nan')):7.1f} µs, {m['realtime_factor']:5.2f}x real time "
-              f"({m['final_time']:.1f} s in {m['wall_s']:.1f} s)")
-    print(f"load average {os.getloadavg()[0]:.2f}")
+    print(f"load average {out['load_average_start']:.2f} on {out['cores']} cores (CPU time)")
+    for r in out.get("prediction", []):
+        err = ""
+        if "variance_max_rel_error" in r:
+            err = (f"  mean err {r['mean_max_abs_error']:.1e}, variance rel err max "
+                   + ", ".join(f"{v:.1e}" for v in r["variance_max_rel_error"]))
+        print(f"N={r['N']:5d} {r['method']:9s} m+v {r['mv_us'][0]:6.1f} µs (p95 {r['mv_us'][1]:6.1f})  "
+              f"terms {r['terms_us'][0]:5.1f} µs (p95 {r['terms_us'][1]:5.1f})  step {r['step_us']:6.1f} µs{err}")
+    for r in out.get("runs", []):
+        print(f"{r['loop']:16s} {r['status']:9s} CPU {r['cpu_s']:6.2f} s  {r['realtime_factor']:5.1f}x real time  "
+              f"/no-GP {r['ratio_to_no_gp']:4.2f}  step median {r['step_median_us']:6.1f} µs p95 {r['step_p95_us']:6.1f}")
+    print(f"load average {out['load_average_end']:.2f}")
 
 
 if __name__ == "__main__":

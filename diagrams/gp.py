@@ -34,6 +34,9 @@ from eic_drake.eic_setup import EicScenario, NeicScenario, PeicScenario, build_e
 from eic_drake.errors import ConfigurationError
 from eic_drake.experiment import Experiment
 from eic_drake.gp.data import FORMULATIONS, INPUT_SETS, NOMINAL_MODELS, default_settings, nominal_for
+from eic_drake.gp.fast_predict import FastStructuredGp
+from eic_drake.gp.sparse import METHODS as SPARSE_METHODS
+from eic_drake.gp.sparse import sparse_model
 from eic_drake.gp.structured import StructuredDynamics
 from eic_drake.nominal import nominal_report
 from eic_drake.gp.estimator import gp_extra
@@ -42,6 +45,10 @@ from eic_drake.scenario import robot_name
 
 from .furuta import furuta_eic_scenario
 from .leg3 import leg3_neic_scenario, leg3_peic_scenario
+
+#: ``gp_approximation`` values: ``exact`` (the fast exact prediction, docs/gp-speed.md),
+#: ``reference`` (the model's own prediction code), ``fitc`` / ``dtc`` (sparse GP).
+APPROXIMATIONS = ("exact", "reference") + SPARSE_METHODS
 
 
 def _validate_gp(scenario):
@@ -65,6 +72,15 @@ def _validate_gp(scenario):
     if scenario.gp_formulation not in FORMULATIONS:
         raise ConfigurationError(f"unknown gp_formulation '{scenario.gp_formulation}': use one of "
                                  f"{', '.join(FORMULATIONS)}")
+    if scenario.gp_approximation not in APPROXIMATIONS:
+        raise ConfigurationError(f"unknown gp_approximation '{scenario.gp_approximation}': use one of "
+                                 f"{', '.join(APPROXIMATIONS)}")
+    if scenario.gp_approximation in SPARSE_METHODS and scenario.gp_formulation != "structured":
+        raise ConfigurationError(f"gp_approximation {scenario.gp_approximation} needs gp_formulation structured, "
+                                 f"not '{scenario.gp_formulation}'")
+    if not (isinstance(scenario.gp_inducing, int) and not isinstance(scenario.gp_inducing, bool)
+            and scenario.gp_inducing >= 1):
+        raise ConfigurationError(f"gp_inducing must be an integer >= 1, got {scenario.gp_inducing!r}")
     if not (scenario.data_duration > 0):
         raise ConfigurationError(f"data_duration must be positive, got {scenario.data_duration}")
 
@@ -103,6 +119,13 @@ class GpOptions:
         Seconds per data run.
     select_channels : bool
         Keep a channel's correction only when it beats the nominal model on held-out data.
+    gp_approximation : str
+        How the structured GP predicts in the loop (docs/gp-speed.md): ``exact`` (default;
+        fast, equal to the model's own code to rounding), ``reference`` (the model's own
+        code), ``fitc`` or ``dtc`` (sparse GP on ``points`` samples with ``gp_inducing``
+        inducing inputs, hyperparameters of the exact fit on 500).
+    gp_inducing : int
+        Inducing inputs per channel of the sparse GP.
     """
 
     nominal: str = "leg3"
@@ -116,6 +139,8 @@ class GpOptions:
     gp_inputs: str = "q,v,a_a"
     data_duration: float = 15.0
     select_channels: bool = True
+    gp_approximation: str = "exact"
+    gp_inducing: int = 100
 
     def validate(self):
         """The base scenario's checks, then the GP settings'."""
@@ -178,11 +203,17 @@ def gp_model(scenario, progress: bool = False):
         Progress lines on stderr while training.
     """
     settings = data_settings(scenario)
-    gp = cached_model(settings, scenario.points, progress=progress)
+    if scenario.gp_approximation in SPARSE_METHODS:
+        gp = sparse_model(settings, scenario.points, scenario.gp_inducing, scenario.gp_approximation,
+                          progress=progress)
+    else:
+        gp = cached_model(settings, scenario.points, progress=progress)
     if scenario.gp_channels == "actuated":
         plant_actuated = np.asarray(nominal_for(settings).partition.actuated, bool)
         gp.set_active(np.asarray(gp.active, bool) & plant_actuated)
     if scenario.gp_formulation == "structured":
+        if scenario.gp_approximation == "exact":
+            gp = FastStructuredGp(gp)
         return StructuredDynamics(nominal_for(settings), gp, name=f"gp {scenario.nominal} (structured)"), gp
     return CorrectedDynamics(nominal_for(settings), gp, name=f"gp {scenario.nominal}"), gp
 

@@ -121,7 +121,7 @@ class GpEstimator(LeafSystem):
 
 
 def gp_extra(gp: GpResidual, wire_variance: bool = True, log_acceleration: bool = True, variance_limit=None,
-             include_noise: bool = False, normalise: bool = False):
+             include_noise: bool = False, normalise: bool = False, one_callback: bool = True):
     """An ``extra`` callback for :func:`~eic_drake.closed_loop.build_closed_loop`.
 
     Adds ``[estimated_state; estimated_acceleration] → GpEstimator``, connects its
@@ -145,6 +145,10 @@ def gp_extra(gp: GpResidual, wire_variance: bool = True, log_acceleration: bool 
         Variance of a new measurement instead of the latent function's.
     normalise : bool
         Normalised variance (see :class:`GpEstimator`).
+    one_callback : bool
+        Use :class:`~eic_drake.gp.estimator_fast.FastGpEstimator` (same ports and values, one
+        Python callback per new input; docs/gp-speed.md#one-callback) instead of the
+        :class:`GpEstimator` leaf.
 
     Returns
     -------
@@ -159,8 +163,10 @@ def gp_extra(gp: GpResidual, wire_variance: bool = True, log_acceleration: bool 
         mux = builder.AddNamedSystem("gp_input", Multiplexer([2 * N, N]))
         builder.Connect(estimator.GetOutputPort("estimated_state"), mux.get_input_port(0))
         builder.Connect(estimator.GetOutputPort("estimated_acceleration"), mux.get_input_port(1))
-        block = builder.AddNamedSystem("gp_estimator", GpEstimator(gp, include_noise, variance_limit,
-                                                                      normalise=normalise))
+        from .estimator_fast import FastGpEstimator
+
+        kind = FastGpEstimator if one_callback else GpEstimator
+        block = builder.AddNamedSystem("gp_estimator", kind(gp, include_noise, variance_limit, normalise=normalise))
         builder.Connect(mux.get_output_port(0), block.GetInputPort("x"))
         if wire_variance and controller.HasInputPort("variance"):
             builder.Connect(block.GetOutputPort("variance"), controller.GetInputPort("variance"))

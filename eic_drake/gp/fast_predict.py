@@ -274,6 +274,34 @@ class FastStructuredGp:
                                         include_noise) * gp._mask
 
 
+    def predict_batch(self, X, return_variance: bool = False, all_channels: bool = True):
+        """Means (and normalised variances) at the rows of ``X`` by the fast path.
+
+        Parameters
+        ----------
+        X : (T, 3N) array_like
+            Queries.
+        return_variance : bool
+            Also return ``Σ̃`` (T, C).
+        all_channels : bool
+            Ignore the active flags.
+        """
+        return _batch(self, self.gp, X, return_variance, all_channels)
+
+
+def _batch(model, holder, X, return_variance, all_channels):
+    """Rows of ``model.mean_and_variance`` with ``holder._mask`` set to ones for ``all_channels``."""
+    mask = holder._mask
+    if all_channels:
+        holder._mask = np.ones(holder.C)
+    try:
+        out = [model.mean_and_variance(x) for x in np.asarray(X, float)]
+    finally:
+        holder._mask = mask
+    mu = np.array([o[0] for o in out])
+    return (mu, np.array([o[1] for o in out])) if return_variance else mu
+
+
 def _stacked_weights(basis, wb, wg, W):
     """``(C + C N, R)``: rows give ``b − ȳ`` and ``A`` (row-major) from the stacked kernel terms."""
     C, N = basis.C, basis.N

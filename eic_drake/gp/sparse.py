@@ -29,7 +29,7 @@ import numpy as np
 from scipy.linalg import solve_triangular
 
 from ..errors import ConfigurationError, ModelError
-from .fast_predict import StructuredBasis, _normalised_variance, _stacked_weights, structured_kernel
+from .fast_predict import StructuredBasis, _batch, _normalised_variance, _stacked_weights, structured_kernel
 
 #: Approximations of ``gp_approximation`` that this module builds.
 METHODS = ("fitc", "dtc")
@@ -267,15 +267,7 @@ class SparseStructuredGp:
         all_channels : bool
             Ignore the active flags.
         """
-        mask = self._mask
-        if all_channels:
-            self._mask = np.ones(self.C)
-        try:
-            out = [self.mean_and_variance(x) for x in np.asarray(X, float)]
-        finally:
-            self._mask = mask
-        mu = np.array([o[0] for o in out])
-        return (mu, np.array([o[1] for o in out])) if return_variance else mu
+        return _batch(self, self, X, return_variance, all_channels)
 
 
 def accuracy(sparse, exact, X, Y) -> list:
