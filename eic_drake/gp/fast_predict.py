@@ -57,31 +57,45 @@ class StructuredBasis:
         N = int(np.asarray(scaling["a_scale"]).size)
         self.C, self.N = C, N
         xm, xs = np.asarray(scaling["x_mean"], float), np.asarray(scaling["x_scale"], float)
-        rows, norms, self.Zb, self.At, self.slices = [], [], [], [], []
-        start = 0
+        sizes = {np.asarray(X).shape[0] for X in centres}
+        if len(sizes) != 1:
+            raise ModelError(f"every channel needs the same number of centres, got {sorted(sizes)}")
+        M = sizes.pop()
+        self.M = M
+        rows, norms, At = [], [], []
         for c, X in enumerate(centres):
             X = np.asarray(X, float)
             if X.ndim != 2 or X.shape[1] != 3 * N:
                 raise ModelError(f"centres of channel {c} must be (M, {3 * N}), got {X.shape}")
             Zb = (X[:, :2 * N] - xm) / xs
-            self.Zb.append(Zb)
-            self.At.append(np.ascontiguousarray(X[:, 2 * N:] / scaling["a_scale"]))
-            M = X.shape[0]
-            blocks = []
+            At.append(X[:, 2 * N:] / scaling["a_scale"])
             for key in ("lb", "la", "lg"):
                 inv2 = np.zeros(2 * N)
                 ell = np.asarray(hyper[key], float)[c]
                 inv2[:ell.size] = 1.0 / ell ** 2
-                blocks.append((inv2, M))
-                rows.append(np.hstack([Zb * inv2, np.broadcast_to(-0.5 * inv2, (M, 2 * N))]))  # −½‖z−Z‖²/ℓ² = Z·z/ℓ² − ½z²/ℓ² − ½‖Z‖²/ℓ²
+                # −½‖z − Z‖²/ℓ² = (Z/ℓ²)·z − ½ (1/ℓ²)·z² − ½ ‖Z‖²/ℓ²
+                rows.append(np.hstack([Zb * inv2, np.broadcast_to(-0.5 * inv2, (M, 2 * N))]))
                 norms.append(np.sum(Zb * Zb * inv2, 1))
-            self.slices.append(tuple(slice(start + k * M, start + (k + 1) * M) for k in range(3)))
-            start += 3 * M
-        self.R = start
-        #: ``−½ d² = G @ [z; z²; 1]`` for every row (b, A, g blocks of every channel).
-        self._G = np.ascontiguousarray(np.hstack([np.vstack(rows), -0.5 * np.concatenate(norms)[:, None]]))
+        self.R = 3 * C * M
+        #: ``At[c]``: scaled accelerations ``q̈ / s_q̈`` of channel ``c``'s centres (C, M, N).
+        self.At = np.ascontiguousarray(np.stack(At))
+        #: ``−½ d² = [z; z²; 1] @ G`` for every row (channel-major; b, A, g blocks of M rows).
+        self._G = np.ascontiguousarray(np.hstack([np.vstack(rows), -0.5 * np.concatenate(norms)[:, None]]).T)
         self._inv_xs = 1.0 / xs
         self._xm_s = xm / xs
+
+    def block(self, c: int, k: int) -> slice:
+        """Rows of channel ``c``'s kernel ``k`` (0: ``e_b``, 1: ``e_A``, 2: ``e_g``) in :meth:`exp_terms`.
+
+        Parameters
+        ----------
+        c : int
+            Channel.
+        k : int
+            Kernel term.
+        """
+        start = (3 * c + k) * self.M
+        return slice(start, start + self.M)
 
     def exp_terms(self, q, v) -> np.ndarray:
         """``exp(−½ d²)`` of every row (R,), at the standardised ``z = [q; q̇]``.
@@ -99,7 +113,7 @@ class StructuredBasis:
         z -= self._xm_s
         np.multiply(z, z, out=zz[2 * self.N:4 * self.N])
         zz[-1] = 1.0
-        arg = self._G @ zz
+        arg = zz @ self._G
         np.minimum(arg, 0.0, out=arg)
         return np.exp(arg, out=arg)
 
@@ -180,12 +194,60 @@ class LowRankInverse:
         res = k - self._U @ p                  # k off the kept eigenvectors (no cancellation in the form)
         rr = float(res @ res)
         form = float(p @ (p * self._w)) + rr / self.sigma2
-        bound = self.dropped * rr / self.sigma2 ** 2 \
-            + 1e-15 * (np.sqrt(rr * float(k @ k)) / self.sigma2 + form)
+        bound = self.dropped * rr / self.sigma2 ** 2
         if bound <= self.rtol * max(prior - form, 1e-300):
             return form, False
         u = solve_triangular(self._L, k, lower=True, check_finite=False)
         return float(u @ u), True
+
+
+class StackedLowRank:
+    """:class:`LowRankInverse` of every channel in batched products (ranks padded with zeros).
+
+    Parameters
+    ----------
+    inverses : list of LowRankInverse
+        One per channel, all on ``M`` centres.
+    """
+
+    def __init__(self, inverses):
+        self.inverses = list(inverses)
+        C, M = len(inverses), inverses[0]._U.shape[0]
+        r = max(1, max(inv.rank for inv in inverses))
+        self._Ut = np.zeros((C, r, M))
+        self._U = np.zeros((C, M, r))
+        self._w = np.zeros((C, r))
+        for c, inv in enumerate(inverses):
+            self._Ut[c, :inv.rank] = inv._Ut
+            self._U[c, :, :inv.rank] = inv._U
+            self._w[c, :inv.rank] = inv._w
+        self.sigma2 = np.array([inv.sigma2 for inv in inverses])
+        self.dropped = np.array([inv.dropped for inv in inverses])
+        self.rtol = inverses[0].rtol
+        self._inv_sigma2 = 1.0 / self.sigma2
+        self._drop_s4 = self.dropped / self.sigma2 ** 2
+
+    def quad_all(self, K, prior) -> np.ndarray:
+        """``k_cᵀ K_c⁻¹ k_c`` per channel (C,), exact fallback where the bound is not met.
+
+        Parameters
+        ----------
+        K : (C, M) array
+            Kernel vectors of the query.
+        prior : (C,) array
+            Prior variances ``k_c(x, x)``.
+        """
+        P = np.matmul(self._Ut, K[:, :, None])
+        res = K - np.matmul(self._U, P)[:, :, 0]
+        rr = np.einsum("cm,cm->c", res, res)
+        form = np.einsum("crk,crk,cr->c", P, P, self._w) + rr * self._inv_sigma2
+        # dropped eigenvalues: error ≤ τ_max ‖P_⊥k‖² / σ⁴ (rounding is far below it: no cancellation)
+        bad = rr * self._drop_s4 > self.rtol * np.maximum(prior - form, 1e-300)
+        if bad.any():
+            for c in np.flatnonzero(bad):
+                u = solve_triangular(self.inverses[c]._L, K[c], lower=True, check_finite=False)
+                form[c] = u @ u
+        return form
 
 
 class FastStructuredGp:
@@ -208,11 +270,12 @@ class FastStructuredGp:
         h = gp.hyper
         self.basis = StructuredBasis([gp.X] * gp.C, h, gp.scaling)
         sigma2 = h["sn2"] + 1e-8  # structured.JITTER
-        self.inverses = []
+        inverses = []
         for c in range(gp.C):
             K = gp.kernel_matrix(c)
             K[np.diag_indices_from(K)] -= sigma2[c]
-            self.inverses.append(LowRankInverse(K, float(sigma2[c]), gp._L[c], keep, rtol))
+            inverses.append(LowRankInverse(K, float(sigma2[c]), gp._L[c], keep, rtol))
+        self.inverses = StackedLowRank(inverses)
         self._weights = _stacked_weights(self.basis, [gp._wb[c] for c in range(gp.C)],
                                          [gp._wg[c] for c in range(gp.C)], [gp._W[c] for c in range(gp.C)])
         self._hyper = h
@@ -307,25 +370,21 @@ def _stacked_weights(basis, wb, wg, W):
     C, N = basis.C, basis.N
     out = np.zeros((C + C * N, basis.R))
     for c in range(C):
-        sb, sa, sg = basis.slices[c]
-        out[c, sb] = wb[c]
-        out[c, sg] = wg[c]
-        out[C + c * N:C + (c + 1) * N, sa] = W[c]
+        out[c, basis.block(c, 0)] = wb[c]
+        out[c, basis.block(c, 2)] = wg[c]
+        out[C + c * N:C + (c + 1) * N, basis.block(c, 1)] = W[c]
     return out
 
 
-def _normalised_variance(basis, inverses, h, scaling, E, x, N, include_noise):
-    """``Σ̃_c = (k(x,x) − k_*ᵀK⁻¹k_*) / k(x,x)`` per channel (docs/gp.md#variance)."""
+def _normalised_variance(basis, quads, h, scaling, E, x, N, include_noise):
+    """``Σ̃_c = (k(x,x) − k_*ᵀK⁻¹k_*) / k(x,x)`` of every channel at once (docs/gp.md#variance)."""
     at = x[2 * N:] / scaling["a_scale"]
-    var = np.empty(basis.C)
-    for c, inv in enumerate(inverses):
-        sb, sa, sg = basis.slices[c]
-        w = h["sa2"][c] * at
-        kstar = h["sb2"][c] * E[sb] + (basis.At[c] @ w) * E[sa] + h["sg2"][c] * E[sg]
-        kxx = h["sb2"][c] + h["sg2"][c] + float(w @ at)
-        form, _ = inv.quad(kstar, kxx)
-        post = max(kxx - form, 0.0)
-        if include_noise:
-            post, kxx = post + h["sn2"][c], kxx + h["sn2"][c]
-        var[c] = post / kxx
-    return var
+    E3 = E.reshape(basis.C, 3, basis.M)
+    w = h["sa2"] * at                                         # (C, N)
+    K = h["sb2"][:, None] * E3[:, 0] + np.matmul(basis.At, w[:, :, None])[:, :, 0] * E3[:, 1] \
+        + h["sg2"][:, None] * E3[:, 2]
+    kxx = h["sb2"] + h["sg2"] + w @ at
+    post = np.maximum(kxx - quads.quad_all(K, kxx), 0.0)
+    if include_noise:
+        post, kxx = post + h["sn2"], kxx + h["sn2"]
+    return post / kxx

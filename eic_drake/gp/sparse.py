@@ -86,16 +86,16 @@ def greedy_inducing(Z, At, hyper, c: int, count: int, tol: float = 1e-10):
     return np.asarray(idx, int), Kuf[:M], res
 
 
-class _SparseQuad:
-    """``k_uᵀ (Q_uu⁻¹ − Σ⁻¹) k_u`` as ``‖L⁻¹k‖² − ‖L_A⁻¹L⁻¹k‖²`` (explicit triangular inverses)."""
+class _SparseQuads:
+    """``k_uᵀ (Q_uu⁻¹ − Σ⁻¹) k_u = ‖L⁻¹k‖² − ‖L_A⁻¹L⁻¹k‖²`` of every channel (explicit triangular inverses, (C, M, M))."""
 
     def __init__(self, Li, LAi):
         self.Li, self.LAi = Li, LAi
 
-    def quad(self, k, prior: float):
-        a = self.Li @ k
-        b = self.LAi @ a
-        return float(a @ a) - float(b @ b), False
+    def quad_all(self, K, prior):
+        a = np.matmul(self.Li, K[:, :, None])
+        b = np.matmul(self.LAi, a)
+        return np.einsum("cmk,cmk->c", a, a) - np.einsum("cmk,cmk->c", b, b)
 
 
 class SparseStructuredGp:
@@ -144,7 +144,7 @@ class SparseStructuredGp:
         h, s = self.hyper, self.scaling
         Z = (X[:, :2 * N] - s["x_mean"]) / s["x_scale"]
         At = X[:, 2 * N:] / s["a_scale"]
-        centres, quads, wb, wg, W = [], [], [], [], []
+        parts = []
         self.inducing_indices = []
         for c in range(C):
             y = (Y[:, c] - s["y_mean"][c]) / s["y_scale"][c]
@@ -165,14 +165,23 @@ class SparseStructuredGp:
                                                           lower=False), lower=False)
             Li = solve_triangular(L, np.eye(len(idx)), lower=True)
             LAi = solve_triangular(LA, np.eye(len(idx)), lower=True)
-            quads.append(_SparseQuad(Li, LAi))
-            centres.append(X[idx])
-            wb.append(beta * s["y_scale"][c] * h["sb2"][c])
-            wg.append(beta * s["y_scale"][c] * h["sg2"][c])
-            W.append((beta[None, :] * At[idx].T) * (s["y_scale"][c] * h["sa2"][c] / s["a_scale"])[:, None])
+            W = (beta[None, :] * At[idx].T) * (s["y_scale"][c] * h["sa2"][c] / s["a_scale"])[:, None]
+            parts.append((idx, Li, LAi, beta * s["y_scale"][c] * h["sb2"][c], beta * s["y_scale"][c] * h["sg2"][c], W))
+        # Channels may stop with fewer inducing inputs: pad to the largest M with copies of a
+        # chosen input whose weights and inverse-factor rows and columns are zero.
+        M = max(len(p[0]) for p in parts)
+        Li_all, LAi_all = np.zeros((C, M, M)), np.zeros((C, M, M))
+        centres, wb, wg, Ws = [], [], [], []
+        for c, (idx, Li, LAi, b_w, g_w, W) in enumerate(parts):
+            m = len(idx)
+            Li_all[c, :m, :m], LAi_all[c, :m, :m] = Li, LAi
+            centres.append(X[np.r_[idx, np.full(M - m, idx[0])]])
+            wb.append(np.r_[b_w, np.zeros(M - m)])
+            wg.append(np.r_[g_w, np.zeros(M - m)])
+            Ws.append(np.hstack([W, np.zeros((N, M - m))]))
         self.basis = StructuredBasis(centres, h, s)
-        self.inverses = quads
-        self._weights = _stacked_weights(self.basis, wb, wg, W)
+        self.inverses = _SparseQuads(Li_all, LAi_all)
+        self._weights = _stacked_weights(self.basis, wb, wg, Ws)
         self.inducing = [len(i) for i in self.inducing_indices]
         self.set_active(base.active)
 
