@@ -83,6 +83,8 @@ class StructuredBasis:
         self._G = np.ascontiguousarray(np.hstack([np.vstack(rows), -0.5 * np.concatenate(norms)[:, None]]).T)
         self._inv_xs = 1.0 / xs
         self._xm_s = xm / xs
+        #: ``σ_A,cj² ã_mj`` (C, M, N): ``At_sa2 @ ã_*`` is the acceleration factor of ``k_*``.
+        self.At_sa2 = np.ascontiguousarray(self.At * np.asarray(hyper["sa2"], float)[:, None, :])
 
     def block(self, c: int, k: int) -> slice:
         """Rows of channel ``c``'s kernel ``k`` (0: ``e_b``, 1: ``e_A``, 2: ``e_g``) in :meth:`exp_terms`.
@@ -380,10 +382,11 @@ def _normalised_variance(basis, quads, h, scaling, E, x, N, include_noise):
     """``Σ̃_c = (k(x,x) − k_*ᵀK⁻¹k_*) / k(x,x)`` of every channel at once (docs/gp.md#variance)."""
     at = x[2 * N:] / scaling["a_scale"]
     E3 = E.reshape(basis.C, 3, basis.M)
-    w = h["sa2"] * at                                         # (C, N)
-    K = h["sb2"][:, None] * E3[:, 0] + np.matmul(basis.At, w[:, :, None])[:, :, 0] * E3[:, 1] \
-        + h["sg2"][:, None] * E3[:, 2]
-    kxx = h["sb2"] + h["sg2"] + w @ at
+    # k_* = σ_b² e_b + (Σ_j σ_A,j² ã_j ã_*j) e_A + σ_g² e_g, with At_s = σ_A² ⊙ ã precomputed
+    K = E3[:, 0] * h["sb2"][:, None]
+    K += np.matmul(basis.At_sa2, at) * E3[:, 1]
+    K += E3[:, 2] * h["sg2"][:, None]
+    kxx = h["sb2"] + h["sg2"] + h["sa2"] @ (at * at)
     post = np.maximum(kxx - quads.quad_all(K, kxx), 0.0)
     if include_noise:
         post, kxx = post + h["sn2"], kxx + h["sn2"]
