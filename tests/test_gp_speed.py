@@ -199,7 +199,8 @@ def test_gp_approximation_keys_are_checked():
 
 @pytest.mark.slow
 def test_furuta_gp_runs_with_the_sparse_gp_and_the_fast_path_runs_the_reference_loop():
-    sparse = run_experiment("furuta-eic-gp", {"points": 1000, "gp_approximation": "fitc", "gp_inducing": 60},
+    # one exact fit (500 points, shared by the three runs through the session's cache)
+    sparse = run_experiment("furuta-eic-gp", {"gp_approximation": "fitc", "gp_inducing": 60},
                             duration=6.0, plots=False)
     assert sparse.metrics["status"] == "ok"
     runs = {a: run_experiment("furuta-eic-gp", {"gp_approximation": a}, duration=2.0, plots=False)
