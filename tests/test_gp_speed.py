@@ -163,9 +163,10 @@ def test_fast_estimator_ports_equal_the_gp_estimator_with_one_prediction_per_inp
     limit = np.array([0.05, 0.5])
     counted = _Counting(FastStructuredGp(exact))
     blocks = {}
-    for name, kind, gp in (("slow", GpEstimator, exact), ("fast", FastGpEstimator, counted)):
+    for name, gp in (("slow", exact), ("fast", counted)):
+        block = GpEstimator(gp, variance_limit=limit, normalise=True)
         builder = DiagramBuilder()
-        blocks[name] = builder.AddSystem(kind(gp, variance_limit=limit, normalise=True))
+        blocks[name] = builder.AddSystem(block if name == "slow" else FastGpEstimator(block))
         builder.ExportInput(blocks[name].GetInputPort("x"), "x")
         diagram = builder.Build()
         blocks[name] = (diagram, blocks[name], diagram.CreateDefaultContext())
@@ -180,7 +181,7 @@ def test_fast_estimator_ports_equal_the_gp_estimator_with_one_prediction_per_inp
         assert counted.calls == before + 1
         for a, b in zip(values["slow"], values["fast"]):
             np.testing.assert_allclose(b, a, rtol=1e-6, atol=1e-10)
-    far = FastGpEstimator(exact, normalise=True)
+    far = FastGpEstimator(GpEstimator(exact, normalise=True))
     ctx = far.CreateDefaultContext()
     far.GetInputPort("x").FixValue(ctx, np.full(6, np.nan))
     assert np.all(np.isnan(far.GetOutputPort("mean").Eval(ctx)))

@@ -34,6 +34,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 from pydrake.systems.primitives import Multiplexer
 
 from ..errors import ConfigurationError
+from .estimator_fast import FastGpEstimator
 from .regression import GpResidual
 
 
@@ -163,10 +164,10 @@ def gp_extra(gp: GpResidual, wire_variance: bool = True, log_acceleration: bool 
         mux = builder.AddNamedSystem("gp_input", Multiplexer([2 * N, N]))
         builder.Connect(estimator.GetOutputPort("estimated_state"), mux.get_input_port(0))
         builder.Connect(estimator.GetOutputPort("estimated_acceleration"), mux.get_input_port(1))
-        from .estimator_fast import FastGpEstimator
-
-        kind = FastGpEstimator if one_callback else GpEstimator
-        block = builder.AddNamedSystem("gp_estimator", kind(gp, include_noise, variance_limit, normalise=normalise))
+        block = GpEstimator(gp, include_noise, variance_limit, normalise=normalise)
+        if one_callback:
+            block = FastGpEstimator(block)
+        block = builder.AddNamedSystem("gp_estimator", block)
         builder.Connect(mux.get_output_port(0), block.GetInputPort("x"))
         if wire_variance and controller.HasInputPort("variance"):
             builder.Connect(block.GetOutputPort("variance"), controller.GetInputPort("variance"))

@@ -15,15 +15,13 @@ import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import Demultiplexer
 
-from .estimator import GpEstimator
-
 _PORTS = ("mean", "variance", "variance_raw", "far_from_data")
 
 
 class _GpPrediction(LeafSystem):
-    """One output ``[μ; min(Σ, Σ_max); Σ; far]`` (4C) of the settings of a :class:`GpEstimator`."""
+    """One output ``[μ; min(Σ, Σ_max); Σ; far]`` (4C) from the settings of a ``GpEstimator``."""
 
-    def __init__(self, settings: GpEstimator):
+    def __init__(self, settings):
         super().__init__()
         self._s = settings
         C = settings.gp.C
@@ -50,27 +48,19 @@ class _GpPrediction(LeafSystem):
 class FastGpEstimator(Diagram):
     """GP prediction block ``x ↦ (μ, Σ clipped, Σ, far)`` with one Python callback per new input.
 
-    Parameters are those of :class:`~eic_drake.gp.estimator.GpEstimator` (checked the same
-    way; it is built once to hold them and is not part of the diagram).
+    Built from a :class:`~eic_drake.gp.estimator.GpEstimator`, which holds (and has checked)
+    the model and the settings; that leaf is not part of this diagram.
 
     Parameters
     ----------
-    gp : model
-        A trained GP (``mean_and_variance``, ``variance_bound``, ``C``, ``input_size``).
-    include_noise : bool
-        Variance of a new measurement instead of the latent function's.
-    variance_limit : (N,) array_like, optional
-        Upper bound of the ``variance`` output per channel.
-    far_fraction : float
-        ``far_from_data`` threshold as a fraction of the prior variance bound.
-    normalise : bool
-        Normalised variance ``Σ̃`` (docs/gp.md#variance).
+    settings : GpEstimator
+        The model and its settings (``gp``, ``include_noise``, ``variance_limit``, the
+        normalisation and the ``far_from_data`` level).
     """
 
-    def __init__(self, gp, include_noise: bool = False, variance_limit=None, far_fraction: float = 0.5,
-                 normalise: bool = False):
+    def __init__(self, settings):
         super().__init__()
-        settings = GpEstimator(gp, include_noise, variance_limit, far_fraction, normalise)
+        gp = settings.gp
         self.gp = gp
         C = gp.C
         builder = DiagramBuilder()
