@@ -36,6 +36,7 @@ from pydrake.systems.framework import LeafSystem
 from ..bem import solve_bem
 from ..dynamics import DynamicsModel
 from ..errors import ConfigurationError
+from .autodiff import ControllerTwin, autodiff_converter
 from .base import ControllerContract, DiagnosticsLayout, StepProfiler
 
 
@@ -295,7 +296,7 @@ class LqrController(ControllerContract, LeafSystem):
 
     def __init__(self, model: DynamicsModel, rate: float, Q_diag, R_diag,
                  bem_gains: Optional[tuple] = None, reference_terms=None, feedforward: str = "regulator"):
-        LeafSystem.__init__(self)
+        LeafSystem.__init__(self, autodiff_converter(ControllerTwin))  # ToAutoDiffXd: docs/bounds.md#drake-linearize
         if not (np.isfinite(rate) and rate > 0):
             raise ConfigurationError(f"control rate must be positive, got {rate}")
         self.model = model
@@ -373,6 +374,46 @@ class LqrController(ControllerContract, LeafSystem):
         """Stored outputs and solver memory are not dynamics."""
         return {int(self._diag): list(range(len(self.diagnostics_names))),
                 int(self._mem): list(range(self.m + self.m * self.m + 1))}
+
+    def state_groups(self) -> tuple:
+        """``(u group, diagnostics group)`` of this controller's context."""
+        return int(self._u), int(self._diag)
+
+    def autodiff_scratch(self):
+        """The coordinate change (the law is linear: no model evaluation)."""
+        return self._coords
+
+    def autodiff_law(self, coords, t, x, ref, acc, memory):
+        """The law of the update on ``AutoDiffXd`` (docs/bounds.md#drake-linearize); ``u`` in plant actuation order.
+
+        Parameters
+        ----------
+        coords : Coordinates
+            :meth:`autodiff_scratch`.
+        t : float
+            Time of the update.
+        x, ref : ndarray of AutoDiffXd
+            ``estimated_state`` and ``reference``.
+        acc : ndarray or None
+            Unused.
+        memory : list of ndarray
+            Float values of the discrete groups (unused: the law has no memory).
+        """
+        n, N = self.n, self.N
+        T = np.asarray(coords.T, float)
+        z = np.concatenate([T @ x[:N], T @ x[N:]])
+        if self.feedforward == "trajectory":
+            raise ConfigurationError("the Drake linearisation does not cover the TVLQR (a time-varying law)")
+        if self.feedforward == "regulator":
+            w = exosystem_state(self.omegas, float(t))
+            u = self.u_star + self.Gamma @ w - self.K @ (z - self.Pi @ w)
+        else:
+            x_ref = np.zeros(2 * N, dtype=object)
+            x_ref[:] = 0.0
+            x_ref[:n] = ref[:n]
+            x_ref[N:N + n] = ref[n:2 * n]
+            u = self.u_star - self.K @ (z - x_ref)
+        return self._input_order @ u
 
 
 # ----------------------------------------------------------------------------- time-varying LQR
@@ -477,10 +518,15 @@ class TvlqrController(LqrController):
         A fresh finalized plant of the model's robot (goes into the design diagram).
     bem_gains : (kp1, kd1), optional
         Gains of the comparison BEM in the diagnostics.
+    discrete : bool
+        Design in discrete time (:func:`~eic_drake.controllers.riccati.discrete_tvlqr`: per-knot
+        ``Linearize`` and ``DiscreteTimeApproximation``, the Riccati difference equation, the
+        final cost from the discrete LQR) instead of Drake's continuous
+        ``FiniteHorizonLinearQuadraticRegulator``.
     """
 
     def __init__(self, model: DynamicsModel, rate: float, Q_diag, R_diag, t, x0, u0, plant,
-                 bem_gains: Optional[tuple] = None):
+                 bem_gains: Optional[tuple] = None, discrete: bool = False):
         super().__init__(model, rate, Q_diag, R_diag, bem_gains=bem_gains, feedforward="trajectory")
         from pydrake.systems.controllers import LinearQuadraticRegulator
 
@@ -489,14 +535,22 @@ class TvlqrController(LqrController):
         Qc = np.diag(np.asarray(Q_diag, float))
         Rc = np.diag(np.asarray(R_diag, float))
         A, B, _ = linearize_model(model)
-        _, Sc = LinearQuadraticRegulator(A, B, Qc, Rc)
+        if discrete:
+            _, Sc = DiscreteTimeLinearQuadraticRegulator(self.Ad, self.Bd, Qc, Rc)
+        else:
+            _, Sc = LinearQuadraticRegulator(A, B, Qc, Rc)
         order = c.input_order
         Q, Qf = Tb.T @ Qc @ Tb, Tb.T @ Sc @ Tb
         R = order @ Rc @ order.T
         self.t_nom = np.asarray(t, float)
         self.x_nom = np.asarray(x0, float)
         self.u_nom = np.asarray(u0, float)
-        self.K_nom = design_tvlqr(actuated_plant(plant, model), self.t_nom, self.x_nom, self.u_nom, Q, R, Qf)
+        if discrete:
+            from .riccati import discrete_tvlqr
+            self.K_nom = discrete_tvlqr(actuated_plant(plant, model), self.t_nom, self.x_nom, self.u_nom, Q, R, Qf,
+                                        self.period)
+        else:
+            self.K_nom = design_tvlqr(actuated_plant(plant, model), self.t_nom, self.x_nom, self.u_nom, Q, R, Qf)
         self._order = order
 
     def _trajectory_law(self, t: float, x: np.ndarray) -> np.ndarray:
