@@ -37,7 +37,7 @@ from eic_drake.gp.data import FORMULATIONS, INPUT_SETS, NOMINAL_MODELS, default_
 from eic_drake.gp.structured import StructuredDynamics
 from eic_drake.nominal import nominal_report
 from eic_drake.gp.estimator import gp_extra
-from eic_drake.gp.training import cached_model
+from eic_drake.gp.training import STRUCTURED_FORMULATIONS, cached_model
 from eic_drake.scenario import robot_name
 
 from .furuta import furuta_eic_scenario
@@ -182,8 +182,8 @@ def gp_model(scenario, progress: bool = False):
     if scenario.gp_channels == "actuated":
         plant_actuated = np.asarray(nominal_for(settings).partition.actuated, bool)
         gp.set_active(np.asarray(gp.active, bool) & plant_actuated)
-    if scenario.gp_formulation == "structured":
-        return StructuredDynamics(nominal_for(settings), gp, name=f"gp {scenario.nominal} (structured)"), gp
+    if scenario.gp_formulation in STRUCTURED_FORMULATIONS:
+        return StructuredDynamics(nominal_for(settings), gp, name=f"gp {scenario.nominal} ({scenario.gp_formulation})"), gp
     return CorrectedDynamics(nominal_for(settings), gp, name=f"gp {scenario.nominal}"), gp
 
 

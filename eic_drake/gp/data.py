@@ -81,6 +81,8 @@ NOMINAL_MODELS = PAPER_NOMINAL_MODELS
 #: GP formulations: name -> description (docs/gp.md#formulations).
 FORMULATIONS = {
     "structured": "H^e = A(q) q̈ + b(q, q̇); D̂ = D̄ + A, Ĥ = H̄ + b at the commanded acceleration",
+    "structured-iv": "as structured, with A a constant from 2SLS on the known excitation (instrumental variables) "
+                     "and a physical basis (URDF gravity shape, viscous, Coulomb) under a GP b(q, q̇)",
     "literal": "H^gp = H̄ + μ([q; q̇; q̈]) at the measured acceleration (time-delay control: needs ρ(I − D⁻¹D̄) < 1)",
 }
 

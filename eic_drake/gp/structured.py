@@ -46,6 +46,9 @@ from ..errors import ConfigurationError, ModelError, ModelFileError
 #: ``.npz`` layout version of :meth:`StructuredGp.save`.
 STRUCTURED_FORMAT = 2
 JITTER = 1e-8
+#: Noise-to-signal ratio and length scale (standardised units) of the ``coverage`` variance.
+COVERAGE_NOISE_RATIO = 1e-2
+COVERAGE_LENGTH = 1.0
 #: Hyperparameter arrays of a :class:`StructuredGp`.
 HYPER_KEYS = ("lg", "sg2", "lb", "sb2", "la", "sa2", "sn2")
 
@@ -118,11 +121,29 @@ class StructuredGp:
                 raise ModelError(f"structured GP channel {c}: kernel matrix is not positive definite") from None
             self._L.append(L)
             self.alpha[c] = cho_solve((L, True), ys[:, c])
+        # ``coverage`` variance: a unit RBF on the standardised [q; q̇] with a small fixed noise,
+        # 1 − k_cᵀ (K_c + ε I)⁻¹ k_c: the distance to the data in units of the data's spread,
+        # whatever the GP part learned (docs/gp.md#variance).
+        self.variance_kind = str(self.metadata.get("variance_kind", "posterior"))
+        if self.variance_kind not in ("posterior", "coverage"):
+            raise ModelError(f"structured GP variance_kind must be 'posterior' or 'coverage', got '{self.variance_kind}'")
+        self._Lc = None
+        if self.variance_kind == "coverage":
+            Zc = self._Zb / COVERAGE_LENGTH
+            n2 = np.sum(Zc * Zc, 1)
+            Kc = np.exp(-0.5 * np.maximum(n2[:, None] + n2[None] - 2 * Zc @ Zc.T, 0.0))
+            Kc[np.diag_indices_from(Kc)] += COVERAGE_NOISE_RATIO
+            self._Zc, self._nc, self._Lc = Zc, n2, np.linalg.cholesky(Kc)
         # A_cj(q) = k_A,c(q) · W[c, j];  b_c = ȳ_c + s_y,c σ_b² exp(...) · α_c
         self._W = (self.alpha[:, None, :] * self._At.T[None, :, :]) \
             * (s["y_scale"][:, None, None] * h["sa2"][:, :, None] / s["a_scale"][None, :, None])  # (C, N, M)
         self._wb = self.alpha * (s["y_scale"] * h["sb2"])[:, None]
         self._wg = self.alpha * (s["y_scale"] * h["sg2"])[:, None]
+        self.parametric = None
+        if self.metadata.get("parametric"):
+            from .instrumental import ParametricPart
+
+            self.parametric = ParametricPart.from_json(self.metadata["parametric"])
         self.set_active(self.metadata.get("active_channels", [True] * C))
 
     # ----------------------------------------------------------------- kernels
@@ -184,6 +205,9 @@ class StructuredGp:
         Eb, Ea, Eg = self._query_exp(np.asarray(q, float), np.asarray(v, float))
         b = self.scaling["y_mean"] + np.einsum("cm,cm->c", Eb, self._wb) + np.einsum("cm,cm->c", Eg, self._wg)
         A = np.einsum("cm,cjm->cj", Ea, self._W)
+        if self.parametric is not None:
+            A_p, h_p = self.parametric.terms(q, v)
+            A, b = A + A_p, b + h_p
         return A * self._mask[:, None], b * self._mask
 
     def mean(self, x) -> np.ndarray:
@@ -203,7 +227,12 @@ class StructuredGp:
         """``(μ(x), Σ̃(x))``: the mean (raw units) and the normalised variance in ``[0, 1]``.
 
         ``Σ̃ = (k(x, x) − k_*ᵀ K⁻¹ k_*) / k(x, x)``, the latent posterior variance over the
-        prior variance at ``x`` (with ``include_noise`` both get ``+ ϑ²``). An inactive
+        prior variance at ``x`` (with ``include_noise`` both get ``+ ϑ²``). With
+        ``metadata["variance_kind"] == "coverage"`` (``structured-iv``) every channel reports
+        ``Σ̃ = 1 − k_cᵀ (K_c + ε I)⁻¹ k_c`` with ``k_c`` a unit-length RBF on the standardised
+        ``[q; q̇]`` and ``ε =`` :data:`COVERAGE_NOISE_RATIO`: the distance to the training
+        data in units of the data's spread (0 on the data, 1 far from it), also when the GP
+        part is weak beside the noise and its own posterior stays near 1 (docs/gp.md#variance). An inactive
         channel (its correction not used, :meth:`set_active`) reports 0: the model there is
         the nominal one, which carries no GP uncertainty.
 
@@ -220,6 +249,9 @@ class StructuredGp:
         at = x[2 * N:] / self.scaling["a_scale"]
         b = self.scaling["y_mean"] + np.einsum("cm,cm->c", Eb, self._wb) + np.einsum("cm,cm->c", Eg, self._wg)
         A = np.einsum("cm,cjm->cj", Ea, self._W)
+        if self.parametric is not None:
+            A_p, h_p = self.parametric.terms(x[:N], x[N:2 * N])
+            A, b = A + A_p, b + h_p
         mu = (b + A @ x[2 * N:]) * self._mask
         var = np.empty(self.C)
         for c in range(self.C):
@@ -231,6 +263,11 @@ class StructuredGp:
             if include_noise:
                 post, kxx = post + h["sn2"][c], kxx + h["sn2"][c]
             var[c] = post / kxx
+        if self._Lc is not None:
+            z = (x[:2 * N] - self.scaling["x_mean"]) / self.scaling["x_scale"] / COVERAGE_LENGTH
+            kc = np.exp(-0.5 * np.maximum(self._nc - 2.0 * self._Zc @ z + z @ z, 0.0))
+            u = solve_triangular(self._Lc, kc, lower=True, check_finite=False)
+            var[:] = min(max(1.0 - float(u @ u), 0.0), 1.0)
         return mu, var * self._mask
 
     def variance_bound(self, include_noise: bool = False) -> np.ndarray:
@@ -392,7 +429,7 @@ def _nll_and_grad(theta, Db2, At, y, cols, N):
 
 
 def fit_structured(X, Y, actuated, metadata: Optional[dict] = None, restarts: int = 0, seed: int = 0,
-                   max_iterations: int = 150) -> StructuredGp:
+                   max_iterations: int = 150, acceleration_terms: bool = True) -> StructuredGp:
     """Fit the structured GP of every channel by maximum marginal likelihood.
 
     Parameters
@@ -411,6 +448,11 @@ def fit_structured(X, Y, actuated, metadata: Optional[dict] = None, restarts: in
         Seed of the restarts.
     max_iterations : int
         L-BFGS-B iterations per start.
+    acceleration_terms : bool
+        Learn ``A(q)``; without, every ``σ_A = 0`` and the GP is ``b(q, q̇)`` alone (the
+        ``structured-iv`` formulation, whose ``A`` comes from 2SLS,
+        :mod:`eic_drake.gp.instrumental`). A ``parametric`` entry of ``metadata`` is that
+        part (added to the model's terms).
 
     Returns
     -------
@@ -440,7 +482,7 @@ def fit_structured(X, Y, actuated, metadata: Optional[dict] = None, restarts: in
              "la": np.empty((C, N)), "sa2": np.zeros((C, N)), "sn2": np.empty(C)}
     nll_out = []
     for c in range(C):
-        cols = list(range(N)) if act[c] else [j for j in range(N) if act[j]]
+        cols = (list(range(N)) if act[c] else [j for j in range(N) if act[j]]) if acceleration_terms else []
         y = (Y[:, c] - ym[c]) / ysd[c]
         k = len(cols)
         lo = np.r_[np.full(N, np.log(0.05)), np.log(1e-6), np.full(nb, np.log(0.05)), np.log(1e-4),
@@ -462,8 +504,8 @@ def fit_structured(X, Y, actuated, metadata: Optional[dict] = None, restarts: in
         hyper["lg"][c], hyper["sg2"][c], hyper["lb"][c], hyper["sb2"][c] = lg, sg2, lb, sb2
         hyper["la"][c], hyper["sa2"][c], hyper["sn2"][c] = la, sa, sn2
         nll_out.append(float(best.fun))
-    meta = dict(metadata or {}, fit_seconds=time.perf_counter() - start, neg_log_marginal_likelihood=nll_out,
-                formulation="structured")
+    meta = dict(metadata or {}, fit_seconds=time.perf_counter() - start, neg_log_marginal_likelihood=nll_out)
+    meta.setdefault("formulation", "structured")
     scaling = {"x_mean": xm, "x_scale": xs, "a_scale": a_scale, "y_mean": ym, "y_scale": ysd}
     return StructuredGp(X, Y, hyper, scaling, meta)
 

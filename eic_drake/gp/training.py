@@ -27,8 +27,11 @@ from .fit import fit_gp
 from .regression import FORMAT_VERSION, GpResidual
 from .structured import StructuredGp, fit_structured
 
+#: Formulations whose model is a :class:`~eic_drake.gp.structured.StructuredGp`.
+STRUCTURED_FORMULATIONS = ("structured", "structured-iv")
+
 #: Bump when the training pipeline changes what a model is (invalidates cached models).
-TRAINING_VERSION = 2
+TRAINING_VERSION = 3
 
 
 @dataclasses.dataclass
@@ -113,7 +116,16 @@ def train(settings: DataSettings, points: int = 500, held_out: int = 2000, progr
     if progress:
         print(f"  fitting {len(outputs)} GPs on {points} points ...", file=sys.stderr, flush=True)
     meta["formulation"] = settings.formulation
-    if settings.formulation == "structured":
+    if settings.formulation == "structured-iv":
+        from .instrumental import fit_parametric, parametric_prediction
+
+        part = fit_parametric(data, Y, settings.robot, settings)
+        meta["parametric"] = part.to_json()
+        meta["variance_kind"] = "coverage"
+        remainder = Y[train_idx] - parametric_prediction(part, data.q[train_idx], data.v[train_idx], data.a[train_idx])
+        model = fit_structured(X[train_idx], remainder, data.partition.actuated, metadata=meta,
+                               seed=settings.seed, restarts=0, acceleration_terms=False)
+    elif settings.formulation == "structured":
         model = fit_structured(X[train_idx], Y[train_idx], data.partition.actuated, metadata=meta,
                                seed=settings.seed, restarts=0)
     else:
@@ -163,6 +175,6 @@ def cached_model(settings: DataSettings, points: int = 500, progress: bool = Fal
     settings.validate()
     key = model_key(settings, points)
     path = f"{settings.robot}-{settings.nominal}-{settings.formulation}-s{settings.seed}-N{points}-{key}.npz"
-    kind = StructuredGp if settings.formulation == "structured" else GpResidual
+    kind = StructuredGp if settings.formulation in STRUCTURED_FORMULATIONS else GpResidual
     return cached_or_trained(path, key, kind, lambda: train(settings, points, progress=progress).model,
                              platform=settings.robot, nominal=settings.nominal, progress=progress, refresh=refresh)
