@@ -87,9 +87,11 @@ class GpOptions:
     variance_normalised : bool
         The gains use ``Σ̃ = Σ / σ²`` (0 on the data, → 1 far from it; docs/gp.md#variance).
     gp_formulation : str
-        ``structured`` (default: ``D̂ = D̄ + A(q)``, ``Ĥ = H̄ + b(q, q̇)`` at the commanded
-        acceleration) or ``literal`` (``H̄ + μ([q; q̇; q̈])`` at the measured one);
-        docs/gp.md#formulations.
+        ``structured`` (default of the leg: ``D̂ = D̄ + A(q)``, ``Ĥ = H̄ + b(q, q̇)`` at the
+        commanded acceleration), ``structured-iv`` (default of the Furuta: ``A`` a constant
+        from 2SLS on the known excitation, a URDF basis, a GP on the rest;
+        docs/gp.md#instrumental-variables) or ``literal`` (``H̄ + μ([q; q̇; q̈])`` at the
+        measured one); docs/gp.md#formulations.
     gp_channels : str
         ``all`` (default) or ``actuated``: correct only the actuated rows and keep the
         nominal's unactuated rows (for ``nominal=physical``, whose unactuated row is already
@@ -126,13 +128,15 @@ class GpOptions:
 
 @dataclasses.dataclass
 class GpEicScenario(GpOptions, EicScenario):
-    """EIC on a GP-corrected nominal model (Furuta defaults: the paper's k_n, S^n1; ``Σ̃_a`` bounded at
-    0.1, so ``k̂_p1 ≤ 15``: the gain bound of paper section 4.1)."""
+    """EIC on a GP-corrected nominal model (Furuta defaults: the paper's k_n, S^n1, the ``structured-iv``
+    formulation (docs/gp.md#instrumental-variables); ``Σ̃_a`` bounded at 0.1, so ``k̂_p1 ≤ 15``: the gain
+    bound of paper section 4.1)."""
 
     nominal: str = "n1"
     kn: list[float] = dataclasses.field(default_factory=lambda: [50.0, 10.0, 500.0, 200.0])
     variance_limit: list[float] = dataclasses.field(default_factory=lambda: [0.1, 1.0])
     data_duration: float = 60.0
+    gp_formulation: str = "structured-iv"
 
 
 @dataclasses.dataclass

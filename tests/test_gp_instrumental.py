@@ -69,6 +69,11 @@ def test_gravity_basis_is_the_gradient_of_the_urdf_potential():
         grad.append((V[0] - V[1]) / (2 * h))
     assert basis.gravity(q) == pytest.approx(grad, abs=1e-6)
     assert abs(basis.gravity(q)[1]) > 1e-3 and basis.gravity(np.zeros(2))[1] == pytest.approx(0.0, abs=1e-9)
+    # The basis is the full H = C(q, q̇) q̇ − τ_g: at rest the gravity, in motion also the
+    # centrifugal term, which for the pendulum row is quadratic in the arm speed.
+    assert basis.rest(q, np.zeros(2))[:, 0] == pytest.approx(grad, abs=1e-6)
+    h1, h2 = (basis.bias(q, [w, 0.0])[1] - basis.gravity(q)[1] for w in (5.0, 10.0))
+    assert abs(h1) > 1e-4 and h2 == pytest.approx(4 * h1, rel=1e-6)
 
 
 def test_coverage_variance_is_zero_on_the_data_and_one_far_even_when_noise_dominates():

@@ -126,6 +126,7 @@ def n2_run(tmp_path_factory):
     mp.setenv("EIC_DRAKE_CACHE", str(tmp_path_factory.mktemp("gp_cache_structured")))
     try:
         return run_experiment("furuta-eic-gp", {"gap": "hardware", "nominal": "n2", "kn": [0.0, 0.0, 500.0, 200.0],
+                                                "gp_formulation": "structured",
                                                 "disturbance": {"time": 3.5, "impulse": 0.02, "duration": 0.05}},
                               duration=7.0, seed=0)
     finally:

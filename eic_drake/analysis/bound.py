@@ -380,6 +380,8 @@ def analysis_copy(scenario):
     s.disturbance = None
     s.initial_state = {}
     s.initial_velocity = {}
+    if getattr(s, "training_gap_options", False) is None:  # a learned model keeps its training data
+        s.training_gap_options = dict(s.gap_options)
     s.gap_options = dict(s.gap_options, noise_std=0.0, encoder_counts=0,
                          coulomb_actuated=0.0, coulomb_unactuated=0.0)
     return s.validate()
@@ -394,6 +396,8 @@ def deterministic_copy(scenario):
         A validated scenario (left unchanged).
     """
     s = copy.deepcopy(scenario)
+    if getattr(s, "training_gap_options", False) is None:  # a learned model keeps its training data
+        s.training_gap_options = dict(s.gap_options)
     s.gap_options = dict(s.gap_options, noise_std=0.0, encoder_counts=0,
                          coulomb_actuated=0.0, coulomb_unactuated=0.0)
     return s.validate()

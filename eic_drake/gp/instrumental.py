@@ -13,10 +13,16 @@ of each data run, and a constant per run) of a two-stage least squares (2SLS) fi
 
 of a physical basis per channel ``c``,
 
-    Φ_c = [q̈_j (the channel's acceleration columns), g_c(q), q̇_c, tanh(q̇_c / v_s), 1],
+    Φ_c = [q̈_j (the channel's acceleration columns), h_c(q, q̇), q̇_c, tanh(q̇_c / v_s), 1],
 
-``g(q)`` the URDF's gravity generalised force (``−MultibodyPlant.CalcGravityGeneralizedForces``,
-the nominal plant without the reality gap: its shape, the scale is ``β``), ``q̇_c`` the
+``h_c = H_URDF,c`` with ``H_URDF = C(q, q̇) q̇ − τ_g(q)`` the URDF's Coriolis, centrifugal and gravity terms
+(``MultibodyPlant.CalcBiasTerm`` minus ``CalcGravityGeneralizedForces``, the nominal plant
+without the reality gap: its shape, the scale is ``β``) in the unactuated rows: after a
+push the arm's centrifugal term on the pendulum is as large as gravity and a basis without
+it puts the balance equilibrium far off. The actuated rows take the gravity ``g_c(q) = −τ_g``
+alone: there the 2SLS coefficient of the Coriolis feature is not physical (Furuta: −42
+against the motor's 1/a = 7.8 V / N m; squared noisy velocities are errors-in-variables a
+linear IV does not remove) and the GP takes that part. ``q̇_c`` the
 viscous / back-EMF term and ``tanh`` a smooth Coulomb term. The columns of ``β`` on the
 accelerations are a constant correction ``A_iv`` of ``D̄``; the rest is a parametric part of
 ``H̄``. A GP with no acceleration terms is then fitted to the remainder ``y − Φ β`` (it
@@ -115,9 +121,11 @@ class PhysicalBasis:
         self.N = self._plant.num_positions()
         if len(self.columns) != self.N:
             raise ModelError(f"{len(self.columns)} channels of acceleration columns for {self.N} coordinates")
+        #: A channel is actuated when its own acceleration is in its basis.
+        self.actuated = np.array([c in cols for c, cols in enumerate(self.columns)])
 
     #: Names of the non-acceleration features (in this order after the accelerations).
-    FEATURES = ("gravity", "velocity", "coulomb", "constant")
+    FEATURES = ("bias", "velocity", "coulomb", "constant")
 
     def gravity(self, q) -> np.ndarray:
         """``g(q) = −τ_g(q)`` of the URDF (N,): the gravity term of ``H`` at ``q``.
@@ -130,8 +138,22 @@ class PhysicalBasis:
         self._plant.SetPositions(self._context, np.asarray(q, float))
         return -self._plant.CalcGravityGeneralizedForces(self._context)
 
+    def bias(self, q, v) -> np.ndarray:
+        """``H_URDF(q, q̇) = C(q, q̇) q̇ − τ_g(q)`` (N,): the URDF's Coriolis, centrifugal and
+        gravity terms (``MultibodyPlant.CalcBiasTerm`` minus the gravity forces).
+
+        Parameters
+        ----------
+        q, v : (N,) array_like
+            Plant positions and velocities.
+        """
+        self._plant.SetPositions(self._context, np.asarray(q, float))
+        self._plant.SetVelocities(self._context, np.asarray(v, float))
+        return self._plant.CalcBiasTerm(self._context) - self._plant.CalcGravityGeneralizedForces(self._context)
+
     def rest(self, q, v) -> np.ndarray:
-        """The non-acceleration features (N × 4): ``[g_c(q), q̇_c, tanh(q̇_c / v_s), 1]`` per channel.
+        """The non-acceleration features (N × 4): ``[h_c, q̇_c, tanh(q̇_c / v_s), 1]`` per channel,
+        ``h_c = H_URDF,c(q, q̇)`` for an unactuated channel, ``g_c(q)`` for an actuated one.
 
         Parameters
         ----------
@@ -139,7 +161,8 @@ class PhysicalBasis:
             Plant positions and velocities.
         """
         v = np.asarray(v, float)
-        return np.column_stack([self.gravity(q), v, np.tanh(v / COULOMB_VELOCITY), np.ones(self.N)])
+        h = np.where(self.actuated, self.gravity(q), self.bias(q, v))
+        return np.column_stack([h, v, np.tanh(v / COULOMB_VELOCITY), np.ones(self.N)])
 
     def rest_batch(self, Q, V) -> np.ndarray:
         """:meth:`rest` on many samples (T × N × 4).

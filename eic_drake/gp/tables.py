@@ -63,6 +63,8 @@ PAPER_TABLE2 = {
 #: Paired physical-model row of each GP row (paired comparison).
 PAIRS = {
     "table1": {"S^n1 (GP)": "physical-model EIC", "S^n2 (GP)": "physical-model EIC",
+               "S^n2 (GP, paper k_n)": "physical-model EIC", "S^n1 (GP, structured)": "physical-model EIC",
+               "S^n2 (GP, structured)": "physical-model EIC",
                "S^n1 (GP, literal)": "physical-model EIC", "S^n2 (GP, literal)": "physical-model EIC"},
     "table2": {"PEIC (GP)": "PEIC (model)", "NEIC (GP, α = 0.5)": "NEIC (model, α = 0.5)",
                "NEIC (GP, α = 1.0)": "NEIC (model, α = 1)", "NEIC (GP, α = 1.5)": "NEIC (model, α = 1.5)",
@@ -84,14 +86,21 @@ def table_rows(table: str):
     """
     hw = {"gap": "hardware"}
     if table == "table1":
-        # k_n1 = k_n2 = 0: the variance terms of the tracking gains raise v_ext when the arm is
-        # pushed far from the data, beyond the BEM's solvable range (docs/gp.md#results).
+        # structured-iv (the default formulation) with k_n = 0: on the data the variance-adaptive
+        # gains only add noise, after the 17 s push they raise the balance gains into the input
+        # limit (docs/gp.md#tables-over-seeds); the paper's k_n are row 6. The structured rows
+        # keep k_n1 = k_n2 = 0: their tracking-gain variance terms lose the BEM's root after the push.
+        iv, kn0 = {"gp_formulation": "structured-iv"}, {"kn": [0.0, 0.0, 0.0, 0.0]}
         kn = {"kn": [0.0, 0.0, 500.0, 200.0]}
-        return [("S^n1 (GP)", "furuta-eic-gp", dict(hw, nominal="n1", **kn)),
-                ("S^n2 (GP)", "furuta-eic-gp", dict(hw, nominal="n2", **kn)),
+        st = {"gp_formulation": "structured"}
+        return [("S^n1 (GP)", "furuta-eic-gp", dict(hw, nominal="n1", **iv, **kn0)),
+                ("S^n2 (GP)", "furuta-eic-gp", dict(hw, nominal="n2", **iv, **kn0)),
                 ("S^n2 (GP, literal)", "furuta-eic-gp", dict(hw, nominal="n2-literal", gp_formulation="literal", **kn)),
                 ("LQR (baseline; paper: GP-MPC)", "furuta-lqr", dict(hw)),
-                ("physical-model EIC", "furuta-eic", dict(hw))]
+                ("physical-model EIC", "furuta-eic", dict(hw)),
+                ("S^n2 (GP, paper k_n)", "furuta-eic-gp", dict(hw, nominal="n2", kn=[50.0, 10.0, 500.0, 200.0], **iv)),
+                ("S^n1 (GP, structured)", "furuta-eic-gp", dict(hw, nominal="n1", **st, **kn)),
+                ("S^n2 (GP, structured)", "furuta-eic-gp", dict(hw, nominal="n2", **st, **kn))]
     if table == "table2":
         return [("PEIC (GP)", "leg3-peic-gp", dict(hw)),
                 ("NEIC (GP, α = 0.5)", "leg3-neic-gp", dict(hw, alpha=0.5)),

@@ -31,7 +31,7 @@ from .structured import StructuredGp, fit_structured
 STRUCTURED_FORMULATIONS = ("structured", "structured-iv")
 
 #: Bump when the training pipeline changes what a model is (invalidates cached models).
-TRAINING_VERSION = 3
+TRAINING_VERSION = 6
 
 
 @dataclasses.dataclass
@@ -143,8 +143,25 @@ def train(settings: DataSettings, points: int = 500, held_out: int = 2000, progr
               "data_wall_s": float(data.wall_s), "total_s": float(time.perf_counter() - start),
               "data_status": data.status, "unit": nominal.actuator.unit,
               "hyperparameters": model.hyperparameters(), "settings": dataclasses.asdict(settings)}
+    criterion = "rmse"
+    if settings.formulation == "structured-iv":
+        # The held-out targets carry the acceleration noise the 2SLS fit is immune to (a
+        # consistent model has the larger raw RMSE); compare the errors' projections on the
+        # instruments instead (docs/gp.md#instrumental-variables).
+        from .instrumental import instruments
+
+        Z = instruments(data.t, settings)[test_idx]
+        Z = Z[:, np.any(Z != 0, axis=0)]
+        project = lambda e: Z @ np.linalg.lstsq(Z, e, rcond=None)[0]  # noqa: E731
+        err_iv, nom_iv = project(err), project(Y[test_idx])
+        for c, ch in enumerate(held):
+            ch["gp_iv_rmse"] = float(np.sqrt(np.mean(err_iv[:, c] ** 2)))
+            ch["nominal_iv_rmse"] = float(np.sqrt(np.mean(nom_iv[:, c] ** 2)))
+        criterion = "iv_rmse"
     select_channels = settings.select_channels
-    active = [not select_channels or ch["gp_rmse"] < (1.0 - SELECTION_MARGIN) * ch["nominal_rmse"] for ch in held]
+    active = [not select_channels or ch[f"gp_{criterion}"] < (1.0 - SELECTION_MARGIN) * ch[f"nominal_{criterion}"]
+              for ch in held]
+    report["selection_criterion"] = criterion
     model.set_active(active)
     report["active_channels"] = active
     report["selection_margin"] = SELECTION_MARGIN if select_channels else None
