@@ -119,3 +119,28 @@ def test_iv_identifies_the_furuta_arm_inertia_from_a_hardware_gap_data_run():
     Phi = basis.design(0, basis.rest_batch(data.q[idx], data.v[idx]), data.a[idx])
     ls = np.linalg.lstsq(Phi, Y[idx, 0], rcond=None)[0]
     assert D_bar[0, 0] + ls[0] < 0.6 * D[0, 0]
+
+
+def test_table1_rows_use_the_iv_formulation_and_pair_every_gp_row():
+    from eic_drake.gp.tables import PAIRS, table_rows
+
+    rows = {label: (exp, ov) for label, exp, ov in table_rows("table1")}
+    assert rows["S^n1 (GP)"][1]["gp_formulation"] == "structured-iv" == rows["S^n2 (GP)"][1]["gp_formulation"]
+    assert rows["S^n2 (GP, paper k_n)"][1]["kn"] == [50.0, 10.0, 500.0, 200.0]
+    assert rows["S^n1 (GP, structured)"][1]["gp_formulation"] == "structured"
+    for label, (exp, ov) in rows.items():
+        assert ov["gap"] == "hardware"
+        if exp == "furuta-eic-gp":
+            assert PAIRS["table1"][label] == "physical-model EIC"
+
+
+def test_table2_gp_rows_are_paired_with_their_model_rows():
+    from eic_drake.gp.tables import PAIRS, table_rows
+
+    rows = {label: (exp, ov) for label, exp, ov in table_rows("table2")}
+    for label, (exp, ov) in rows.items():
+        if exp.endswith("-gp"):
+            pair = PAIRS["table2"][label]
+            assert pair in rows and rows[pair][0] == exp[:-3]
+            assert ov.get("alpha") == rows[pair][1].get("alpha")
+            assert ov["gp_formulation"] == "structured-iv"

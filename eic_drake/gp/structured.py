@@ -429,7 +429,8 @@ def _nll_and_grad(theta, Db2, At, y, cols, N):
 
 
 def fit_structured(X, Y, actuated, metadata: Optional[dict] = None, restarts: int = 0, seed: int = 0,
-                   max_iterations: int = 150, acceleration_terms: bool = True) -> StructuredGp:
+                   max_iterations: int = 150, acceleration_terms: bool = True,
+                   min_length: float = 0.05) -> StructuredGp:
     """Fit the structured GP of every channel by maximum marginal likelihood.
 
     Parameters
@@ -453,6 +454,8 @@ def fit_structured(X, Y, actuated, metadata: Optional[dict] = None, restarts: in
         ``structured-iv`` formulation, whose ``A`` comes from 2SLS,
         :mod:`eic_drake.gp.instrumental`). A ``parametric`` entry of ``metadata`` is that
         part (added to the model's terms).
+    min_length : float
+        Lower bound of every length scale (standardised units).
 
     Returns
     -------
@@ -485,8 +488,9 @@ def fit_structured(X, Y, actuated, metadata: Optional[dict] = None, restarts: in
         cols = (list(range(N)) if act[c] else [j for j in range(N) if act[j]]) if acceleration_terms else []
         y = (Y[:, c] - ym[c]) / ysd[c]
         k = len(cols)
-        lo = np.r_[np.full(N, np.log(0.05)), np.log(1e-6), np.full(nb, np.log(0.05)), np.log(1e-4),
-                   np.full(N, np.log(0.05)), np.full(k, np.log(1e-6)), np.log(1e-6)]
+        ll = np.log(float(min_length))
+        lo = np.r_[np.full(N, ll), np.log(1e-6), np.full(nb, ll), np.log(1e-4),
+                   np.full(N, ll), np.full(k, np.log(1e-6)), np.log(1e-6)]
         hi = np.r_[np.full(N, np.log(200.0)), np.log(50.0), np.full(nb, np.log(200.0)), np.log(50.0),
                    np.full(N, np.log(200.0)), np.full(k, np.log(50.0)), np.log(2.0)]
         best = None

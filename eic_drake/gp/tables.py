@@ -69,7 +69,9 @@ PAIRS = {
     "table2": {"PEIC (GP)": "PEIC (model)", "NEIC (GP, α = 0.5)": "NEIC (model, α = 0.5)",
                "NEIC (GP, α = 1.0)": "NEIC (model, α = 1)", "NEIC (GP, α = 1.5)": "NEIC (model, α = 1.5)",
                "PEIC (GP on the physical model)": "PEIC (model)",
-               "NEIC (GP on the physical model, α = 1)": "NEIC (model, α = 1)"},
+               "NEIC (GP on the physical model, α = 1)": "NEIC (model, α = 1)",
+               "NEIC (GP on the physical model, α = 0.5)": "NEIC (model, α = 0.5)",
+               "NEIC (GP on the physical model, α = 1.5)": "NEIC (model, α = 1.5)"},
     "ceic-gp": {"flat CEIC (GP on the physical model)": "flat CEIC (physical model)"},
 }
 
@@ -102,18 +104,22 @@ def table_rows(table: str):
                 ("S^n1 (GP, structured)", "furuta-eic-gp", dict(hw, nominal="n1", **st, **kn)),
                 ("S^n2 (GP, structured)", "furuta-eic-gp", dict(hw, nominal="n2", **st, **kn))]
     if table == "table2":
-        return [("PEIC (GP)", "leg3-peic-gp", dict(hw)),
-                ("NEIC (GP, α = 0.5)", "leg3-neic-gp", dict(hw, alpha=0.5)),
-                ("NEIC (GP, α = 1.0)", "leg3-neic-gp", dict(hw, alpha=1.0)),
-                ("NEIC (GP, α = 1.5)", "leg3-neic-gp", dict(hw, alpha=1.5)),
-                ("PEIC (GP on the physical model)", "leg3-peic-gp",
-                 dict(hw, nominal="physical", gp_channels="actuated")),
-                ("NEIC (GP on the physical model, α = 1)", "leg3-neic-gp",
-                 dict(hw, nominal="physical", gp_channels="actuated", alpha=1.0)),
+        # GP rows: structured-iv with k_n = 0 (docs/gp.md#tables-over-seeds); rows 1-4 on the
+        # converted paper nominal, 5, 6, 11, 12 on the physical model (actuated rows corrected).
+        iv = {"gp_formulation": "structured-iv", "kn": [0.0, 0.0, 0.0, 0.0]}
+        phys = dict(hw, nominal="physical", gp_channels="actuated", **iv)
+        return [("PEIC (GP)", "leg3-peic-gp", dict(hw, **iv)),
+                ("NEIC (GP, α = 0.5)", "leg3-neic-gp", dict(hw, alpha=0.5, **iv)),
+                ("NEIC (GP, α = 1.0)", "leg3-neic-gp", dict(hw, alpha=1.0, **iv)),
+                ("NEIC (GP, α = 1.5)", "leg3-neic-gp", dict(hw, alpha=1.5, **iv)),
+                ("PEIC (GP on the physical model)", "leg3-peic-gp", dict(phys)),
+                ("NEIC (GP on the physical model, α = 1)", "leg3-neic-gp", dict(phys, alpha=1.0)),
                 ("PEIC (model)", "leg3-peic", dict(hw)),
                 ("NEIC (model, α = 0.5)", "leg3-neic", dict(hw, alpha=0.5)),
                 ("NEIC (model, α = 1)", "leg3-neic", dict(hw, alpha=1.0)),
-                ("NEIC (model, α = 1.5)", "leg3-neic", dict(hw, alpha=1.5))]
+                ("NEIC (model, α = 1.5)", "leg3-neic", dict(hw, alpha=1.5)),
+                ("NEIC (GP on the physical model, α = 0.5)", "leg3-neic-gp", dict(phys, alpha=0.5)),
+                ("NEIC (GP on the physical model, α = 1.5)", "leg3-neic-gp", dict(phys, alpha=1.5))]
     if table == "ceic-gp":
         return [("flat CEIC (GP on the physical model)", "cart3-ceic-gp", dict(hw)),
                 ("flat CEIC (physical model)", "cart3-ceic-tuned", dict(hw))]

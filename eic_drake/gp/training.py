@@ -30,8 +30,13 @@ from .structured import StructuredGp, fit_structured
 #: Formulations whose model is a :class:`~eic_drake.gp.structured.StructuredGp`.
 STRUCTURED_FORMULATIONS = ("structured", "structured-iv")
 
+#: Shortest length scale (standardised) of ``structured-iv``'s GP on the remainder: the 2SLS
+#: basis carries the physics, the GP a smooth rest; shorter scales fit the acceleration noise
+#: (Furuta seed 1: 0.05 on the arm velocity, a spiky b(q̇) that the noisy estimate excites).
+IV_MIN_LENGTH = 0.5
+
 #: Bump when the training pipeline changes what a model is (invalidates cached models).
-TRAINING_VERSION = 6
+TRAINING_VERSION = 7
 
 
 @dataclasses.dataclass
@@ -124,7 +129,8 @@ def train(settings: DataSettings, points: int = 500, held_out: int = 2000, progr
         meta["variance_kind"] = "coverage"
         remainder = Y[train_idx] - parametric_prediction(part, data.q[train_idx], data.v[train_idx], data.a[train_idx])
         model = fit_structured(X[train_idx], remainder, data.partition.actuated, metadata=meta,
-                               seed=settings.seed, restarts=0, acceleration_terms=False)
+                               seed=settings.seed, restarts=0, acceleration_terms=False,
+                               min_length=IV_MIN_LENGTH)
     elif settings.formulation == "structured":
         model = fit_structured(X[train_idx], Y[train_idx], data.partition.actuated, metadata=meta,
                                seed=settings.seed, restarts=0)
