@@ -96,8 +96,10 @@ def prediction_rows(settings, points, inducing, max_exact):
 def run_rows(points, duration, repeats, inducing):
     """Part 2 rows: round-robin repeats of each loop, medians."""
     configs = [("furuta-eic", {"gap": "hardware"}, "no GP")]
-    configs += [("furuta-eic-gp", {"points": 500, "gp_approximation": a}, f"{a} N=500") for a in ("reference", "exact")]
-    configs += [("furuta-eic-gp", {"points": N, "gp_approximation": "fitc", "gp_inducing": inducing},
+    st = {"gp_formulation": "structured"}  # what the fast path and the sparse GP cover (docs/gp-speed.md)
+    configs += [("furuta-eic-gp", {**st, "points": 500, "gp_approximation": a}, f"{a} N=500")
+                for a in ("reference", "exact")]
+    configs += [("furuta-eic-gp", {**st, "points": N, "gp_approximation": "fitc", "gp_inducing": inducing},
                  f"fitc N={N}") for N in points]
     runs = {label: [] for _, _, label in configs}
     for _ in range(repeats):
@@ -131,7 +133,7 @@ def main():
     args = parser.parse_args()
     from eic_drake.diagrams.gp import data_settings
 
-    settings = data_settings(make_scenario("furuta-eic-gp", {}))
+    settings = data_settings(make_scenario("furuta-eic-gp", {"gp_formulation": "structured"}))
     out = {"load_average_start": os.getloadavg()[0], "cores": os.cpu_count(), "points": args.points,
            "inducing": args.inducing, "duration": args.duration, "repeats": args.repeats}
     if not args.skip_prediction:

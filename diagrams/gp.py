@@ -34,13 +34,13 @@ from eic_drake.eic_setup import EicScenario, NeicScenario, PeicScenario, build_e
 from eic_drake.errors import ConfigurationError
 from eic_drake.experiment import Experiment
 from eic_drake.gp.data import FORMULATIONS, INPUT_SETS, NOMINAL_MODELS, default_settings, nominal_for
-from eic_drake.gp.fast_predict import FastStructuredGp
+from eic_drake.gp.fast_predict import FastStructuredGp, fast_path_supports
 from eic_drake.gp.sparse import METHODS as SPARSE_METHODS
 from eic_drake.gp.sparse import sparse_model
 from eic_drake.gp.structured import StructuredDynamics
 from eic_drake.nominal import nominal_report
 from eic_drake.gp.estimator import gp_extra
-from eic_drake.gp.training import cached_model
+from eic_drake.gp.training import STRUCTURED_FORMULATIONS, cached_model
 from eic_drake.scenario import robot_name
 
 from .furuta import furuta_eic_scenario
@@ -103,9 +103,11 @@ class GpOptions:
     variance_normalised : bool
         The gains use ``Σ̃ = Σ / σ²`` (0 on the data, → 1 far from it; docs/gp.md#variance).
     gp_formulation : str
-        ``structured`` (default: ``D̂ = D̄ + A(q)``, ``Ĥ = H̄ + b(q, q̇)`` at the commanded
-        acceleration) or ``literal`` (``H̄ + μ([q; q̇; q̈])`` at the measured one);
-        docs/gp.md#formulations.
+        ``structured`` (default of the leg: ``D̂ = D̄ + A(q)``, ``Ĥ = H̄ + b(q, q̇)`` at the
+        commanded acceleration), ``structured-iv`` (default of the Furuta: ``A`` a constant
+        from 2SLS on the known excitation, a URDF basis, a GP on the rest;
+        docs/gp.md#instrumental-variables) or ``literal`` (``H̄ + μ([q; q̇; q̈])`` at the
+        measured one); docs/gp.md#formulations.
     gp_channels : str
         ``all`` (default) or ``actuated``: correct only the actuated rows and keep the
         nominal's unactuated rows (for ``nominal=physical``, whose unactuated row is already
@@ -151,13 +153,15 @@ class GpOptions:
 
 @dataclasses.dataclass
 class GpEicScenario(GpOptions, EicScenario):
-    """EIC on a GP-corrected nominal model (Furuta defaults: the paper's k_n, S^n1; ``Σ̃_a`` bounded at
-    0.1, so ``k̂_p1 ≤ 15``: the gain bound of paper section 4.1)."""
+    """EIC on a GP-corrected nominal model (Furuta defaults: the paper's k_n, S^n1, the ``structured-iv``
+    formulation (docs/gp.md#instrumental-variables); ``Σ̃_a`` bounded at 0.1, so ``k̂_p1 ≤ 15``: the gain
+    bound of paper section 4.1)."""
 
     nominal: str = "n1"
     kn: list[float] = dataclasses.field(default_factory=lambda: [50.0, 10.0, 500.0, 200.0])
     variance_limit: list[float] = dataclasses.field(default_factory=lambda: [0.1, 1.0])
     data_duration: float = 60.0
+    gp_formulation: str = "structured-iv"
 
 
 @dataclasses.dataclass
@@ -211,10 +215,10 @@ def gp_model(scenario, progress: bool = False):
     if scenario.gp_channels == "actuated":
         plant_actuated = np.asarray(nominal_for(settings).partition.actuated, bool)
         gp.set_active(np.asarray(gp.active, bool) & plant_actuated)
-    if scenario.gp_formulation == "structured":
-        if scenario.gp_approximation == "exact":
+    if scenario.gp_formulation in STRUCTURED_FORMULATIONS:
+        if scenario.gp_approximation == "exact" and fast_path_supports(gp):
             gp = FastStructuredGp(gp)
-        return StructuredDynamics(nominal_for(settings), gp, name=f"gp {scenario.nominal} (structured)"), gp
+        return StructuredDynamics(nominal_for(settings), gp, name=f"gp {scenario.nominal} ({scenario.gp_formulation})"), gp
     return CorrectedDynamics(nominal_for(settings), gp, name=f"gp {scenario.nominal}"), gp
 
 

@@ -193,18 +193,24 @@ def test_gp_approximation_keys_are_checked():
         make_scenario("furuta-eic-gp", {"gp_approximation": "nystrom"})
     with pytest.raises(ConfigurationError, match="needs gp_formulation structured"):
         make_scenario("furuta-eic-gp", {"gp_approximation": "fitc", "gp_formulation": "literal"})
+    with pytest.raises(ConfigurationError, match="needs gp_formulation structured"):
+        make_scenario("furuta-eic-gp", {"gp_approximation": "fitc"})  # the default structured-iv
     with pytest.raises(ConfigurationError, match="gp_inducing"):
-        make_scenario("furuta-eic-gp", {"gp_approximation": "fitc", "gp_inducing": 0})
+        make_scenario("furuta-eic-gp", {"gp_approximation": "fitc", "gp_formulation": "structured",
+                                        "gp_inducing": 0})
     assert make_scenario("furuta-eic-gp", {}).gp_approximation == "exact"
 
 
 @pytest.mark.slow
 def test_furuta_gp_runs_with_the_sparse_gp_and_the_fast_path_runs_the_reference_loop():
     # one exact fit (500 points, shared by the three runs through the session's cache)
-    sparse = run_experiment("furuta-eic-gp", {"gp_approximation": "fitc", "gp_inducing": 60},
+    # the fast path and the sparse GP cover the ``structured`` formulation (docs/gp-speed.md)
+    sparse = run_experiment("furuta-eic-gp", {"gp_approximation": "fitc", "gp_inducing": 60,
+                                              "gp_formulation": "structured"},
                             duration=6.0, plots=False)
     assert sparse.metrics["status"] == "ok"
-    runs = {a: run_experiment("furuta-eic-gp", {"gp_approximation": a}, duration=2.0, plots=False)
+    runs = {a: run_experiment("furuta-eic-gp", {"gp_approximation": a, "gp_formulation": "structured"},
+                              duration=2.0, plots=False)
             for a in ("reference", "exact")}
     q = {a: r.log.state for a, r in runs.items()}
     assert q["exact"].shape == q["reference"].shape

@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import solve_triangular
 
-from ..errors import ModelError
+from ..errors import ConfigurationError, ModelError
 
 #: Eigenvalues of the noise-free kernel matrix kept: ``s_i > KEEP × σ²``.
 KEEP = 1e-4
@@ -252,6 +252,21 @@ class StackedLowRank:
         return form
 
 
+def fast_path_supports(gp) -> bool:
+    """Whether :class:`FastStructuredGp` reproduces ``gp``'s prediction (docs/gp-speed.md).
+
+    The fast path covers the ``structured`` GP (kernel terms and the posterior variance).
+    A ``structured-iv`` model adds a parametric part and the ``coverage`` variance
+    (docs/gp.md#variance), which it does not implement: such a model keeps its own code.
+
+    Parameters
+    ----------
+    gp : StructuredGp
+        A fitted model.
+    """
+    return gp.parametric is None and gp.variance_kind == "posterior"
+
+
 class FastStructuredGp:
     """A :class:`~eic_drake.gp.structured.StructuredGp` with the fast exact prediction.
 
@@ -268,6 +283,10 @@ class FastStructuredGp:
     """
 
     def __init__(self, gp, keep: float = KEEP, rtol: float = RTOL):
+        if not fast_path_supports(gp):
+            raise ConfigurationError("the fast GP prediction covers the structured formulation only: a model "
+                                     "with a parametric part or the coverage variance (structured-iv) keeps "
+                                     "gp_approximation=reference")
         self.gp = gp
         h = gp.hyper
         self.basis = StructuredBasis([gp.X] * gp.C, h, gp.scaling)

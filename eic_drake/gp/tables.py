@@ -63,11 +63,15 @@ PAPER_TABLE2 = {
 #: Paired physical-model row of each GP row (paired comparison).
 PAIRS = {
     "table1": {"S^n1 (GP)": "physical-model EIC", "S^n2 (GP)": "physical-model EIC",
+               "S^n2 (GP, paper k_n)": "physical-model EIC", "S^n1 (GP, structured)": "physical-model EIC",
+               "S^n2 (GP, structured)": "physical-model EIC",
                "S^n1 (GP, literal)": "physical-model EIC", "S^n2 (GP, literal)": "physical-model EIC"},
     "table2": {"PEIC (GP)": "PEIC (model)", "NEIC (GP, α = 0.5)": "NEIC (model, α = 0.5)",
                "NEIC (GP, α = 1.0)": "NEIC (model, α = 1)", "NEIC (GP, α = 1.5)": "NEIC (model, α = 1.5)",
                "PEIC (GP on the physical model)": "PEIC (model)",
-               "NEIC (GP on the physical model, α = 1)": "NEIC (model, α = 1)"},
+               "NEIC (GP on the physical model, α = 1)": "NEIC (model, α = 1)",
+               "NEIC (GP on the physical model, α = 0.5)": "NEIC (model, α = 0.5)",
+               "NEIC (GP on the physical model, α = 1.5)": "NEIC (model, α = 1.5)"},
     "ceic-gp": {"flat CEIC (GP on the physical model)": "flat CEIC (physical model)"},
 }
 
@@ -84,27 +88,38 @@ def table_rows(table: str):
     """
     hw = {"gap": "hardware"}
     if table == "table1":
-        # k_n1 = k_n2 = 0: the variance terms of the tracking gains raise v_ext when the arm is
-        # pushed far from the data, beyond the BEM's solvable range (docs/gp.md#results).
+        # structured-iv (the default formulation) with k_n = 0: on the data the variance-adaptive
+        # gains only add noise, after the 17 s push they raise the balance gains into the input
+        # limit (docs/gp.md#tables-over-seeds); the paper's k_n are row 6. The structured rows
+        # keep k_n1 = k_n2 = 0: their tracking-gain variance terms lose the BEM's root after the push.
+        iv, kn0 = {"gp_formulation": "structured-iv"}, {"kn": [0.0, 0.0, 0.0, 0.0]}
         kn = {"kn": [0.0, 0.0, 500.0, 200.0]}
-        return [("S^n1 (GP)", "furuta-eic-gp", dict(hw, nominal="n1", **kn)),
-                ("S^n2 (GP)", "furuta-eic-gp", dict(hw, nominal="n2", **kn)),
+        st = {"gp_formulation": "structured"}
+        return [("S^n1 (GP)", "furuta-eic-gp", dict(hw, nominal="n1", **iv, **kn0)),
+                ("S^n2 (GP)", "furuta-eic-gp", dict(hw, nominal="n2", **iv, **kn0)),
                 ("S^n2 (GP, literal)", "furuta-eic-gp", dict(hw, nominal="n2-literal", gp_formulation="literal", **kn)),
                 ("LQR (baseline; paper: GP-MPC)", "furuta-lqr", dict(hw)),
-                ("physical-model EIC", "furuta-eic", dict(hw))]
+                ("physical-model EIC", "furuta-eic", dict(hw)),
+                ("S^n2 (GP, paper k_n)", "furuta-eic-gp", dict(hw, nominal="n2", kn=[50.0, 10.0, 500.0, 200.0], **iv)),
+                ("S^n1 (GP, structured)", "furuta-eic-gp", dict(hw, nominal="n1", **st, **kn)),
+                ("S^n2 (GP, structured)", "furuta-eic-gp", dict(hw, nominal="n2", **st, **kn))]
     if table == "table2":
-        return [("PEIC (GP)", "leg3-peic-gp", dict(hw)),
-                ("NEIC (GP, α = 0.5)", "leg3-neic-gp", dict(hw, alpha=0.5)),
-                ("NEIC (GP, α = 1.0)", "leg3-neic-gp", dict(hw, alpha=1.0)),
-                ("NEIC (GP, α = 1.5)", "leg3-neic-gp", dict(hw, alpha=1.5)),
-                ("PEIC (GP on the physical model)", "leg3-peic-gp",
-                 dict(hw, nominal="physical", gp_channels="actuated")),
-                ("NEIC (GP on the physical model, α = 1)", "leg3-neic-gp",
-                 dict(hw, nominal="physical", gp_channels="actuated", alpha=1.0)),
+        # GP rows: structured-iv with k_n = 0 (docs/gp.md#tables-over-seeds); rows 1-4 on the
+        # converted paper nominal, 5, 6, 11, 12 on the physical model (actuated rows corrected).
+        iv = {"gp_formulation": "structured-iv", "kn": [0.0, 0.0, 0.0, 0.0]}
+        phys = dict(hw, nominal="physical", gp_channels="actuated", **iv)
+        return [("PEIC (GP)", "leg3-peic-gp", dict(hw, **iv)),
+                ("NEIC (GP, α = 0.5)", "leg3-neic-gp", dict(hw, alpha=0.5, **iv)),
+                ("NEIC (GP, α = 1.0)", "leg3-neic-gp", dict(hw, alpha=1.0, **iv)),
+                ("NEIC (GP, α = 1.5)", "leg3-neic-gp", dict(hw, alpha=1.5, **iv)),
+                ("PEIC (GP on the physical model)", "leg3-peic-gp", dict(phys)),
+                ("NEIC (GP on the physical model, α = 1)", "leg3-neic-gp", dict(phys, alpha=1.0)),
                 ("PEIC (model)", "leg3-peic", dict(hw)),
                 ("NEIC (model, α = 0.5)", "leg3-neic", dict(hw, alpha=0.5)),
                 ("NEIC (model, α = 1)", "leg3-neic", dict(hw, alpha=1.0)),
-                ("NEIC (model, α = 1.5)", "leg3-neic", dict(hw, alpha=1.5))]
+                ("NEIC (model, α = 1.5)", "leg3-neic", dict(hw, alpha=1.5)),
+                ("NEIC (GP on the physical model, α = 0.5)", "leg3-neic-gp", dict(phys, alpha=0.5)),
+                ("NEIC (GP on the physical model, α = 1.5)", "leg3-neic-gp", dict(phys, alpha=1.5))]
     if table == "ceic-gp":
         return [("flat CEIC (GP on the physical model)", "cart3-ceic-gp", dict(hw)),
                 ("flat CEIC (physical model)", "cart3-ceic-tuned", dict(hw))]

@@ -27,8 +27,16 @@ from .fit import fit_gp
 from .regression import FORMAT_VERSION, GpResidual
 from .structured import StructuredGp, fit_structured
 
+#: Formulations whose model is a :class:`~eic_drake.gp.structured.StructuredGp`.
+STRUCTURED_FORMULATIONS = ("structured", "structured-iv")
+
+#: Shortest length scale (standardised) of ``structured-iv``'s GP on the remainder: the 2SLS
+#: basis carries the physics, the GP a smooth rest; shorter scales fit the acceleration noise
+#: (Furuta seed 1: 0.05 on the arm velocity, a spiky b(q̇) that the noisy estimate excites).
+IV_MIN_LENGTH = 0.5
+
 #: Bump when the training pipeline changes what a model is (invalidates cached models).
-TRAINING_VERSION = 2
+TRAINING_VERSION = 7
 
 
 @dataclasses.dataclass
@@ -113,7 +121,17 @@ def train(settings: DataSettings, points: int = 500, held_out: int = 2000, progr
     if progress:
         print(f"  fitting {len(outputs)} GPs on {points} points ...", file=sys.stderr, flush=True)
     meta["formulation"] = settings.formulation
-    if settings.formulation == "structured":
+    if settings.formulation == "structured-iv":
+        from .instrumental import fit_parametric, parametric_prediction
+
+        part = fit_parametric(data, Y, settings.robot, settings)
+        meta["parametric"] = part.to_json()
+        meta["variance_kind"] = "coverage"
+        remainder = Y[train_idx] - parametric_prediction(part, data.q[train_idx], data.v[train_idx], data.a[train_idx])
+        model = fit_structured(X[train_idx], remainder, data.partition.actuated, metadata=meta,
+                               seed=settings.seed, restarts=0, acceleration_terms=False,
+                               min_length=IV_MIN_LENGTH)
+    elif settings.formulation == "structured":
         model = fit_structured(X[train_idx], Y[train_idx], data.partition.actuated, metadata=meta,
                                seed=settings.seed, restarts=0)
     else:
@@ -131,8 +149,25 @@ def train(settings: DataSettings, points: int = 500, held_out: int = 2000, progr
               "data_wall_s": float(data.wall_s), "total_s": float(time.perf_counter() - start),
               "data_status": data.status, "unit": nominal.actuator.unit,
               "hyperparameters": model.hyperparameters(), "settings": dataclasses.asdict(settings)}
+    criterion = "rmse"
+    if settings.formulation == "structured-iv":
+        # The held-out targets carry the acceleration noise the 2SLS fit is immune to (a
+        # consistent model has the larger raw RMSE); compare the errors' projections on the
+        # instruments instead (docs/gp.md#instrumental-variables).
+        from .instrumental import instruments
+
+        Z = instruments(data.t, settings)[test_idx]
+        Z = Z[:, np.any(Z != 0, axis=0)]
+        project = lambda e: Z @ np.linalg.lstsq(Z, e, rcond=None)[0]  # noqa: E731
+        err_iv, nom_iv = project(err), project(Y[test_idx])
+        for c, ch in enumerate(held):
+            ch["gp_iv_rmse"] = float(np.sqrt(np.mean(err_iv[:, c] ** 2)))
+            ch["nominal_iv_rmse"] = float(np.sqrt(np.mean(nom_iv[:, c] ** 2)))
+        criterion = "iv_rmse"
     select_channels = settings.select_channels
-    active = [not select_channels or ch["gp_rmse"] < (1.0 - SELECTION_MARGIN) * ch["nominal_rmse"] for ch in held]
+    active = [not select_channels or ch[f"gp_{criterion}"] < (1.0 - SELECTION_MARGIN) * ch[f"nominal_{criterion}"]
+              for ch in held]
+    report["selection_criterion"] = criterion
     model.set_active(active)
     report["active_channels"] = active
     report["selection_margin"] = SELECTION_MARGIN if select_channels else None
@@ -163,6 +198,6 @@ def cached_model(settings: DataSettings, points: int = 500, progress: bool = Fal
     settings.validate()
     key = model_key(settings, points)
     path = f"{settings.robot}-{settings.nominal}-{settings.formulation}-s{settings.seed}-N{points}-{key}.npz"
-    kind = StructuredGp if settings.formulation == "structured" else GpResidual
+    kind = StructuredGp if settings.formulation in STRUCTURED_FORMULATIONS else GpResidual
     return cached_or_trained(path, key, kind, lambda: train(settings, points, progress=progress).model,
                              platform=settings.robot, nominal=settings.nominal, progress=progress, refresh=refresh)
