@@ -80,6 +80,31 @@ def test_fast_prediction_equals_the_models_own_code(exact):
         exact.set_active([True, True])
 
 
+
+def test_fast_prediction_equals_the_models_own_code_for_structured_iv(exact):
+    """The structured-iv model: a parametric part (A_iv, URDF basis) and the coverage variance."""
+    from eic_drake.gp.instrumental import PhysicalBasis, ParametricPart, acceleration_columns
+
+    cols = acceleration_columns([True, False])
+    nf = len(PhysicalBasis.FEATURES)
+    rng = np.random.default_rng(4)
+    part = ParametricPart(PhysicalBasis("furuta", cols), [rng.normal(0, 0.1, len(c) + nf) for c in cols])
+    iv = StructuredGp(exact.X, exact.Y, exact.hyper, exact.scaling,
+                      dict(exact.metadata, variance_kind="coverage", parametric=part.to_json()))
+    fast = FastStructuredGp(iv)
+    assert fast._coverage is not None
+    far = 0
+    for x in _queries(iv, 120, 2):
+        m0, v0 = iv.mean_and_variance(x)
+        m1, v1 = fast.mean_and_variance(x)
+        assert np.max(np.abs(m1 - m0) / (1 + np.abs(m0))) < 1e-10
+        assert np.max(np.abs(v1 - v0)) <= 1e-6 * max(v0.max(), 1e-12) + 1e-14
+        A0, b0 = iv.terms(x[:2], x[2:4])
+        A1, b1 = fast.terms(x[:2], x[2:4])
+        assert np.max(np.abs(A1 - A0)) < 1e-10 and np.max(np.abs(b1 - b0)) < 1e-10
+        far += v0[0] > 0.5
+    assert far > 0  # the queries reach beyond the data, where the coverage variance is large
+
 def test_low_rank_variance_falls_back_to_the_exact_solve_when_its_bound_fails(exact):
     K = exact.kernel_matrix(0)
     s2 = exact.hyper["sn2"][0] + 1e-8

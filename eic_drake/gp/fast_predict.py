@@ -31,6 +31,7 @@ import numpy as np
 from scipy.linalg import solve_triangular
 
 from ..errors import ConfigurationError, ModelError
+from .structured import COVERAGE_LENGTH, COVERAGE_NOISE_RATIO
 
 #: Eigenvalues of the noise-free kernel matrix kept: ``s_i > KEEP × σ²``.
 KEEP = 1e-4
@@ -255,16 +256,16 @@ class StackedLowRank:
 def fast_path_supports(gp) -> bool:
     """Whether :class:`FastStructuredGp` reproduces ``gp``'s prediction (docs/gp-speed.md).
 
-    The fast path covers the ``structured`` GP (kernel terms and the posterior variance).
-    A ``structured-iv`` model adds a parametric part and the ``coverage`` variance
-    (docs/gp.md#variance), which it does not implement: such a model keeps its own code.
+    The fast path covers the ``structured`` GP (kernel terms, the posterior variance) and
+    the ``structured-iv`` one (its parametric part added to the terms, the ``coverage``
+    variance by the same low-rank form on its own kernel; docs/gp.md#variance).
 
     Parameters
     ----------
     gp : StructuredGp
         A fitted model.
     """
-    return gp.parametric is None and gp.variance_kind == "posterior"
+    return gp.variance_kind in ("posterior", "coverage")
 
 
 class FastStructuredGp:
@@ -284,9 +285,8 @@ class FastStructuredGp:
 
     def __init__(self, gp, keep: float = KEEP, rtol: float = RTOL):
         if not fast_path_supports(gp):
-            raise ConfigurationError("the fast GP prediction covers the structured formulation only: a model "
-                                     "with a parametric part or the coverage variance (structured-iv) keeps "
-                                     "gp_approximation=reference")
+            raise ConfigurationError(f"the fast GP prediction does not cover variance_kind '{gp.variance_kind}': "
+                                     "use gp_approximation=reference")
         self.gp = gp
         h = gp.hyper
         self.basis = StructuredBasis([gp.X] * gp.C, h, gp.scaling)
@@ -300,6 +300,11 @@ class FastStructuredGp:
         self._weights = _stacked_weights(self.basis, [gp._wb[c] for c in range(gp.C)],
                                          [gp._wg[c] for c in range(gp.C)], [gp._W[c] for c in range(gp.C)])
         self._hyper = h
+        self._coverage = None
+        if gp.variance_kind == "coverage":  # 1 − k_cᵀ (Q_c + ε I)⁻¹ k_c with Q_c the unit RBF on the data
+            Zc, nc = gp._Zc, gp._nc
+            Qc = np.exp(-0.5 * np.maximum(nc[:, None] + nc[None] - 2.0 * Zc @ Zc.T, 0.0))
+            self._coverage = LowRankInverse(Qc, COVERAGE_NOISE_RATIO, gp._Lc, keep, rtol)
         self.approximation = "exact"
 
     def __getattr__(self, name):
@@ -315,16 +320,19 @@ class FastStructuredGp:
         q, v : (N,) array_like
             Plant positions and velocities.
         """
-        E = self.basis.exp_terms(np.asarray(q, float), np.asarray(v, float))
-        return self._terms_from(E)
+        q, v = np.asarray(q, float), np.asarray(v, float)
+        return self._terms_from(self.basis.exp_terms(q, v), q, v)
 
-    def _terms_from(self, E):
+    def _terms_from(self, E, q, v):
         C, N = self.gp.C, self.gp.N
         out = self._weights @ E
+        b = self.gp.scaling["y_mean"] + out[:C]
+        A = out[C:].reshape(C, N)
+        if self.gp.parametric is not None:  # structured-iv: A_iv and the URDF basis (docs/gp.md#formulations)
+            A_p, h_p = self.gp.parametric.terms(q, v)
+            A, b = A + A_p, b + h_p
         mask = self.gp._mask
-        b = (self.gp.scaling["y_mean"] + out[:C]) * mask
-        A = out[C:].reshape(C, N) * mask[:, None]
-        return A, b
+        return A * mask[:, None], b * mask
 
     def mean(self, x) -> np.ndarray:
         """``μ(x) = b + A q̈`` (C,), raw units.
@@ -352,10 +360,15 @@ class FastStructuredGp:
         x = np.asarray(x, float)
         gp, N = self.gp, self.gp.N
         E = self.basis.exp_terms(x[:N], x[N:2 * N])
-        A, b = self._terms_from(E)
+        A, b = self._terms_from(E, x[:N], x[N:2 * N])
         mu = b + A @ x[2 * N:]
-        return mu, _normalised_variance(self.basis, self.inverses, self._hyper, gp.scaling, E, x, N,
-                                        include_noise) * gp._mask
+        if self._coverage is not None:
+            z = (x[:2 * N] - gp.scaling["x_mean"]) / gp.scaling["x_scale"] / COVERAGE_LENGTH
+            kc = np.exp(-0.5 * np.maximum(gp._nc - 2.0 * gp._Zc @ z + z @ z, 0.0))
+            var = np.full(gp.C, min(max(1.0 - self._coverage.quad(kc, 1.0)[0], 0.0), 1.0))
+        else:
+            var = _normalised_variance(self.basis, self.inverses, self._hyper, gp.scaling, E, x, N, include_noise)
+        return mu, var * gp._mask
 
 
     def predict_batch(self, X, return_variance: bool = False, all_channels: bool = True):
