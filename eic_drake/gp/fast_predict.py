@@ -31,7 +31,7 @@ import numpy as np
 from scipy.linalg import solve_triangular
 
 from ..errors import ConfigurationError, ModelError
-from .structured import COVERAGE_LENGTH, COVERAGE_NOISE_RATIO
+from .structured import COVERAGE_NOISE_RATIO
 
 #: Eigenvalues of the noise-free kernel matrix kept: ``s_i > KEEP × σ²``.
 KEEP = 1e-4
@@ -363,9 +363,7 @@ class FastStructuredGp:
         A, b = self._terms_from(E, x[:N], x[N:2 * N])
         mu = b + A @ x[2 * N:]
         if self._coverage is not None:
-            z = (x[:2 * N] - gp.scaling["x_mean"]) / gp.scaling["x_scale"] / COVERAGE_LENGTH
-            kc = np.exp(-0.5 * np.maximum(gp._nc - 2.0 * gp._Zc @ z + z @ z, 0.0))
-            var = np.full(gp.C, min(max(1.0 - self._coverage.quad(kc, 1.0)[0], 0.0), 1.0))
+            var = np.full(gp.C, min(max(1.0 - self._coverage.quad(gp.coverage_kernel(x), 1.0)[0], 0.0), 1.0))
         else:
             var = _normalised_variance(self.basis, self.inverses, self._hyper, gp.scaling, E, x, N, include_noise)
         return mu, var * gp._mask

@@ -264,11 +264,22 @@ class StructuredGp:
                 post, kxx = post + h["sn2"][c], kxx + h["sn2"][c]
             var[c] = post / kxx
         if self._Lc is not None:
-            z = (x[:2 * N] - self.scaling["x_mean"]) / self.scaling["x_scale"] / COVERAGE_LENGTH
-            kc = np.exp(-0.5 * np.maximum(self._nc - 2.0 * self._Zc @ z + z @ z, 0.0))
-            u = solve_triangular(self._Lc, kc, lower=True, check_finite=False)
+            u = solve_triangular(self._Lc, self.coverage_kernel(x), lower=True, check_finite=False)
             var[:] = min(max(1.0 - float(u @ u), 0.0), 1.0)
         return mu, var * self._mask
+
+    def coverage_kernel(self, x) -> np.ndarray:
+        """``k_c(x)`` (M,): the unit RBF of the ``coverage`` variance between the standardised
+        ``[q; q̇]`` of ``x`` and of the data (docs/gp.md#variance).
+
+        Parameters
+        ----------
+        x : (3N,) array_like
+            ``[q; q̇; q̈]`` (plant coordinates; ``q̈`` unused).
+        """
+        N = self.N
+        z = (np.asarray(x, float)[:2 * N] - self.scaling["x_mean"]) / self.scaling["x_scale"] / COVERAGE_LENGTH
+        return np.exp(-0.5 * np.maximum(self._nc - 2.0 * self._Zc @ z + z @ z, 0.0))
 
     def variance_bound(self, include_noise: bool = False) -> np.ndarray:
         """The largest normalised variance: 1 per channel.
