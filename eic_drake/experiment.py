@@ -386,14 +386,15 @@ def run_experiment(name: str, overrides: Optional[dict] = None, *, duration: Opt
         clear_previous_run(path)  # an earlier run's files never sit beside this run's
     try:
         result = run_setup(name, scenario, setup, progress, experiment.extra_metrics)
+        if path is not None:
+            save_result(result, path, plots=plots)
     except KeyboardInterrupt:
-        # Interrupted outside the simulation (before it started or while its metrics were
-        # computed): there is no log to keep, so the folder this call created goes too.
+        # Interrupted outside the simulation (before it started, while its metrics were
+        # computed, or while the staged files were written): nothing complete was saved, so
+        # the folder this call created goes too.
         if created and path.is_dir() and not any(path.iterdir()):
             path.rmdir()
         raise
-    if path is not None:
-        save_result(result, path, plots=plots)
     return result
 
 
