@@ -91,7 +91,7 @@ def test_signal_during_run_keeps_log_and_metrics_and_replaces_the_earlier_run(tm
 @pytest.mark.slow
 def test_sigterm_to_montecarlo_stops_its_workers_keeps_records_and_resumes(tmp_path, capsys):
     out = tmp_path / "mc"
-    argv = ["montecarlo", "furuta-eic", "--runs", "5", "--workers", "2", "--duration", "1.5", "--out", str(out)]
+    argv = ["montecarlo", "furuta-eic", "--runs", "5", "--workers", "2", "--duration", "6", "--out", str(out)]
     proc = subprocess.Popen([str(SCRIPT), *argv, "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     records = out / "records.jsonl"
@@ -168,22 +168,32 @@ def test_dask_scheduler_going_away_mid_study_keeps_the_records(tmp_path):
 
 
 def test_sigint_during_faults_stops_the_catalogue_at_the_interrupted_run(tmp_path):
-    """The interrupted fault keeps its log; the catalogue does not go on to the next faults."""
+    """The interrupted fault keeps its log; the catalogue does not go on to the next faults.
+
+    Independent of the machine's speed: each 30 s run takes over a second of wall time, and the
+    folders are checked against the runs the process reported as finished before the signal.
+    """
     out = tmp_path / "faults"
     err_path = tmp_path / "stderr.txt"
     with open(err_path, "w") as err:
-        proc = subprocess.Popen([str(SCRIPT), "faults", "furuta-eic", "--duration", "3", "--out", str(out)],
+        proc = subprocess.Popen([str(SCRIPT), "faults", "furuta-eic", "--duration", "30", "--out", str(out)],
                                 stdout=subprocess.PIPE, stderr=err, text=True)
-        assert _wait_for(lambda: "baseline: ok" in err_path.read_text(), 120, proc), err_path.read_text()
+        assert _wait_for(lambda: "baseline: ok" in err_path.read_text(), 240, proc), err_path.read_text()
         time.sleep(0.3)
         proc.send_signal(signal.SIGINT)
         t0 = time.time()
         proc.communicate(timeout=60)
-    assert proc.returncode == 130 and time.time() - t0 < 10, err_path.read_text()
-    folders = sorted(p for p in out.iterdir() if p.is_dir())
-    # baseline, (maybe one more), the interrupted one (absent if the signal came before its
-    # simulation started: no log to keep); not all 11
-    assert 1 <= len(folders) <= 3 and folders[0].name == "baseline"
-    statuses = [json.loads((p / "metrics.json").read_text())["status"] for p in folders]
-    assert statuses[-1] == "interrupted" or "interrupted" in err_path.read_text()
-    assert all(verify_folder(p) == [] for p in folders)
+    stderr = err_path.read_text()
+    assert proc.returncode == 130 and time.time() - t0 < 10, stderr
+    finished = [line.split(":")[0].strip() for line in stderr.splitlines()
+                if line.startswith("  ") and ": " in line and "interrupted" not in line]
+    folders = sorted(p.name for p in out.iterdir() if p.is_dir())
+    # every finished run and at most one more (the interrupted one, absent if the signal came
+    # before its simulation started: no log to keep); never the whole catalogue of 11
+    assert "baseline" in finished and set(finished) <= set(folders), (finished, folders)
+    assert len(folders) - len(finished) <= 1 and len(folders) < 11, (finished, folders)
+    statuses = {name: json.loads((out / name / "metrics.json").read_text())["status"] for name in folders}
+    extra = set(folders) - set(finished)
+    assert all(statuses[name] == "interrupted" for name in extra), statuses
+    assert "interrupted" in stderr or extra, stderr
+    assert all(verify_folder(out / name) == [] for name in folders)
