@@ -151,15 +151,24 @@ class GpOptions:
         return self
 
 
+#: Bound of the Furuta's ``Σ̃_u`` (docs/gp.md#gain-bound): with the paper's ``k_n3, k_n4 = 500, 200``
+#: the balance gains reach ``k̂_p2, k̂_d2 = 1250, 200``, where the linearised sampled loop
+#: (``eic-drake analyze furuta-eic --set gap=hardware``) keeps its ≈ 150 rad/s mode damped
+#: (ζ = 0.12); at ``Σ̃_u = 0.8`` (``k̂_d2 = 260``) that mode is unstable, at 1 (1500, 300) the
+#: input chatters at its limit without any push and holds the state outside the data.
+FURUTA_BALANCE_VARIANCE_LIMIT = 0.5
+
+
 @dataclasses.dataclass
 class GpEicScenario(GpOptions, EicScenario):
     """EIC on a GP-corrected nominal model (Furuta defaults: the paper's k_n, S^n1, the ``structured-iv``
-    formulation (docs/gp.md#instrumental-variables); ``Σ̃_a`` bounded at 0.1, so ``k̂_p1 ≤ 15``: the gain
-    bound of paper section 4.1)."""
+    formulation (docs/gp.md#instrumental-variables); ``Σ̃_a`` bounded at 0.1, so ``k̂_p1 ≤ 15``, and
+    ``Σ̃_u`` at 0.5, so ``k̂_p2 ≤ 1250``, ``k̂_d2 ≤ 200``: the gain bounds of paper section 4.1, ``Σ̃_u``'s
+    from the sampled loop's stability at the bound, docs/gp.md#gain-bound)."""
 
     nominal: str = "n1"
     kn: list[float] = dataclasses.field(default_factory=lambda: [50.0, 10.0, 500.0, 200.0])
-    variance_limit: list[float] = dataclasses.field(default_factory=lambda: [0.1, 1.0])
+    variance_limit: list[float] = dataclasses.field(default_factory=lambda: [0.1, FURUTA_BALANCE_VARIANCE_LIMIT])
     data_duration: float = 60.0
     gp_formulation: str = "structured-iv"
 

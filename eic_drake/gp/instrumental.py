@@ -321,3 +321,53 @@ def parametric_prediction(part: ParametricPart, Q, V, Aq) -> np.ndarray:
     """
     rest = part.basis.rest_batch(Q, V)
     return np.asarray(Aq, float) @ part.A.T + np.einsum("tcf,cf->tc", rest, part.w)
+
+
+def cyclic_coordinates(robot: str, samples: int = 20, seed: int = 0, tol: float = 1e-9) -> list:
+    """Positions the URDF's dynamics do not depend on (cyclic coordinates, plant order).
+
+    ``q_j`` is cyclic when ``D(q)``, ``C(q, q̇) q̇`` and ``τ_g(q)`` (``CalcMassMatrix``,
+    ``CalcBiasTerm``, ``CalcGravityGeneralizedForces``) are unchanged by a shift of ``q_j``
+    at seeded random states. The residual ``(D − D̄) q̈ + H − H̄`` is then a function of the
+    other coordinates (the nominal models share the symmetry), so a distance along ``q_j``
+    says nothing about the model's error: the coverage variance leaves it out
+    (Furuta: the arm angle ``θ1``, whose axis is vertical; docs/gp.md#variance).
+
+    Parameters
+    ----------
+    robot : str
+        Shipped robot (``make_plant``).
+    samples : int
+        Random states tested.
+    seed : int
+        Seed of the states and shifts.
+    tol : float
+        Relative tolerance of "unchanged".
+    """
+    from ..robots import make_plant
+
+    plant = make_plant(robot)
+    ctx = plant.CreateDefaultContext()
+    N = plant.num_positions()
+    rng = np.random.default_rng([int(seed), 4111])
+
+    def terms(q, v):
+        plant.SetPositions(ctx, q)
+        plant.SetVelocities(ctx, v)
+        return np.concatenate([plant.CalcMassMatrix(ctx).ravel(), plant.CalcBiasTerm(ctx),
+                               plant.CalcGravityGeneralizedForces(ctx)])
+
+    out = []
+    for j in range(N):
+        cyclic = True
+        for _ in range(int(samples)):
+            q, v = rng.uniform(-np.pi, np.pi, N), rng.normal(0.0, 2.0, N)
+            base = terms(q, v)
+            q2 = q.copy()
+            q2[j] += rng.uniform(0.5, 3.0)
+            if np.max(np.abs(terms(q2, v) - base)) > tol * max(1.0, np.max(np.abs(base))):
+                cyclic = False
+                break
+        if cyclic:
+            out.append(j)
+    return out

@@ -129,7 +129,13 @@ class StructuredGp:
             raise ModelError(f"structured GP variance_kind must be 'posterior' or 'coverage', got '{self.variance_kind}'")
         self._Lc = None
         if self.variance_kind == "coverage":
-            Zc = self._Zb / COVERAGE_LENGTH
+            # Inputs of the coverage (indices into [q; q̇]): by default all; ``structured-iv``
+            # leaves out the cyclic positions (instrumental.cyclic_coordinates: the Furuta's θ1).
+            self._cov_dims = np.asarray(self.metadata.get("coverage_inputs", list(range(2 * N))), int)
+            if self._cov_dims.size == 0 or np.any(self._cov_dims < 0) or np.any(self._cov_dims >= 2 * N):
+                raise ModelError(f"structured GP coverage_inputs must index [q; q̇] (0..{2 * N - 1}), "
+                                 f"got {self._cov_dims.tolist()}")
+            Zc = self._Zb[:, self._cov_dims] / COVERAGE_LENGTH
             n2 = np.sum(Zc * Zc, 1)
             Kc = np.exp(-0.5 * np.maximum(n2[:, None] + n2[None] - 2 * Zc @ Zc.T, 0.0))
             Kc[np.diag_indices_from(Kc)] += COVERAGE_NOISE_RATIO
@@ -230,7 +236,8 @@ class StructuredGp:
         prior variance at ``x`` (with ``include_noise`` both get ``+ ϑ²``). With
         ``metadata["variance_kind"] == "coverage"`` (``structured-iv``) every channel reports
         ``Σ̃ = 1 − k_cᵀ (K_c + ε I)⁻¹ k_c`` with ``k_c`` a unit-length RBF on the standardised
-        ``[q; q̇]`` and ``ε =`` :data:`COVERAGE_NOISE_RATIO`: the distance to the training
+        ``[q; q̇]`` less the cyclic positions (``metadata["coverage_inputs"]``) and
+        ``ε =`` :data:`COVERAGE_NOISE_RATIO`: the distance to the training
         data in units of the data's spread (0 on the data, 1 far from it), also when the GP
         part is weak beside the noise and its own posterior stays near 1 (docs/gp.md#variance). An inactive
         channel (its correction not used, :meth:`set_active`) reports 0: the model there is
@@ -270,7 +277,7 @@ class StructuredGp:
 
     def coverage_kernel(self, x) -> np.ndarray:
         """``k_c(x)`` (M,): the unit RBF of the ``coverage`` variance between the standardised
-        ``[q; q̇]`` of ``x`` and of the data (docs/gp.md#variance).
+        ``[q; q̇]`` of ``x`` and of the data, on the ``coverage_inputs`` (docs/gp.md#variance).
 
         Parameters
         ----------
@@ -278,7 +285,8 @@ class StructuredGp:
             ``[q; q̇; q̈]`` (plant coordinates; ``q̈`` unused).
         """
         N = self.N
-        z = (np.asarray(x, float)[:2 * N] - self.scaling["x_mean"]) / self.scaling["x_scale"] / COVERAGE_LENGTH
+        z = (np.asarray(x, float)[:2 * N] - self.scaling["x_mean"]) / self.scaling["x_scale"]
+        z = z[self._cov_dims] / COVERAGE_LENGTH
         return np.exp(-0.5 * np.maximum(self._nc - 2.0 * self._Zc @ z + z @ z, 0.0))
 
     def variance_bound(self, include_noise: bool = False) -> np.ndarray:

@@ -36,7 +36,7 @@ STRUCTURED_FORMULATIONS = ("structured", "structured-iv")
 IV_MIN_LENGTH = 0.5
 
 #: Bump when the training pipeline changes what a model is (invalidates cached models).
-TRAINING_VERSION = 7
+TRAINING_VERSION = 8
 
 
 @dataclasses.dataclass
@@ -127,6 +127,11 @@ def train(settings: DataSettings, points: int = 500, held_out: int = 2000, progr
         part = fit_parametric(data, Y, settings.robot, settings)
         meta["parametric"] = part.to_json()
         meta["variance_kind"] = "coverage"
+        # The coverage leaves out the positions the dynamics do not depend on (docs/gp.md#variance).
+        from .instrumental import cyclic_coordinates
+
+        cyclic = set(cyclic_coordinates(settings.robot))
+        meta["coverage_inputs"] = [i for i in range(2 * data.partition.n) if i not in cyclic]
         remainder = Y[train_idx] - parametric_prediction(part, data.q[train_idx], data.v[train_idx], data.a[train_idx])
         model = fit_structured(X[train_idx], remainder, data.partition.actuated, metadata=meta,
                                seed=settings.seed, restarts=0, acceleration_terms=False,
