@@ -94,6 +94,30 @@ def test_coverage_variance_is_zero_on_the_data_and_one_far_even_when_noise_domin
         fit_structured(X, Y, [True, False], max_iterations=2, metadata={"variance_kind": "bogus"})
 
 
+def test_coverage_leaves_out_the_cyclic_arm_angle():
+    from eic_drake.gp.instrumental import cyclic_coordinates
+
+    # The Furuta's and the leg's first joints turn about the vertical axis: D, C q̇ and τ_g do
+    # not depend on them; every other position changes the dynamics.
+    assert cyclic_coordinates("furuta") == [0]
+    assert cyclic_coordinates("leg3") == [0]
+    rng = np.random.default_rng(2)
+    M = 60
+    X = np.column_stack([rng.uniform(-0.5, 0.5, (M, 2)), rng.normal(0, 1, (M, 2)), rng.normal(0, 5, (M, 2))])
+    Y = rng.normal(0, 1.0, (M, 2))
+    kw = dict(max_iterations=5, acceleration_terms=False)
+    cov = fit_structured(X, Y, [True, False], metadata={"variance_kind": "coverage", "coverage_inputs": [1, 2, 3]}, **kw)
+    full = fit_structured(X, Y, [True, False], metadata={"variance_kind": "coverage"}, **kw)
+    x = X[3].copy()
+    x[0] += 10.0  # the arm far from every training angle, the rest on the data
+    assert cov.mean_and_variance(x)[1].max() < 0.1 and full.mean_and_variance(x)[1].min() > 0.95
+    x = X[3].copy()
+    x[1] += 10.0  # the pendulum angle does count
+    assert cov.mean_and_variance(x)[1].min() > 0.95
+    with pytest.raises(ModelError, match="coverage_inputs"):
+        fit_structured(X, Y, [True, False], metadata={"variance_kind": "coverage", "coverage_inputs": [4]}, **kw)
+
+
 @pytest.mark.slow
 def test_iv_identifies_the_furuta_arm_inertia_from_a_hardware_gap_data_run():
     from eic_drake.gap import apply_parameter_errors

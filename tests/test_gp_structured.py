@@ -156,12 +156,41 @@ def test_normalised_variance_rises_after_a_push_and_comes_back(n2_run):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="structured-iv's coverage Σ̃_u stays at its bound for > 3 s after the push "
-                                       "(docs/gp.md#variance); the structured model it replaced fell after the merge")
 def test_normalised_variance_comes_back_after_a_push(n2_run):
+    # With Σ̃_u bounded at 0.5 (docs/gp.md#gain-bound) the balance gains rise to their bound
+    # after the push and return once the state is back in the data; at the old bound 1
+    # (k̂_d2 = 300) the loop chattered at the input limit and Σ̃_u stayed at 1 for > 3 s.
     a = n2_run.arrays
     t = a["t"]
     names = [str(x) for x in a["diagnostics_names"]]
     kp2 = a["diagnostics"][:, names.index("kp2_hat[theta2]")]
-    before, late = (t > 1.0) & (t < 3.5), t > 6.5
+    kd2 = a["diagnostics"][:, names.index("kd2_hat[theta2]")]
+    before, after, late = (t > 1.0) & (t < 3.5), (t >= 3.5) & (t < 5.0), t > 6.5
+    assert kp2[after].max() > np.median(kp2[before]) + 100.0 and kd2[after].max() > np.median(kd2[before]) + 40.0
     assert np.median(kp2[late]) < np.median(kp2[before]) + 20.0
+    assert np.median(kd2[late]) < np.median(kd2[before]) + 8.0
+    assert np.mean(a["gp_variance"][late, 1]) < 0.05
+
+
+def _fast_mode(kp2, kd2):
+    """Least-damped continuous eigenvalue above 20 rad/s of the linearised furuta-eic loop (hardware gap)."""
+    from eic_drake.analysis.linearize import analyze_experiment
+
+    r = analyze_experiment("furuta-eic", {"gap": "hardware", "gains": {"kp2": kp2, "kd2": kd2}}, seed=0)
+    ev = np.array([complex(*e) for e in r["continuous_eigenvalues"]])
+    ev = ev[np.abs(ev) > 20.0]
+    return ev[np.argmax(ev.real)]
+
+
+def test_balance_variance_bound_keeps_the_sampled_loop_damped():
+    # docs/gp.md#gain-bound: k̂ = k + k_n Σ̃_u with the paper's k_n3, k_n4 = 500, 200; the
+    # default bound of Σ̃_u keeps the ≈ 150 rad/s mode of the sampled loop damped (ζ ≥ 0.1),
+    # the old bound 1 makes it unstable.
+    from eic_drake.diagrams.gp import furuta_eic_gp_scenario
+
+    sc = furuta_eic_gp_scenario()
+    bound = sc.variance_limit[1]
+    assert sc.kn[2:] == [500.0, 200.0]
+    at_bound = _fast_mode(sc.gains.kp2 + sc.kn[2] * bound, sc.gains.kd2 + sc.kn[3] * bound)
+    assert -at_bound.real / abs(at_bound) >= 0.1
+    assert _fast_mode(sc.gains.kp2 + sc.kn[2], sc.gains.kd2 + sc.kn[3]).real > 0.0

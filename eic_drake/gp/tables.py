@@ -63,7 +63,8 @@ PAPER_TABLE2 = {
 #: Paired physical-model row of each GP row (paired comparison).
 PAIRS = {
     "table1": {"S^n1 (GP)": "physical-model EIC", "S^n2 (GP)": "physical-model EIC",
-               "S^n2 (GP, paper k_n)": "physical-model EIC", "S^n1 (GP, structured)": "physical-model EIC",
+               "S^n2 (GP, paper k_n)": "physical-model EIC", "S^n1 (GP, paper k_n)": "physical-model EIC",
+               "S^n1 (GP, structured)": "physical-model EIC",
                "S^n2 (GP, structured)": "physical-model EIC",
                "S^n1 (GP, literal)": "physical-model EIC", "S^n2 (GP, literal)": "physical-model EIC"},
     "table2": {"PEIC (GP)": "PEIC (model)", "NEIC (GP, α = 0.5)": "NEIC (model, α = 0.5)",
@@ -102,7 +103,8 @@ def table_rows(table: str):
                 ("physical-model EIC", "furuta-eic", dict(hw)),
                 ("S^n2 (GP, paper k_n)", "furuta-eic-gp", dict(hw, nominal="n2", kn=[50.0, 10.0, 500.0, 200.0], **iv)),
                 ("S^n1 (GP, structured)", "furuta-eic-gp", dict(hw, nominal="n1", **st, **kn)),
-                ("S^n2 (GP, structured)", "furuta-eic-gp", dict(hw, nominal="n2", **st, **kn))]
+                ("S^n2 (GP, structured)", "furuta-eic-gp", dict(hw, nominal="n2", **st, **kn)),
+                ("S^n1 (GP, paper k_n)", "furuta-eic-gp", dict(hw, nominal="n1", kn=[50.0, 10.0, 500.0, 200.0], **iv))]
     if table == "table2":
         # GP rows: structured-iv with k_n = 0 (docs/gp.md#tables-over-seeds); rows 1-4 on the
         # converted paper nominal, 5, 6, 11, 12 on the physical model (actuated rows corrected).
