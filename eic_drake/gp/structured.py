@@ -145,6 +145,13 @@ class StructuredGp:
             * (s["y_scale"][:, None, None] * h["sa2"][:, :, None] / s["a_scale"][None, :, None])  # (C, N, M)
         self._wb = self.alpha * (s["y_scale"] * h["sb2"])[:, None]
         self._wg = self.alpha * (s["y_scale"] * h["sg2"])[:, None]
+        # ``structured-iv``: a channel whose GP remainder does not beat the 2SLS basis alone on
+        # held-out data keeps the basis only (training.train; docs/gp.md#instrumental-variables).
+        self.gp_remainder = np.asarray(self.metadata.get("gp_remainder", [True] * C), bool).reshape(C)
+        keep = self.gp_remainder.astype(float)
+        self._W = self._W * keep[:, None, None]
+        self._wb, self._wg = self._wb * keep[:, None], self._wg * keep[:, None]
+        self._y_mean = s["y_mean"] * keep
         self.parametric = None
         if self.metadata.get("parametric"):
             from .instrumental import ParametricPart
@@ -209,7 +216,7 @@ class StructuredGp:
             Plant positions and velocities.
         """
         Eb, Ea, Eg = self._query_exp(np.asarray(q, float), np.asarray(v, float))
-        b = self.scaling["y_mean"] + np.einsum("cm,cm->c", Eb, self._wb) + np.einsum("cm,cm->c", Eg, self._wg)
+        b = self._y_mean + np.einsum("cm,cm->c", Eb, self._wb) + np.einsum("cm,cm->c", Eg, self._wg)
         A = np.einsum("cm,cjm->cj", Ea, self._W)
         if self.parametric is not None:
             A_p, h_p = self.parametric.terms(q, v)
@@ -254,7 +261,7 @@ class StructuredGp:
         N, h = self.N, self.hyper
         Eb, Ea, Eg = self._query_exp(x[:N], x[N:2 * N])
         at = x[2 * N:] / self.scaling["a_scale"]
-        b = self.scaling["y_mean"] + np.einsum("cm,cm->c", Eb, self._wb) + np.einsum("cm,cm->c", Eg, self._wg)
+        b = self._y_mean + np.einsum("cm,cm->c", Eb, self._wb) + np.einsum("cm,cm->c", Eg, self._wg)
         A = np.einsum("cm,cjm->cj", Ea, self._W)
         if self.parametric is not None:
             A_p, h_p = self.parametric.terms(x[:N], x[N:2 * N])
@@ -449,7 +456,7 @@ def _nll_and_grad(theta, Db2, At, y, cols, N):
 
 def fit_structured(X, Y, actuated, metadata: Optional[dict] = None, restarts: int = 0, seed: int = 0,
                    max_iterations: int = 150, acceleration_terms: bool = True,
-                   min_length: float = 0.05) -> StructuredGp:
+                   min_length: float = 0.05, center: bool = True) -> StructuredGp:
     """Fit the structured GP of every channel by maximum marginal likelihood.
 
     Parameters
@@ -475,6 +482,12 @@ def fit_structured(X, Y, actuated, metadata: Optional[dict] = None, restarts: in
         part (added to the model's terms).
     min_length : float
         Lower bound of every length scale (standardised units).
+    center : bool
+        Subtract the targets' sample mean (the GP's constant mean ``ȳ``). ``structured-iv``
+        fits its remainder with ``center=False``: the 2SLS basis carries the constant term, so
+        the remainder's prior mean is 0 (Rasmussen & Williams §2.7); its sample mean on the
+        training points put a lean offset of 0.2–0.9 1/s² into ``S^n2``'s pendulum row
+        (docs/gp.md#instrumental-variables).
 
     Returns
     -------
@@ -493,7 +506,8 @@ def fit_structured(X, Y, actuated, metadata: Optional[dict] = None, restarts: in
     xs = np.where(xs > 1e-9, xs, 1.0)
     a_scale = np.sqrt(np.mean(X[:, 2 * N:] ** 2, 0))
     a_scale = np.where(a_scale > 1e-9, a_scale, 1.0)
-    ym, ysd = Y.mean(0), Y.std(0)
+    ym = Y.mean(0) if center else np.zeros(C)
+    ysd = np.sqrt(np.mean((Y - ym) ** 2, 0))
     ysd = np.where(ysd > 1e-12, ysd, 1.0)
     Zb = (X[:, :2 * N] - xm) / xs
     At = X[:, 2 * N:] / a_scale

@@ -36,7 +36,7 @@ STRUCTURED_FORMULATIONS = ("structured", "structured-iv")
 IV_MIN_LENGTH = 0.5
 
 #: Bump when the training pipeline changes what a model is (invalidates cached models).
-TRAINING_VERSION = 8
+TRAINING_VERSION = 11
 
 
 @dataclasses.dataclass
@@ -135,13 +135,15 @@ def train(settings: DataSettings, points: int = 500, held_out: int = 2000, progr
         remainder = Y[train_idx] - parametric_prediction(part, data.q[train_idx], data.v[train_idx], data.a[train_idx])
         model = fit_structured(X[train_idx], remainder, data.partition.actuated, metadata=meta,
                                seed=settings.seed, restarts=0, acceleration_terms=False,
-                               min_length=IV_MIN_LENGTH)
+                               min_length=IV_MIN_LENGTH, center=False)
     elif settings.formulation == "structured":
         model = fit_structured(X[train_idx], Y[train_idx], data.partition.actuated, metadata=meta,
                                seed=settings.seed, restarts=0)
     else:
         model = fit_gp(X[train_idx], Y[train_idx], metadata=meta, seed=settings.seed,
                        input_dims=input_dims(data.partition, settings.inputs))
+    if settings.formulation == "structured-iv":
+        model = _select_remainder(model, part, data, Y, test_idx, settings)
     mu = model.predict_batch(X[test_idx], all_channels=True)
     err = Y[test_idx] - mu
     held = [{"channel": outputs[c], "gp_rmse": float(np.sqrt(np.mean(err[:, c] ** 2))),
@@ -168,16 +170,59 @@ def train(settings: DataSettings, points: int = 500, held_out: int = 2000, progr
         for c, ch in enumerate(held):
             ch["gp_iv_rmse"] = float(np.sqrt(np.mean(err_iv[:, c] ** 2)))
             ch["nominal_iv_rmse"] = float(np.sqrt(np.mean(nom_iv[:, c] ** 2)))
-        criterion = "iv_rmse"
+            # A channel is corrected when its fitted model (basis + GP remainder) beats the
+            # nominal, the remainder then pruned (_select_remainder): the basis alone passing
+            # where the fit does not turns on S^n1's pendulum row, whose single H_URDF
+            # coefficient cancels the centrifugal term outside the data (seed 4 falls 0.7 s
+            # after the push; docs/gp.md#instrumental-variables).
+            ch["fit_iv_rmse"] = float(model.metadata["remainder_iv_rmse"][c])
+        criterion = "fit_iv_rmse"
     select_channels = settings.select_channels
-    active = [not select_channels or ch[f"gp_{criterion}"] < (1.0 - SELECTION_MARGIN) * ch[f"nominal_{criterion}"]
-              for ch in held]
+    score = (lambda ch: ch["fit_iv_rmse"]) if criterion == "fit_iv_rmse" else (lambda ch: ch[f"gp_{criterion}"])
+    nominal_score = "nominal_iv_rmse" if criterion == "fit_iv_rmse" else f"nominal_{criterion}"
+    active = [not select_channels or score(ch) < (1.0 - SELECTION_MARGIN) * ch[nominal_score] for ch in held]
     report["selection_criterion"] = criterion
+    if "gp_remainder" in model.metadata:
+        report["gp_remainder"] = list(model.metadata["gp_remainder"])
     model.set_active(active)
     report["active_channels"] = active
     report["selection_margin"] = SELECTION_MARGIN if select_channels else None
     model.metadata["held_out"] = held
     return TrainResult(model, report)
+
+
+def _iv_rmse(data, test_idx, settings, E):
+    """RMSE of the projections of held-out errors ``E`` (T × C) on the instruments, per channel."""
+    from .instrumental import instruments
+
+    Z = instruments(data.t, settings)[test_idx]
+    Z = Z[:, np.any(Z != 0, axis=0)]
+    P = Z @ np.linalg.lstsq(Z, E, rcond=None)[0]
+    return np.sqrt(np.mean(P ** 2, 0))
+
+
+def _select_remainder(model, part, data, Y, test_idx, settings):
+    """``structured-iv``: keep a channel's GP remainder only where it beats the 2SLS basis alone.
+
+    Both are compared on held-out points by the instrument-projected RMSE (the criterion of
+    the channel selection); the remainder must improve it by :data:`SELECTION_MARGIN`. The
+    remainder of a noise-dominated channel is otherwise a fit of the training subset's noise:
+    Furuta ``S^n2`` seed 4, a constant 0.017 V in the pendulum row (a 2.5 σ sample mean of the
+    500 points; the basis' residual has mean 0 on the full log), i.e. a lean offset of
+    0.85 1/s² (docs/gp.md#instrumental-variables).
+    """
+    from .instrumental import parametric_prediction
+
+    from .structured import StructuredGp
+
+    Xt, Yt = data.x[test_idx], Y[test_idx]
+    base = Yt - parametric_prediction(part, data.q[test_idx], data.v[test_idx], data.a[test_idx])
+    full = Yt - model.predict_batch(Xt, all_channels=True)
+    r_base, r_full = _iv_rmse(data, test_idx, settings, base), _iv_rmse(data, test_idx, settings, full)
+    keep = [bool(f < (1.0 - SELECTION_MARGIN) * b) for f, b in zip(r_full, r_base)]
+    meta = dict(model.metadata, gp_remainder=keep, parametric_iv_rmse=r_base.tolist(),
+                remainder_iv_rmse=r_full.tolist())
+    return StructuredGp(model.X, model.Y, model.hyper, model.scaling, meta)
 
 
 def cached_model(settings: DataSettings, points: int = 500, progress: bool = False,
