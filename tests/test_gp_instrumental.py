@@ -118,6 +118,39 @@ def test_coverage_leaves_out_the_cyclic_arm_angle():
         fit_structured(X, Y, [True, False], metadata={"variance_kind": "coverage", "coverage_inputs": [4]}, **kw)
 
 
+def test_pruned_gp_remainder_leaves_the_basis_and_the_fast_path_follows():
+    from eic_drake.gp.fast_predict import FastStructuredGp
+    from eic_drake.gp.instrumental import ParametricPart, acceleration_columns
+    from eic_drake.gp.structured import StructuredGp
+
+    rng = np.random.default_rng(5)
+    M = 70
+    X = np.column_stack([rng.uniform(-0.5, 0.5, (M, 2)), rng.normal(0, 1, (M, 2)), rng.normal(0, 5, (M, 2))])
+    # A remainder with an offset (the training subset's sample mean) and a velocity term.
+    Y = np.column_stack([0.3 + 0.5 * X[:, 2], 0.2 + 0.1 * np.sin(X[:, 3])]) + rng.normal(0, 0.05, (M, 2))
+    cols = acceleration_columns([True, False])
+    part = ParametricPart(PhysicalBasis("furuta", cols),
+                          [rng.normal(0, 0.1, len(c) + len(PhysicalBasis.FEATURES)) for c in cols])
+    meta = {"variance_kind": "coverage", "parametric": part.to_json(), "coverage_inputs": [1, 2, 3]}
+    centred = fit_structured(X, Y, [True, False], metadata=meta, max_iterations=30, acceleration_terms=False)
+    zero_mean = fit_structured(X, Y, [True, False], metadata=meta, max_iterations=30, acceleration_terms=False,
+                               center=False)
+    assert np.all(centred.scaling["y_mean"] > 0.1) and np.all(zero_mean.scaling["y_mean"] == 0)
+    pruned = StructuredGp(centred.X, centred.Y, centred.hyper, centred.scaling, dict(meta, gp_remainder=[False, True]))
+    fast = FastStructuredGp(pruned)
+    for x in X[:10] + rng.normal(0, 0.3, (10, 6)):
+        q, v = x[:2], x[2:4]
+        A_p, h_p = part.terms(q, v)
+        A, b = pruned.terms(q, v)
+        A_c, b_c = centred.terms(q, v)
+        assert np.allclose(A[0], A_p[0]) and b[0] == pytest.approx(h_p[0])     # basis only
+        assert np.allclose(A[1], A_c[1]) and b[1] == pytest.approx(b_c[1])     # remainder kept
+        assert abs(b_c[0] - h_p[0]) > 0.05
+        A_f, b_f = fast.terms(q, v)
+        assert np.allclose(A_f, A, atol=1e-10) and np.allclose(b_f, b, atol=1e-10)
+        assert np.allclose(fast.mean_and_variance(x)[1], pruned.mean_and_variance(x)[1], atol=1e-6)
+
+
 @pytest.mark.slow
 def test_iv_identifies_the_furuta_arm_inertia_from_a_hardware_gap_data_run():
     from eic_drake.gap import apply_parameter_errors

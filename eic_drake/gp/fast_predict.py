@@ -326,7 +326,7 @@ class FastStructuredGp:
     def _terms_from(self, E, q, v):
         C, N = self.gp.C, self.gp.N
         out = self._weights @ E
-        b = self.gp.scaling["y_mean"] + out[:C]
+        b = self.gp._y_mean + out[:C]  # y_mean of the channels that keep their GP remainder
         A = out[C:].reshape(C, N)
         if self.gp.parametric is not None:  # structured-iv: A_iv and the URDF basis (docs/gp.md#formulations)
             A_p, h_p = self.gp.parametric.terms(q, v)
