@@ -25,7 +25,11 @@ the *commanded* acceleration and no measured acceleration is fed back.
 
 Variance (:meth:`StructuredGp.mean_and_variance`): the latent posterior variance divided by
 the prior variance at the query, ``Σ̃ = (k(x, x) − k_*ᵀ K⁻¹ k_*) / k(x, x) ∈ [0, 1]``: 0 on
-the data, 1 far from it, the scale the paper's ``k_n`` assume (docs/gp.md#variance).
+the data, 1 far from it, the scale the paper's ``k_n`` assume (docs/gp.md#variance); the
+``coverage`` kind (``structured-iv``) on the non-cyclic ``[q; q̇]`` instead.
+
+``structured-iv`` models carry ``metadata["gp_remainder"]``: per channel, whether the GP
+part is used on top of the 2SLS basis (docs/gp.md#instrumental-variables).
 """
 
 from __future__ import annotations
