@@ -96,6 +96,47 @@ def test_lean_laws_match_the_reference_implementation(name, overrides, kind):
     assert worst <= 1e-12
 
 
+def _random_walk_steps(systems, steps=150, seed=7, start_q=0.03, x_step=0.004, ref_step=0.004):
+    """Drive every (system, context) with the same random walk of inputs; yield after each update."""
+    N, n = systems[0][0].N, systems[0][0].n
+    rng = np.random.default_rng(seed)
+    x = np.zeros(2 * N)
+    x[:N] = rng.normal(0.0, start_q, N)
+    ref = np.zeros(3 * n)
+    for _ in range(steps):
+        x[:N] += rng.normal(0.0, x_step, N)
+        x[N:] = 0.9 * x[N:] + rng.normal(0.0, 0.03, N)
+        ref = ref + rng.normal(0.0, ref_step, 3 * n)
+        for system, context in systems:
+            _fix(system, context, x, ref)
+            _update(system, context)
+        yield
+
+
+@pytest.mark.parametrize("name,overrides", [
+    ("furuta-eic", None), ("furuta-eic", {"bem_feedforward": True}), ("leg3-peic", None),
+    ("leg3-neic", {"alpha": 1.5}), ("leg3-eic", None), ("leg3-peic", {"bem_velocity": "measured"})])
+def test_float_path_is_bit_identical_to_the_f7be8a3_float_path(name, overrides):
+    """The m = 1 float path gives the same u, diagnostics and memory, bit for bit, as its copy of f7be8a3
+    (so every README run is unchanged); exact zeros and the first samples included."""
+    old_cls = _reference("eic_scalar_f7be8a3").ScalarF7be8a3
+    scenario = make_scenario(name, overrides)
+    new = _eic(sys.modules["eic_drake.controllers.eic"], scenario)
+    assert new._scalar_path
+    old = old_cls(new.model, new.choice, EicGains(*(g.copy() for g in (new.kp1, new.kd1, new.kp2, new.kd2))),
+                  1.0 / new.period, bem_velocity="reference" if new.bem_use_reference else "measured",
+                  bem_feedforward=new.bem_feedforward)
+    c_old, c_new = old.CreateDefaultContext(), new.CreateDefaultContext()
+    checked = 0
+    for _ in _random_walk_steps([(old, c_old), (new, c_new)], steps=200, x_step=0.01, ref_step=0.01):
+        for group in range(3):
+            a = c_old.get_discrete_state(group).value()
+            b = c_new.get_discrete_state(group).value()
+            assert np.array_equal(a, b), (group, a - b)
+        checked += 1
+    assert checked == 200 and np.any(c_new.get_discrete_state(0).value() != 0.0)
+
+
 # ----------------------------------------------------------------------------- EIC family, analytic
 
 def _one_step(name, overrides=None, x=None, ref=None):

@@ -1,0 +1,263 @@
+"""The float path of the EIC family for one unactuated coordinate (docs/controllers.md#lean-control-laws).
+
+For ``m = 1`` (the Furuta pendulum, the 3-link robot) and a ``MultibodyPlant`` model the
+step of :class:`~eic_drake.controllers.eic.EicFamilyController` runs on Python floats:
+
+- the constant coordinate change ``q = T q_p`` and ``D = T⁻ᵀ D_p T⁻¹``, ``H = T⁻ᵀ H_p`` as
+  sparse float sums (:class:`SparseMap`), used when every row of the map has at most two
+  nonzero entries of ±1. A product by ±1 is exact and a sum of two terms is commutative, so
+  these sums equal numpy's matrix products bit for bit; any other map keeps numpy;
+- the BEM ``Γ0(p) = T⁻¹[:, n]ᵀ (ID(q_p(p), v_p, v̇_p) − τ_g(q_p) + b v_p)`` with the
+  velocities set once per step, a candidate setting only the positions, and only the
+  entries that ``p`` moves and that the row reads touched (docs/controllers.md#the-bem);
+- one read of the memory, one write of the memory and one of the diagnostics.
+
+Every floating-point operation is the one of the array form, in the same order, so ``u``,
+the diagnostics and the memory equal the previous float path bit for bit (tested against
+the copy of commit f7be8a3 in ``tests/reference/``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..numerics import broyden_solve
+
+
+class SparseMap:
+    """``y = A x`` on float lists, bit-identical to numpy's ``A @ x`` for a ±1 map with ≤ 2 terms per row.
+
+    Parameters
+    ----------
+    A : (r, c) array_like
+        The map.
+    """
+
+    def __init__(self, A):
+        A = np.asarray(A, float)
+        self.rows = [[(j, float(a)) for j, a in enumerate(row) if a != 0.0] for row in A]
+        #: Whether the float sums equal numpy's products bit for bit (≤ 2 terms of ±1 a row).
+        self.exact = all(len(r) <= 2 and all(abs(a) == 1.0 for _, a in r) for r in self.rows)
+        self.identity = A.shape[0] == A.shape[1] and bool(np.array_equal(A, np.eye(A.shape[0])))
+
+    def apply(self, x):
+        """``A x`` (list of float).
+
+        Parameters
+        ----------
+        x : sequence of float
+            The vector.
+        """
+        out = []
+        for r in self.rows:
+            s = 0.0
+            for j, a in r:
+                s += a * x[j]
+            out.append(s)
+        return out
+
+
+class ScalarPlan:
+    """Constants of the float step of one controller (built once, read-only during simulation).
+
+    Parameters
+    ----------
+    ctrl : EicFamilyController
+        The controller (``m = 1``, a plain ``MultibodyPlant`` model).
+    """
+
+    def __init__(self, ctrl):
+        n, N = ctrl.n, ctrl.N
+        model = ctrl.model
+        c = ctrl._coords
+        T, Ti = c.T, c.T_inv
+        self.n, self.N = n, N
+        self.identity = bool(np.array_equal(T, np.eye(N)))
+        to_model = SparseMap(np.kron(np.eye(2), T))       # x_model = (I ⊗ T) x
+        to_plant_a = SparseMap(Ti[:, :n])                  # q_p0 = T⁻¹[:, :n] q_a
+        force = SparseMap(Ti.T)                           # T⁻ᵀ (·)
+        #: Whether the coordinate maps run as float sums (else numpy, the array form).
+        self.sparse = to_model.exact and to_plant_a.exact and force.exact
+        self.to_model, self.to_plant_a, self.force = to_model, to_plant_a, force
+        self.col_Ti = [[(k, a) for k, a in enumerate(Ti[:, j].tolist()) if a != 0.0] for j in range(N)]
+        self.Ti_a = Ti[:, :n].copy()
+        # Γ0 reads the unactuated row of T⁻ᵀ (·): its nonzero entries, in order.
+        row = Ti[:, n].tolist()
+        self.row = [(k, r) for k, r in enumerate(row) if r != 0.0]
+        self.moved = [(k, cf) for k, cf in enumerate(row) if cf != 0.0]  # q_p = q_p0 + T⁻¹[:, n] p
+        self.damping = np.asarray(model.damping, float).tolist()
+        self.damping_np = np.asarray(model.damping, float)
+        self.gain, self.cv = (model.actuator.gain.tolist(), model.actuator.velocity_coefficient.tolist())
+        self.input_perm = [int(i) for i in np.argmax(c.input_order, axis=1)]
+        self.coords = c
+
+
+def scalar_step(ctrl, plan: ScalarPlan, context, x, ref, u, diagnostics, memory):
+    """One step of the EIC family in floats (m = 1); the math of :meth:`EicFamilyController.step`.
+
+    Parameters
+    ----------
+    ctrl : EicFamilyController
+        The controller (gains, choice, options, plant context).
+    plan : ScalarPlan
+        Its constants.
+    context : Context
+        The controller's context.
+    x, ref : ndarray
+        ``estimated_state`` and ``reference``.
+    u, diagnostics, memory : ndarray
+        Written in place.
+    """
+    n, N = plan.n, plan.N
+    plant, pc = ctrl.model.plant, ctrl.plant_context(context)
+    if plan.identity:
+        ql = x.tolist()
+    elif plan.sparse:
+        ql = plan.to_model.apply(x.tolist())
+    else:
+        ql = (ctrl._T2 @ x).tolist()
+    q_a, q_u, v_a, v_u = ql[:n], ql[n], ql[N:N + n], ql[N + n]
+    kp1, kd1, (kp2,), (kd2,) = ctrl._gain_lists
+    rl = ref.tolist()
+    r_q, r_v, r_a = rl[:n], rl[n:2 * n], rl[2 * n:]
+    e_a = [q_a[i] - r_q[i] for i in range(n)]
+    v_ext = [r_a[i] - kp1[i] * e_a[i] - kd1[i] * (v_a[i] - r_v[i]) for i in range(n)]
+
+    # BEM Γ0(p) = rows · (ID(q_p(p), v_p, vdot_p) − τ_g + b v_p): velocities set once.
+    v_bem = r_v if ctrl.bem_use_reference else v_a
+    if plan.identity:
+        v_pl = v_bem + [0.0]
+        vdot_pl = v_ext + [0.0]
+        q_pl = q_a + [0.0]
+    elif plan.sparse:
+        f = plan.to_plant_a.apply
+        v_pl, vdot_pl, q_pl = f(v_bem), f(v_ext), f(q_a)
+    else:
+        Ti_a = plan.Ti_a
+        v_pl, vdot_pl, q_pl = (Ti_a @ v_bem).tolist(), (Ti_a @ v_ext).tolist(), (Ti_a @ q_a).tolist()
+    vdot_p = np.array(vdot_pl)
+    damping = plan.damping
+    dv = [b * w for b, w in zip(damping, v_pl)]
+    plant.SetVelocities(pc, np.array(v_pl))
+    forces = ctrl._forces
+    ID, G, set_q = plant.CalcInverseDynamics, plant.CalcGravityGeneralizedForces, plant.SetPositions
+    terms = [(k, r, dv[k]) for k, r in plan.row]
+    q_buf = np.array(q_pl)
+    moved = [(k, q_pl[k], cf) for k, cf in plan.moved]
+
+    def gamma(p):
+        for k, q0, cf in moved:  # q_p = q_p0 + T⁻¹[:, n] p, only the entries p moves
+            q_buf[k] = q0 + cf * p
+        set_q(pc, q_buf)
+        a = ID(pc, vdot_p, forces).tolist()
+        g = G(pc).tolist()
+        s = 0
+        for k, r, d in terms:
+            s += r * ((a[k] - g[k]) + d)
+        return s
+
+    mem = memory.tolist()
+    samples, prev, prev2, jac = mem[0], mem[1], mem[2], mem[3]
+    if samples <= 0:
+        guess, jac0 = (q_u if samples == 0 else prev), None
+    elif samples == 1:
+        guess, jac0 = prev, jac
+    else:
+        guess, jac0 = 2.0 * prev - prev2, jac
+    r = broyden_solve(gamma, guess, jac0, step_tolerance=ctrl.bem_step_tolerance)
+    converged = r.converged
+    q_e = r.x if converged else (prev if samples > 0 else guess)
+    if math.isfinite(r.jacobian):
+        jac = r.jacobian
+
+    e_u = q_u - q_e
+    if ctrl.bem_feedforward and samples > 0:
+        T = ctrl.period
+        beta = T / (ctrl.bem_filter_time + T)
+        d1_old, d2_old = mem[4], mem[5]
+        d1 = d1_old + beta * ((q_e - prev) / T - d1_old)
+        d2 = d2_old + beta * ((d1 - d1_old) / T - d2_old)
+        mem[4], mem[5] = d1, d2
+        v_u_int = d2 - kp2 * e_u - kd2 * (v_u - d1)
+    else:
+        v_u_int = -kp2 * e_u - kd2 * v_u
+    mem[1], mem[2], mem[3] = q_e, (prev if samples > 0 else q_e), jac
+
+    plant.SetPositionsAndVelocities(pc, x)
+    D = plant.CalcMassMatrix(pc).tolist()
+    H = (plant.CalcBiasTerm(pc) - G(pc)).tolist()
+    xl_v = x[N:].tolist() if not plan.identity else ql[N:]
+    if plan.identity:
+        Dl = D
+        Hl = [h + b * w for h, b, w in zip(H, damping, xl_v)]
+    elif plan.sparse:
+        Hp = [h + b * w for h, b, w in zip(H, damping, xl_v)]
+        Dl, Hl = _transform(plan, D, Hp)
+    else:
+        Dm, Hm = plan.coords.transform(np.array(D), np.array(H) + plan.damping_np * x[N:])
+        Dl, Hl = Dm.tolist(), Hm.tolist()
+    dua, duu, hu = Dl[n][:n], Dl[n][n], Hl[n]
+    stol = ctrl.singular_tolerance * abs(duu)
+
+    null = []
+    vn = None
+    if n == 2:  # ker D_ua spanned by [d1, −d0]/‖·‖, orientation kept continuous
+        norm = math.hypot(dua[0], dua[1])
+        vn = [dua[1] / norm, -dua[0] / norm] if norm > 0 else [1.0, 0.0]
+        if mem[6] * vn[0] + mem[7] * vn[1] < 0:
+            vn = [-vn[0], -vn[1]]
+        mem[6], mem[7] = vn
+        null = [vn[0] * e_a[0] + vn[1] * e_a[1]]
+    qdd, sigma, damped = ctrl.choice.choose_row(dua, duu, hu, v_u_int, v_ext, vn, stol)
+    gain, cv = plan.gain, plan.cv
+    u_new = []
+    for i in range(n):
+        Di = Dl[i]
+        s = 0
+        for j in range(n):
+            s += Di[j] * qdd[j]
+        tau = s + Di[n] * v_u_int + Hl[i]
+        u_new.append((tau + cv[i] * v_a[i]) / gain[i])
+    if all(math.isfinite(val) for val in u_new):
+        for i, k in enumerate(plan.input_perm):
+            u[i] = u_new[k]
+    else:
+        converged = False
+    mem[0] = 2.0 if samples >= 1 else 1.0
+    memory[:] = mem
+    diagnostics[:] = ([q_e] + e_a + [e_u] + null + [r.residual, converged, r.iterations, sigma, damped]
+                      + kp1 + kd1 + [kp2, kd2])
+
+
+def _transform(plan, D, H):
+    """``(T⁻ᵀ D T⁻¹, T⁻ᵀ H)`` on float lists, as numpy's ``(Ti.T @ D) @ Ti`` and ``Ti.T @ H``."""
+    N = plan.N
+    fr = plan.force.rows          # rows of T⁻ᵀ
+    A = []
+    for row in fr:                # A = T⁻ᵀ D
+        Ar = []
+        for j in range(N):
+            s = 0.0
+            for k, a in row:
+                s += a * D[k][j]
+            Ar.append(s)
+        A.append(Ar)
+    cols = plan.col_Ti            # (A T⁻¹)[i][j] = Σ_k A[i][k] T⁻¹[k][j]
+    Dm = []
+    for Ar in A:
+        out = []
+        for col in cols:
+            s = 0.0
+            for k, a in col:
+                s += Ar[k] * a
+            out.append(s)
+        Dm.append(out)
+    Hm = []
+    for row in fr:
+        s = 0.0
+        for k, a in row:
+            s += a * H[k]
+        Hm.append(s)
+    return Dm, Hm
