@@ -105,6 +105,34 @@ def test_fast_prediction_equals_the_models_own_code_for_structured_iv(exact):
         far += v0[0] > 0.5
     assert far > 0  # the queries reach beyond the data, where the coverage variance is large
 
+def test_parametric_part_terms_equal_the_basis_formula_bit_for_bit_and_repeat_queries_hit():
+    """ParametricPart.terms (three plant calls, the last query remembered) equals einsum(basis.rest, w) exactly."""
+    from eic_drake.gp.instrumental import PhysicalBasis, ParametricPart, acceleration_columns
+
+    for robot, actuated in (("furuta", [True, False]), ("leg3", [True, True, False])):
+        cols = acceleration_columns(actuated)
+        rng = np.random.default_rng(5)
+        part = ParametricPart(PhysicalBasis(robot, cols),
+                              [rng.normal(0, 0.1, len(c) + len(PhysicalBasis.FEATURES)) for c in cols])
+        N = len(actuated)
+        calls = []
+        for k in range(60):
+            q, v = rng.normal(0, 1, N), rng.normal(0, 0.1 if k % 3 else 3.0, N)
+            expected = np.einsum("cf,cf->c", part.basis.rest(q, v), part.w)
+            for repeat in range(2):  # the second query at the same state is the remembered one
+                A, h = part.terms(q, v)
+                assert A is part.A and np.array_equal(h, expected), (robot, k, repeat)
+                h[:] = np.nan  # a caller changing its copy changes nothing
+            x = np.concatenate([q, v])
+            assert np.array_equal(part.terms(x[:N], x[N:])[1], expected)  # views of one vector hit too
+            calls.append(q.copy())
+        q2 = calls[-1].copy()
+        q2[-1] += 1e-3  # a different state is evaluated, not remembered
+        h2 = part.terms(q2, v)[1]
+        assert np.array_equal(h2, np.einsum("cf,cf->c", part.basis.rest(q2, v), part.w))
+        assert not np.array_equal(h2, part.terms(calls[-1], v)[1])
+
+
 def test_low_rank_variance_falls_back_to_the_exact_solve_when_its_bound_fails(exact):
     K = exact.kernel_matrix(0)
     s2 = exact.hyper["sn2"][0] + 1e-8

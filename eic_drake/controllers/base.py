@@ -377,10 +377,10 @@ class ControllerBase(ControllerContract, LeafSystem):
         acc = self._acc_port.Eval(context) if (self._acc_port is not None and self.model.uses_acceleration
                                                and self._acc_port.HasValue(context)) else None
         var = self._var_port.Eval(context) if self._var_port is not None else None
-        u = discrete_state.get_mutable_vector(self._u_index).get_mutable_value()
-        diag = discrete_state.get_mutable_vector(self._diag_index).get_mutable_value()
-        mem = discrete_state.get_mutable_vector(self._mem_index).get_mutable_value() \
-            if self._mem_index is not None else None
+        # numpy views of the groups (one binding call each: DiscreteValues.get_mutable_value)
+        u = discrete_state.get_mutable_value(self._u_index)
+        diag = discrete_state.get_mutable_value(self._diag_index)
+        mem = discrete_state.get_mutable_value(self._mem_index) if self._mem_index is not None else None
         if self.profiler.enabled:
             start = time.perf_counter()
             self.step(context, x, ref, acc, var, u, diag, mem)

@@ -258,14 +258,39 @@ class ParametricPart:
             self.w[c] = b[k:]
 
     def terms(self, q, v):
-        """``(A_iv, h(q, q̇))``.
+        """``(A_iv, h(q, q̇))``, ``h_c = Σ_f w_cf Φ_rest,cf`` (:meth:`PhysicalBasis.rest`; docs/gp-speed.md#parametric-part).
+
+        The same values as ``einsum(basis.rest(q, q̇), w)`` bit for bit, with three plant calls
+        (positions, velocities set once; one gravity evaluation shared by the actuated and
+        unactuated rows). The last query is remembered: a control period asks at the
+        measured state twice (the estimator and the law's model), and the second answer is
+        the first (a pure function of ``(q, q̇)``: no simulation state).
 
         Parameters
         ----------
         q, v : (N,) array_like
             Plant positions and velocities.
         """
-        return self.A, np.einsum("cf,cf->c", self.basis.rest(q, v), self.w)
+        q = np.asarray(q, float)
+        v = np.asarray(v, float)
+        key = q.tobytes() + v.tobytes()
+        last = getattr(self, "_last", None)
+        if last is not None and last[0] == key:
+            return self.A, last[1].copy()
+        basis = self.basis
+        plant, ctx = basis._plant, basis._context
+        plant.SetPositions(ctx, q)
+        plant.SetVelocities(ctx, v)
+        g = plant.CalcGravityGeneralizedForces(ctx).tolist()
+        bias = plant.CalcBiasTerm(ctx).tolist()
+        rest = np.empty((basis.N, len(PhysicalBasis.FEATURES)))
+        rest[:, 0] = [-gc if act else bc - gc for act, gc, bc in zip(basis.actuated.tolist(), g, bias)]
+        rest[:, 1] = v
+        rest[:, 2] = np.tanh(v / COULOMB_VELOCITY)
+        rest[:, 3] = 1.0
+        h = np.einsum("cf,cf->c", rest, self.w)
+        self._last = (key, h)
+        return self.A, h.copy()
 
     def to_json(self) -> dict:
         """The part as JSON-able metadata (robot, columns, coefficients)."""
