@@ -133,6 +133,27 @@ def test_parametric_part_terms_equal_the_basis_formula_bit_for_bit_and_repeat_qu
         assert not np.array_equal(h2, part.terms(calls[-1], v)[1])
 
 
+def test_fast_terms_remembered_at_a_repeated_state_equal_a_fresh_evaluation_and_follow_the_active_flags(exact):
+    """The period's second query at the measured state (after BEM candidates) returns what a fresh model computes."""
+    fast = FastStructuredGp(exact)
+    queries = _queries(exact, 40, 3)
+    for i, x in enumerate(queries):
+        q, v = x[:2], x[2:4]
+        fast.mean_and_variance(x)                      # the estimator, at the measured state
+        for cand in queries[(i + 1) % 40:(i + 1) % 40 + 2]:
+            fast.terms(cand[:2], cand[2:4])            # BEM candidates: other states
+        A, b = fast.terms(q, v)                        # the law's model, at the measured state again
+        A0, b0 = FastStructuredGp(exact).terms(q, v) if i < 3 else fast._raw_terms(b"", fast.basis.exp_terms(q, v),
+                                                                                  q, v)
+        assert np.array_equal(A, A0) and np.array_equal(b, b0)
+    exact.set_active([False, True])
+    try:
+        A, b = fast.terms(queries[-1][:2], queries[-1][2:4])  # remembered, but the flags apply
+        assert b[0] == 0.0 and np.all(A[0] == 0.0) and b[1] != 0.0
+    finally:
+        exact.set_active([True, True])
+
+
 def test_low_rank_variance_falls_back_to_the_exact_solve_when_its_bound_fails(exact):
     K = exact.kernel_matrix(0)
     s2 = exact.hyper["sn2"][0] + 1e-8

@@ -37,6 +37,8 @@ from .structured import COVERAGE_NOISE_RATIO
 KEEP = 1e-4
 #: Relative error bound of the variance above which a query uses the exact solve.
 RTOL = 1e-7
+#: Queries whose ``(A, b)`` :class:`FastStructuredGp` remembers (a control period makes about four).
+MEMO_QUERIES = 8
 
 
 class StructuredBasis:
@@ -306,6 +308,7 @@ class FastStructuredGp:
             Qc = np.exp(-0.5 * np.maximum(nc[:, None] + nc[None] - 2.0 * Zc @ Zc.T, 0.0))
             self._coverage = LowRankInverse(Qc, COVERAGE_NOISE_RATIO, gp._Lc, keep, rtol)
         self.approximation = "exact"
+        self._memo = {}
 
     def __getattr__(self, name):
         if name == "gp":
@@ -321,9 +324,24 @@ class FastStructuredGp:
             Plant positions and velocities.
         """
         q, v = np.asarray(q, float), np.asarray(v, float)
-        return self._terms_from(self.basis.exp_terms(q, v), q, v)
+        key = q.tobytes() + v.tobytes()
+        hit = self._memo.get(key)
+        A, b = hit if hit is not None else self._raw_terms(key, self.basis.exp_terms(q, v), q, v)
+        mask = self.gp._mask
+        return A * mask[:, None], b * mask
 
     def _terms_from(self, E, q, v):
+        A, b = self._raw_terms(q.tobytes() + v.tobytes(), E, q, v)
+        mask = self.gp._mask
+        return A * mask[:, None], b * mask
+
+    def _raw_terms(self, key, E, q, v):
+        """``(A, b)`` before the active mask, remembered for the last :data:`MEMO_QUERIES` queries.
+
+        A control period asks at the measured state twice (the estimator's
+        ``mean_and_variance``, then the law's model after its BEM candidates): the second
+        answer is the first, a pure function of ``(q, q̇)`` (no simulation state).
+        """
         C, N = self.gp.C, self.gp.N
         out = self._weights @ E
         b = self.gp.scaling["y_mean"] + out[:C]
@@ -331,8 +349,11 @@ class FastStructuredGp:
         if self.gp.parametric is not None:  # structured-iv: A_iv and the URDF basis (docs/gp.md#formulations)
             A_p, h_p = self.gp.parametric.terms(q, v)
             A, b = A + A_p, b + h_p
-        mask = self.gp._mask
-        return A * mask[:, None], b * mask
+        memo = self._memo
+        if len(memo) >= MEMO_QUERIES:
+            memo.clear()
+        memo[key] = (A, b)
+        return A, b
 
     def mean(self, x) -> np.ndarray:
         """``μ(x) = b + A q̈`` (C,), raw units.

@@ -36,6 +36,9 @@ import numpy as np
 
 from ..errors import ConfigurationError, ModelError
 
+#: Queries :meth:`ParametricPart.terms` remembers (a control period makes about four).
+MEMO_QUERIES = 8
+
 #: Velocity scale of the smooth Coulomb feature ``tanh(q̇ / v_s)`` (rad/s).
 COULOMB_VELOCITY = 0.05
 
@@ -262,9 +265,10 @@ class ParametricPart:
 
         The same values as ``einsum(basis.rest(q, q̇), w)`` bit for bit, with three plant calls
         (positions, velocities set once; one gravity evaluation shared by the actuated and
-        unactuated rows). The last query is remembered: a control period asks at the
-        measured state twice (the estimator and the law's model), and the second answer is
-        the first (a pure function of ``(q, q̇)``: no simulation state).
+        unactuated rows). The last :data:`MEMO_QUERIES` queries are remembered: a control
+        period asks at the measured state twice (the estimator, then the law's model after
+        its BEM candidates), and the second answer is the first (a pure function of
+        ``(q, q̇)``: no simulation state).
 
         Parameters
         ----------
@@ -274,9 +278,9 @@ class ParametricPart:
         q = np.asarray(q, float)
         v = np.asarray(v, float)
         key = q.tobytes() + v.tobytes()
-        last = getattr(self, "_last", None)
-        if last is not None and last[0] == key:
-            return self.A, last[1].copy()
+        memo = self.__dict__.setdefault("_memo", {})
+        if key in memo:
+            return self.A, memo[key].copy()
         basis = self.basis
         plant, ctx = basis._plant, basis._context
         plant.SetPositions(ctx, q)
@@ -289,7 +293,9 @@ class ParametricPart:
         rest[:, 2] = np.tanh(v / COULOMB_VELOCITY)
         rest[:, 3] = 1.0
         h = np.einsum("cf,cf->c", rest, self.w)
-        self._last = (key, h)
+        if len(memo) >= MEMO_QUERIES:
+            memo.clear()
+        memo[key] = h
         return self.A, h.copy()
 
     def to_json(self) -> dict:
