@@ -3,10 +3,11 @@
 For ``m = 1`` (the Furuta pendulum, the 3-link robot) and a ``MultibodyPlant`` model the
 step of :class:`~eic_drake.controllers.eic.EicFamilyController` runs on Python floats:
 
-- the constant coordinate change ``q = T q_p`` and ``D = T⁻ᵀ D_p T⁻¹``, ``H = T⁻ᵀ H_p`` as
-  sparse float sums (:class:`SparseMap`), used when every row of the map has at most two
-  nonzero entries of ±1. A product by ±1 is exact and a sum of two terms is commutative, so
-  these sums equal numpy's matrix products bit for bit; any other map keeps numpy;
+- the constant coordinate change ``x = (I ⊗ T) x_p`` and ``q_p0 = T⁻¹[:, :n] q_a`` as sparse
+  float sums (:class:`SparseMap`), used when every row of the map has at most two nonzero
+  entries of ±1. A product by ±1 is exact and a sum of two terms is commutative, so these
+  sums equal numpy's matrix products bit for bit; any other map keeps numpy. The
+  congruence ``D = T⁻ᵀ D_p T⁻¹`` stays a numpy product (faster than float loops at N = 3);
 - the BEM ``Γ0(p) = T⁻¹[:, n]ᵀ (ID(q_p(p), v_p, v̇_p) − τ_g(q_p) + b v_p)`` with the
   velocities set once per step, a candidate setting only the positions, and only the
   entries that ``p`` moves and that the row reads touched (docs/controllers.md#the-bem);
@@ -81,7 +82,8 @@ class ScalarPlan:
         #: Whether the coordinate maps run as float sums (else numpy, the array form).
         self.sparse = to_model.exact and to_plant_a.exact and force.exact
         self.to_model, self.to_plant_a, self.force = to_model, to_plant_a, force
-        self.col_Ti = [[(k, a) for k, a in enumerate(Ti[:, j].tolist()) if a != 0.0] for j in range(N)]
+        self.TiT = np.ascontiguousarray(Ti.T)
+        self.Ti = np.ascontiguousarray(Ti)
         self.Ti_a = Ti[:, :n].copy()
         # Γ0 reads the unactuated row of T⁻ᵀ (·): its nonzero entries, in order.
         row = Ti[:, n].tolist()
@@ -186,17 +188,17 @@ def scalar_step(ctrl, plan: ScalarPlan, context, x, ref, u, diagnostics, memory)
     mem[1], mem[2], mem[3] = q_e, (prev if samples > 0 else q_e), jac
 
     plant.SetPositionsAndVelocities(pc, x)
-    D = plant.CalcMassMatrix(pc).tolist()
-    H = (plant.CalcBiasTerm(pc) - G(pc)).tolist()
-    xl_v = x[N:].tolist() if not plan.identity else ql[N:]
+    D = plant.CalcMassMatrix(pc)
+    H = plant.CalcBiasTerm(pc) - G(pc)
     if plan.identity:
-        Dl = D
-        Hl = [h + b * w for h, b, w in zip(H, damping, xl_v)]
-    elif plan.sparse:
-        Hp = [h + b * w for h, b, w in zip(H, damping, xl_v)]
-        Dl, Hl = _transform(plan, D, Hp)
+        Dl = D.tolist()
+        Hl = [h + b * w for h, b, w in zip(H.tolist(), damping, ql[N:])]
+    elif plan.sparse:  # T⁻ᵀ D T⁻¹ with contiguous factors (±1, ≤ 2 terms: numpy's values whatever the layout)
+        TiT, Ti = plan.TiT, plan.Ti
+        Dl = (TiT @ D @ Ti).tolist()
+        Hl = (TiT @ (H + plan.damping_np * x[N:])).tolist()
     else:
-        Dm, Hm = plan.coords.transform(np.array(D), np.array(H) + plan.damping_np * x[N:])
+        Dm, Hm = plan.coords.transform(D, H + plan.damping_np * x[N:])
         Dl, Hl = Dm.tolist(), Hm.tolist()
     dua, duu, hu = Dl[n][:n], Dl[n][n], Hl[n]
     stol = ctrl.singular_tolerance * abs(duu)
@@ -229,35 +231,3 @@ def scalar_step(ctrl, plan: ScalarPlan, context, x, ref, u, diagnostics, memory)
     memory[:] = mem
     diagnostics[:] = ([q_e] + e_a + [e_u] + null + [r.residual, converged, r.iterations, sigma, damped]
                       + kp1 + kd1 + [kp2, kd2])
-
-
-def _transform(plan, D, H):
-    """``(T⁻ᵀ D T⁻¹, T⁻ᵀ H)`` on float lists, as numpy's ``(Ti.T @ D) @ Ti`` and ``Ti.T @ H``."""
-    N = plan.N
-    fr = plan.force.rows          # rows of T⁻ᵀ
-    A = []
-    for row in fr:                # A = T⁻ᵀ D
-        Ar = []
-        for j in range(N):
-            s = 0.0
-            for k, a in row:
-                s += a * D[k][j]
-            Ar.append(s)
-        A.append(Ar)
-    cols = plan.col_Ti            # (A T⁻¹)[i][j] = Σ_k A[i][k] T⁻¹[k][j]
-    Dm = []
-    for Ar in A:
-        out = []
-        for col in cols:
-            s = 0.0
-            for k, a in col:
-                s += Ar[k] * a
-            out.append(s)
-        Dm.append(out)
-    Hm = []
-    for row in fr:
-        s = 0.0
-        for k, a in row:
-            s += a * H[k]
-        Hm.append(s)
-    return Dm, Hm
