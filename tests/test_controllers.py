@@ -137,6 +137,27 @@ def test_float_path_is_bit_identical_to_the_f7be8a3_float_path(name, overrides):
     assert checked == 200 and np.any(c_new.get_discrete_state(0).value() != 0.0)
 
 
+@pytest.mark.parametrize("name,overrides", [("cart3-ceic-tuned", None), ("cart3-ceic", None),
+                                            ("cart3-ceic-tuned", {"bem_velocity": "reference"})])
+def test_ceic_lean_path_is_bit_identical_to_the_f7be8a3_cascade(name, overrides):
+    """The CEIC cascade (flat and published) gives the same u, diagnostics and memory, bit for bit, as its
+    copy of f7be8a3 (tests/reference/ceic_f7be8a3)."""
+    if str(REFERENCE) not in sys.path:
+        sys.path.insert(0, str(REFERENCE))
+    import ceic_f7be8a3
+    scenario = make_scenario(name, overrides)
+    old = _ceic(ceic_f7be8a3, scenario)
+    new = _ceic(sys.modules["eic_drake.controllers.ceic"], scenario)
+    c_old, c_new = old.CreateDefaultContext(), new.CreateDefaultContext()
+    for _ in _random_walk_steps([(old, c_old), (new, c_new)], steps=150, start_q=0.01, x_step=0.002,
+                                ref_step=0.002):
+        for group in range(3):
+            a = c_old.get_discrete_state(group).value()
+            b = c_new.get_discrete_state(group).value()
+            assert np.array_equal(a, b), (group, a - b)
+    assert np.all(np.isfinite(c_new.get_discrete_state(0).value()))
+
+
 # ----------------------------------------------------------------------------- EIC family, analytic
 
 def _one_step(name, overrides=None, x=None, ref=None):

@@ -62,6 +62,7 @@ class CascadeCore:
         self.n, self.m, self.N = n, m, n + m
         self.perm = resolve_order(model, order)
         self.inv_perm = np.argsort(self.perm)
+        self._identity_perm = bool(np.array_equal(self.perm, np.arange(self.N)))
         self.chained = bem_reference == "chained"
         self.designed_acceleration = bem_acceleration == "designed"
         self.bem_use_reference = bem_velocity == "reference"

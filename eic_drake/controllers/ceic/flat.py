@@ -62,6 +62,7 @@ class FlatCascade(CascadeCore):
         self.flat_C = C
         self.flat_gain0 = gain
         self.flat_t = np.linalg.inv(C)[0]  # x = Σ_r t_r ψ_r (linearised)
+        self._t1 = float(self.flat_t[1] / self.flat_t[0])  # a Python float: the E recursion runs on floats
         self._Cu_inv = np.linalg.inv(C[1:, 1:]) if N > 1 else None
         self._C_rows = C.tolist()
         self._C_col0 = C[:, 0].tolist()
@@ -82,7 +83,7 @@ class FlatCascade(CascadeCore):
             qd3 = qd4 = 0.0
         memory[self.mem["ref_acc"]] = qd2
         memory[self.mem["ref_jerk"]] = qd3
-        t1 = self.flat_t[1] / self.flat_t[0]
+        t1 = self._t1
         psi = (C @ qc).tolist()
         psid = (C @ vc).tolist()
         al, bl = a.tolist(), b.tolist()
@@ -160,7 +161,7 @@ class FlatCascade(CascadeCore):
             As :meth:`CascadeCore.step`.
         """
         p = self.perm
-        qc, vc = q[p], v[p]
+        qc, vc = (q, v) if self._identity_perm else (q[p], v[p])
         acc_c = None if acc is None else acc[p]
         samples = memory[0]
         D, H = self.dynamics(qc, vc, acc_c, plant_context)

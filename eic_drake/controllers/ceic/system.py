@@ -74,6 +74,11 @@ class CeicController(ControllerBase):
         self._bem_model_index = np.argsort(law.perm[n:] - n)  # cascade → model order, unactuated
         self._gain_index = self.DeclareNumericParameter(BasicVector(self._gain_vector))
         self._fast_context = law._fast
+        act = model.actuator
+        self._scalar_input = (float(act.gain[0]), float(act.velocity_coefficient[0])) \
+            if (n == 1 and np.array_equal(self._input_order, np.eye(1))
+                and type(model).input_from_force is DynamicsModel.input_from_force) else None
+        self._identity_orders = law._identity_perm and np.array_equal(self._bem_model_index, np.arange(model.m))
 
     @property
     def bem_step_tolerance(self) -> float:
@@ -148,14 +153,26 @@ class CeicController(ControllerBase):
             acc = c.to_model(acc)
         gains = context.get_numeric_parameter(self._gain_index).get_value()
         out = law.step(q, v, ref, gains, memory, acc, self.plant_context(context) if self._fast_context else None)
-        u_new = self.model.input_from_force(out["tau"], v[:n])
         converged = out["converged"]
-        if math.isfinite(float(u_new @ u_new)):
-            u[:] = self._input_order @ u_new
+        if self._scalar_input:  # n = 1: u = (τ + c q̇_a) / g in floats (the input map's operations)
+            g, cv = self._scalar_input
+            u0 = (float(out["tau"][0]) + cv * float(v[0])) / g
+            if math.isfinite(u0):
+                u[0] = u0
+            else:
+                converged = False
         else:
-            converged = False
-        values = (out["bem"][self._bem_model_index].tolist() + out["e"].tolist() + out["edot"].tolist()
-                  + out["v_des"].tolist() + out["v_int"][law.inv_perm].tolist())
+            u_new = self.model.input_from_force(out["tau"], v[:n])
+            if math.isfinite(float(u_new @ u_new)):
+                u[:] = self._input_order @ u_new
+            else:
+                converged = False
+        if self._identity_orders:
+            values = (out["bem"].tolist() + out["e"].tolist() + out["edot"].tolist() + out["v_des"].tolist()
+                      + out["v_int"].tolist())
+        else:
+            values = (out["bem"][self._bem_model_index].tolist() + out["e"].tolist() + out["edot"].tolist()
+                      + out["v_des"].tolist() + out["v_int"][law.inv_perm].tolist())
         for lev in out["levels"]:
             values += (lev[0], float(lev[1]), float(lev[2]))
         for cond in out["conds"]:
