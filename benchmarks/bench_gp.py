@@ -1,7 +1,12 @@
 """GP speed: per-step prediction cost (exact, fast exact, sparse) and furuta-eic-gp real-time factors.
 
     python benchmarks/bench_gp.py [--points 500 1000 2000 5000] [--duration 30] [--repeats 3]
-        [--inducing 100] [--max-exact 2000] [--skip-runs] [--json]
+        [--inducing 100] [--max-exact 2000] [--formulation structured|structured-iv] [--skip-runs] [--json]
+
+``--formulation structured-iv`` (the default of ``furuta-eic-gp``) measures that model instead: its
+parametric part adds three plant calls to a ``terms`` query, and its coverage variance is the
+``m+v`` cost (the sparse GP covers ``structured`` only, so part 1 skips ``fitc`` and part 2 runs
+``exact`` and ``reference`` at N = 500).
 
 Part 1, prediction (the structured GP of ``furuta-eic-gp``, hyperparameters of the exact fit
 on 500 points, conditioned on N points of the same data run): µs per call (median, p95 over
@@ -62,7 +67,7 @@ def _thread_time(fn, queries, n=2000):
     return float(np.median(out)), float(np.percentile(out, 95))
 
 
-def prediction_rows(settings, points, inducing, max_exact):
+def prediction_rows(settings, points, inducing, max_exact, sparse=True):
     """Part 1 rows (one per N and method)."""
     base = cached_model(settings, 500)
     base.set_active([True] * base.C)
@@ -76,7 +81,8 @@ def prediction_rows(settings, points, inducing, max_exact):
                                                                      base.metadata)
             models["reference"].set_active([True] * base.C)
             models["exact"] = FastStructuredGp(models["reference"])
-        models["fitc"] = SparseStructuredGp(base, data["X"], data["Y"], inducing, "fitc")
+        if sparse:
+            models["fitc"] = SparseStructuredGp(base, data["X"], data["Y"], inducing, "fitc")
         ref = models.get("reference")
         for method, m in models.items():
             mv = _thread_time(lambda x: m.mean_and_variance(x), Xq)
@@ -93,14 +99,15 @@ def prediction_rows(settings, points, inducing, max_exact):
     return rows
 
 
-def run_rows(points, duration, repeats, inducing):
+def run_rows(points, duration, repeats, inducing, formulation="structured"):
     """Part 2 rows: round-robin repeats of each loop, medians."""
     configs = [("furuta-eic", {"gap": "hardware"}, "no GP")]
-    st = {"gp_formulation": "structured"}  # what the fast path and the sparse GP cover (docs/gp-speed.md)
+    st = {"gp_formulation": formulation}  # structured: what the fast path and the sparse GP cover (docs/gp-speed.md)
     configs += [("furuta-eic-gp", {**st, "points": 500, "gp_approximation": a}, f"{a} N=500")
                 for a in ("reference", "exact")]
-    configs += [("furuta-eic-gp", {**st, "points": N, "gp_approximation": "fitc", "gp_inducing": inducing},
-                 f"fitc N={N}") for N in points]
+    if formulation == "structured":
+        configs += [("furuta-eic-gp", {**st, "points": N, "gp_approximation": "fitc", "gp_inducing": inducing},
+                     f"fitc N={N}") for N in points]
     runs = {label: [] for _, _, label in configs}
     for _ in range(repeats):
         for name, over, label in configs:
@@ -129,17 +136,20 @@ def main():
     parser.add_argument("--max-exact", type=int, default=2000)
     parser.add_argument("--skip-runs", action="store_true", help="only the prediction figures")
     parser.add_argument("--skip-prediction", action="store_true", help="only the closed-loop figures")
+    parser.add_argument("--formulation", default="structured", choices=["structured", "structured-iv"])
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     from eic_drake.diagrams.gp import data_settings
 
-    settings = data_settings(make_scenario("furuta-eic-gp", {"gp_formulation": "structured"}))
+    settings = data_settings(make_scenario("furuta-eic-gp", {"gp_formulation": args.formulation}))
     out = {"load_average_start": os.getloadavg()[0], "cores": os.cpu_count(), "points": args.points,
-           "inducing": args.inducing, "duration": args.duration, "repeats": args.repeats}
+           "inducing": args.inducing, "duration": args.duration, "repeats": args.repeats,
+           "formulation": args.formulation}
+    sparse = args.formulation == "structured"
     if not args.skip_prediction:
-        out["prediction"] = prediction_rows(settings, args.points, args.inducing, args.max_exact)
+        out["prediction"] = prediction_rows(settings, args.points, args.inducing, args.max_exact, sparse)
     if not args.skip_runs:
-        out["runs"] = run_rows(args.points, args.duration, args.repeats, args.inducing)
+        out["runs"] = run_rows(args.points, args.duration, args.repeats, args.inducing, args.formulation)
     out["load_average_end"] = os.getloadavg()[0]
     if args.json:
         print(json.dumps(out, indent=2))
