@@ -1,4 +1,4 @@
-"""The float path of the EIC family for one unactuated coordinate (docs/controllers.md#lean-control-laws).
+"""The float path of the EIC family for one unactuated coordinate (docs/simulation.md#lean-laws).
 
 For ``m = 1`` (the Furuta pendulum, the 3-link robot) and a ``MultibodyPlant`` model the
 step of :class:`~eic_drake.controllers.eic.EicFamilyController` runs on Python floats:
