@@ -154,6 +154,34 @@ def test_fast_terms_remembered_at_a_repeated_state_equal_a_fresh_evaluation_and_
         exact.set_active([True, True])
 
 
+def test_remembered_terms_follow_a_replaced_or_changed_parametric_part(exact):
+    """A structured-iv model whose parametric part is replaced (analysis.linearize) or changed in place answers
+    with the new part at a state asked before."""
+    from eic_drake.gp.instrumental import PhysicalBasis, ParametricPart, acceleration_columns
+
+    cols = acceleration_columns([True, False])
+    rng = np.random.default_rng(6)
+    beta = [rng.normal(0, 0.1, len(c) + len(PhysicalBasis.FEATURES)) for c in cols]
+    part = ParametricPart(PhysicalBasis("furuta", cols), beta)
+    iv = StructuredGp(exact.X, exact.Y, exact.hyper, exact.scaling,
+                      dict(exact.metadata, variance_kind="coverage", parametric=part.to_json()))
+    fast = FastStructuredGp(iv)
+    q, v = np.array([0.0, 0.1]), np.array([0.3, -0.2])
+    before = fast.terms(q, v)[1]
+    zeroed = [b.copy() for b in beta]
+    for b in zeroed:
+        b[-2] = 0.0  # the Coulomb feature off, as analysis.linearize.without_learned_coulomb does
+    iv.parametric = ParametricPart(iv.parametric.basis, zeroed)
+    after = fast.terms(q, v)[1]
+    assert not np.array_equal(after, before)
+    assert np.array_equal(after, FastStructuredGp(iv).terms(q, v)[1])
+    h0 = iv.parametric.terms(q, v)[1]
+    iv.parametric.w[:, 1] *= 2.0  # coefficients changed in place
+    assert np.array_equal(iv.parametric.terms(q, v)[1], np.einsum("cf,cf->c", iv.parametric.basis.rest(q, v),
+                                                                   iv.parametric.w))
+    assert not np.array_equal(iv.parametric.terms(q, v)[1], h0)
+
+
 def test_low_rank_variance_falls_back_to_the_exact_solve_when_its_bound_fails(exact):
     K = exact.kernel_matrix(0)
     s2 = exact.hyper["sn2"][0] + 1e-8

@@ -309,6 +309,7 @@ class FastStructuredGp:
             self._coverage = LowRankInverse(Qc, COVERAGE_NOISE_RATIO, gp._Lc, keep, rtol)
         self.approximation = "exact"
         self._memo = {}
+        self._memo_part = gp.parametric
 
     def __getattr__(self, name):
         if name == "gp":
@@ -325,7 +326,7 @@ class FastStructuredGp:
         """
         q, v = np.asarray(q, float), np.asarray(v, float)
         key = q.tobytes() + v.tobytes()
-        hit = self._memo.get(key)
+        hit = self._memo.get(key) if self._memo_part is self.gp.parametric else None
         A, b = hit if hit is not None else self._raw_terms(key, self.basis.exp_terms(q, v), q, v)
         mask = self.gp._mask
         return A * mask[:, None], b * mask
@@ -340,7 +341,8 @@ class FastStructuredGp:
 
         A control period asks at the measured state twice (the estimator's
         ``mean_and_variance``, then the law's model after its BEM candidates): the second
-        answer is the first, a pure function of ``(q, q̇)`` (no simulation state).
+        answer is the first, a pure function of ``(q, q̇)`` (no simulation state). The memo
+        is dropped when the wrapped model's parametric part is replaced.
         """
         C, N = self.gp.C, self.gp.N
         out = self._weights @ E
@@ -350,8 +352,9 @@ class FastStructuredGp:
             A_p, h_p = self.gp.parametric.terms(q, v)
             A, b = A + A_p, b + h_p
         memo = self._memo
-        if len(memo) >= MEMO_QUERIES:
-            memo.clear()
+        if len(memo) >= MEMO_QUERIES or self._memo_part is not self.gp.parametric:
+            memo.clear()  # full, or the model's parametric part was replaced (e.g. analysis.linearize)
+            self._memo_part = self.gp.parametric
         memo[key] = (A, b)
         return A, b
 

@@ -279,7 +279,11 @@ class ParametricPart:
         v = np.asarray(v, float)
         key = q.tobytes() + v.tobytes()
         memo = self.__dict__.setdefault("_memo", {})
-        if key in memo:
+        w = self.w.tobytes()
+        if memo.get("w") != w:  # coefficients changed in place: forget
+            memo.clear()
+            memo["w"] = w
+        elif key in memo:
             return self.A, memo[key].copy()
         basis = self.basis
         plant, ctx = basis._plant, basis._context
@@ -293,8 +297,9 @@ class ParametricPart:
         rest[:, 2] = np.tanh(v / COULOMB_VELOCITY)
         rest[:, 3] = 1.0
         h = np.einsum("cf,cf->c", rest, self.w)
-        if len(memo) >= MEMO_QUERIES:
+        if len(memo) > MEMO_QUERIES:
             memo.clear()
+            memo["w"] = w
         memo[key] = h
         return self.A, h.copy()
 
