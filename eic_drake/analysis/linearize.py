@@ -15,7 +15,11 @@ continuous-time equivalents ``s = log(z) / T``.
 Noise, quantisation and Coulomb friction are switched off for the analysis (they are not
 differentiable at the operating point; linearising the regularised Coulomb term would
 report it as a large viscous damping that the moving robot never sees); parameter
-errors, viscous friction and delay of the scenario's gap are kept.
+errors, viscous friction and delay of the scenario's gap are kept. For the same reason a
+learned model's smooth Coulomb feature (``structured-iv``: ``β tanh(q̇ / v_s)``, which
+compensates the robot's friction) is switched off in the analysed loop: linearised alone, with
+the plant's Coulomb friction gone, its slope ``β / v_s`` at ``q̇ = 0`` is a negative damping
+the moving robot never sees either (docs/gp.md#analysis).
 """
 
 from __future__ import annotations
@@ -259,7 +263,39 @@ def eigen_report(A: np.ndarray, period: float) -> dict:
     }
 
 
-def analyze_setup(setup, eps: float = 1e-6) -> dict:
+def without_learned_coulomb(setup) -> bool:
+    """Switch off the smooth Coulomb feature of the loop's learned model (module docstring).
+
+    The model's parametric part (``structured-iv``, :class:`~eic_drake.gp.instrumental.ParametricPart`)
+    is replaced by a copy whose Coulomb coefficients are 0; the estimator and the law share
+    it. The setup is changed: use it on a setup built for the analysis only.
+
+    Parameters
+    ----------
+    setup : Setup
+        A built setup.
+
+    Returns
+    -------
+    bool
+        Whether the loop had a learned Coulomb feature.
+    """
+    from ..gp.instrumental import ParametricPart, PhysicalBasis
+
+    residual = getattr(setup.loop.controller.model, "residual", None)
+    gp = getattr(residual, "gp", residual)  # the fast path wraps the model's own GP
+    part = getattr(gp, "parametric", None)
+    if part is None:
+        return False
+    k = PhysicalBasis.FEATURES.index("coulomb")
+    beta = [b.copy() for b in part.beta]
+    for c, b in enumerate(beta):
+        b[len(part.basis.columns[c]) + k] = 0.0
+    gp.parametric = ParametricPart(part.basis, beta)
+    return True
+
+
+def analyze_setup(setup, eps: float = 1e-6, learned_coulomb: bool = False) -> dict:
     """Linearise a built setup (reference, state, disturbance ignored: upright, zero reference).
 
     Parameters
@@ -268,12 +304,17 @@ def analyze_setup(setup, eps: float = 1e-6) -> dict:
         Built from an :func:`analysis_scenario`.
     eps : float
         Relative finite-difference step.
+    learned_coulomb : bool
+        Keep a learned model's smooth Coulomb feature (default: off, as the plant's Coulomb
+        friction; :func:`without_learned_coulomb`).
 
     Returns
     -------
     dict
-        :func:`eigen_report` plus ``fixed_point_residual`` and the Jacobian ``A``.
+        :func:`eigen_report` plus ``fixed_point_residual``, the Jacobian ``A`` and
+        ``learned_coulomb_removed``.
     """
+    removed = False if learned_coulomb else without_learned_coulomb(setup)
     N = len(setup.loop.partition.joint_names)
     q_star = np.zeros(N) if getattr(setup, "upright", None) is None else setup.upright  # docs/robots.md#upright
     pm = PeriodMap(setup.loop, q_star, np.zeros(N), setup.bem_guess)
@@ -282,6 +323,7 @@ def analyze_setup(setup, eps: float = 1e-6) -> dict:
     A = linearize(pm, x_star, eps)
     report = eigen_report(A, pm.period)
     report["fixed_point_residual"] = float(drift)
+    report["learned_coulomb_removed"] = removed
     report["A"] = A
     return report
 
@@ -313,7 +355,7 @@ def analysis_scenario(name: str, overrides: Optional[dict] = None, seed: Optiona
 
 
 def analyze_experiment(name: str, overrides: Optional[dict] = None, seed: Optional[int] = None,
-                       eps: float = 1e-6) -> dict:
+                       eps: float = 1e-6, learned_coulomb: bool = False) -> dict:
     """Build an experiment at the upright with zero reference and linearise its period map.
 
     Parameters
@@ -326,6 +368,8 @@ def analyze_experiment(name: str, overrides: Optional[dict] = None, seed: Option
         Seed of the parameter errors (kept in the analysis; noise is off).
     eps : float
         Relative finite-difference step.
+    learned_coulomb : bool
+        Keep a learned model's smooth Coulomb feature (:func:`analyze_setup`).
 
     Returns
     -------
@@ -338,6 +382,6 @@ def analyze_experiment(name: str, overrides: Optional[dict] = None, seed: Option
         raise ConfigurationError(f"--eps must be positive, got {eps}")
     scenario = analysis_scenario(name, overrides, seed)
     setup = get_experiment(name).build(scenario)
-    report = analyze_setup(setup, eps)
+    report = analyze_setup(setup, eps, learned_coulomb=learned_coulomb)
     report["experiment"] = name
     return report

@@ -13,13 +13,17 @@ def register(sub):
     p.add_argument("--eps", type=float, default=1e-6, help="finite-difference step")
     p.add_argument("--drake", action="store_true",
                    help="also linearise with Drake's Linearize on the whole loop (AutoDiffXd) and compare")
+    p.add_argument("--learned-coulomb", action="store_true",
+                   help="keep a learned model's smooth Coulomb feature (off by default, as the plant's Coulomb "
+                        "friction: docs/gp.md#analysis)")
     p.set_defaults(func=cmd_analyze)
 
 
 def cmd_analyze(args):
     from ..analysis.linearize import analyze_experiment
 
-    report = analyze_experiment(args.name, overrides_of(args), seed=args.seed, eps=args.eps)
+    report = analyze_experiment(args.name, overrides_of(args), seed=args.seed, eps=args.eps,
+                                learned_coulomb=args.learned_coulomb)
     if getattr(args, "drake", False):
         from ..analysis.drake_linearize import compare_experiment
         cmp = compare_experiment(args.name, overrides_of(args), seed=args.seed, eps=args.eps)
@@ -38,6 +42,9 @@ def cmd_analyze(args):
     rows = [(f"{abs(z):.6f}", f"{z.real:+.5f}{z.imag:+.5f}j", f"{s.real:+.4f}{s.imag:+.4f}j")
             for z, s in zip(report["_z"], report["_s"])][: args.__dict__.get("top", 12)]
     print(format_table(rows, ["|z|", "z", "s = log(z)/T"]))
+    if report.get("learned_coulomb_removed"):
+        print("noise, quantisation and Coulomb friction off; the learned model's smooth Coulomb feature off as well "
+              "(--learned-coulomb keeps it: docs/gp.md#analysis)")
     if "drake_linearize" in report:
         d = report["drake_linearize"]
         print(f"Drake Linearize (AutoDiffXd, whole loop): spectral radius {d['spectral_radius']:.9f} "
