@@ -135,7 +135,7 @@ def test_parametric_part_terms_equal_the_basis_formula_bit_for_bit_and_repeat_qu
 
 def test_fast_terms_remembered_at_a_repeated_state_equal_a_fresh_evaluation_and_follow_the_active_flags(exact):
     """The period's second query at the measured state (after BEM candidates) returns what a fresh model computes."""
-    fast = FastStructuredGp(exact)
+    fast, fresh = FastStructuredGp(exact), FastStructuredGp(exact)
     queries = _queries(exact, 40, 3)
     for i, x in enumerate(queries):
         q, v = x[:2], x[2:4]
@@ -143,8 +143,8 @@ def test_fast_terms_remembered_at_a_repeated_state_equal_a_fresh_evaluation_and_
         for cand in queries[(i + 1) % 40:(i + 1) % 40 + 2]:
             fast.terms(cand[:2], cand[2:4])            # BEM candidates: other states
         A, b = fast.terms(q, v)                        # the law's model, at the measured state again
-        A0, b0 = FastStructuredGp(exact).terms(q, v) if i < 3 else fast._raw_terms(b"", fast.basis.exp_terms(q, v),
-                                                                                  q, v)
+        fresh._memo.clear()
+        A0, b0 = fresh.terms(q, v)                     # computed anew
         assert np.array_equal(A, A0) and np.array_equal(b, b0)
     exact.set_active([False, True])
     try:
@@ -174,7 +174,8 @@ def test_remembered_terms_follow_a_replaced_or_changed_parametric_part(exact):
     iv.parametric = ParametricPart(iv.parametric.basis, zeroed)
     after = fast.terms(q, v)[1]
     assert not np.array_equal(after, before)
-    assert np.array_equal(after, FastStructuredGp(iv).terms(q, v)[1])
+    fast._memo.clear()
+    assert np.array_equal(after, fast.terms(q, v)[1])  # what the new part gives, computed anew
     h0 = iv.parametric.terms(q, v)[1]
     iv.parametric.w[:, 1] *= 2.0  # coefficients changed in place
     assert np.array_equal(iv.parametric.terms(q, v)[1], np.einsum("cf,cf->c", iv.parametric.basis.rest(q, v),
