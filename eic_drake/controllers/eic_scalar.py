@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from ..numerics import broyden_solve
+from ..numerics import _secant
 
 
 class SparseMap:
@@ -94,6 +94,7 @@ class ScalarPlan:
         self.gain, self.cv = (model.actuator.gain.tolist(), model.actuator.velocity_coefficient.tolist())
         self.input_perm = [int(i) for i in np.argmax(c.input_order, axis=1)]
         self.coords = c
+        self.plant = model.plant
 
 
 def scalar_step(ctrl, plan: ScalarPlan, context, x, ref, u, diagnostics, memory):
@@ -113,7 +114,8 @@ def scalar_step(ctrl, plan: ScalarPlan, context, x, ref, u, diagnostics, memory)
         Written in place.
     """
     n, N = plan.n, plan.N
-    plant, pc = ctrl.model.plant, ctrl.plant_context(context)
+    plant = plan.plant
+    pc = ctrl._plant_entry.get_mutable_cache_entry_value(context).GetMutableValueOrThrow()  # plant_context()
     if plan.identity:
         ql = x.tolist()
     elif plan.sparse:
@@ -149,16 +151,25 @@ def scalar_step(ctrl, plan: ScalarPlan, context, x, ref, u, diagnostics, memory)
     q_buf = np.array(q_pl)
     moved = [(k, q_pl[k], cf) for k, cf in plan.moved]
 
-    def gamma(p):
-        for k, q0, cf in moved:  # q_p = q_p0 + T⁻¹[:, n] p, only the entries p moves
-            q_buf[k] = q0 + cf * p
-        set_q(pc, q_buf)
-        a = ID(pc, vdot_p, forces).tolist()
-        g = G(pc).tolist()
-        s = 0
-        for k, r, d in terms:
-            s += r * ((a[k] - g[k]) + d)
-        return s
+    if len(terms) == 1 and len(moved) == 1:  # one row entry, one moved entry (Furuta, 3-link robot)
+        (k_t, r_t, d_t), = terms
+        (k_m, q0_m, c_m), = moved
+
+        def gamma(p):
+            q_buf[k_m] = q0_m + c_m * p  # q_p = q_p0 + T⁻¹[:, n] p
+            set_q(pc, q_buf)
+            return 0 + r_t * ((ID(pc, vdot_p, forces).tolist()[k_t] - G(pc).tolist()[k_t]) + d_t)
+    else:
+        def gamma(p):
+            for k, q0, cf in moved:  # q_p = q_p0 + T⁻¹[:, n] p, only the entries p moves
+                q_buf[k] = q0 + cf * p
+            set_q(pc, q_buf)
+            a = ID(pc, vdot_p, forces).tolist()
+            g = G(pc).tolist()
+            s = 0
+            for k, r, d in terms:
+                s += r * ((a[k] - g[k]) + d)
+            return s
 
     mem = memory.tolist()
     samples, prev, prev2, jac = mem[0], mem[1], mem[2], mem[3]
@@ -168,7 +179,7 @@ def scalar_step(ctrl, plan: ScalarPlan, context, x, ref, u, diagnostics, memory)
         guess, jac0 = prev, jac
     else:
         guess, jac0 = 2.0 * prev - prev2, jac
-    r = broyden_solve(gamma, guess, jac0, step_tolerance=ctrl.bem_step_tolerance)
+    r = _secant(gamma, guess, jac0, 10, ctrl.bem_step_tolerance, 0.5, 1e-6)  # broyden_solve's scalar path
     converged = r.converged
     q_e = r.x if converged else (prev if samples > 0 else guess)
     if math.isfinite(r.jacobian):
