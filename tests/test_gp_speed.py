@@ -105,6 +105,84 @@ def test_fast_prediction_equals_the_models_own_code_for_structured_iv(exact):
         far += v0[0] > 0.5
     assert far > 0  # the queries reach beyond the data, where the coverage variance is large
 
+def test_parametric_part_terms_equal_the_basis_formula_bit_for_bit_and_repeat_queries_hit():
+    """ParametricPart.terms (three plant calls, the last query remembered) equals einsum(basis.rest, w) exactly."""
+    from eic_drake.gp.instrumental import PhysicalBasis, ParametricPart, acceleration_columns
+
+    for robot, actuated in (("furuta", [True, False]), ("leg3", [True, True, False])):
+        cols = acceleration_columns(actuated)
+        rng = np.random.default_rng(5)
+        part = ParametricPart(PhysicalBasis(robot, cols),
+                              [rng.normal(0, 0.1, len(c) + len(PhysicalBasis.FEATURES)) for c in cols])
+        N = len(actuated)
+        calls = []
+        for k in range(60):
+            q, v = rng.normal(0, 1, N), rng.normal(0, 0.1 if k % 3 else 3.0, N)
+            expected = np.einsum("cf,cf->c", part.basis.rest(q, v), part.w)
+            for repeat in range(2):  # the second query at the same state is the remembered one
+                A, h = part.terms(q, v)
+                assert A is part.A and np.array_equal(h, expected), (robot, k, repeat)
+                h[:] = np.nan  # a caller changing its copy changes nothing
+            x = np.concatenate([q, v])
+            assert np.array_equal(part.terms(x[:N], x[N:])[1], expected)  # views of one vector hit too
+            calls.append(q.copy())
+        q2 = calls[-1].copy()
+        q2[-1] += 1e-3  # a different state is evaluated, not remembered
+        h2 = part.terms(q2, v)[1]
+        assert np.array_equal(h2, np.einsum("cf,cf->c", part.basis.rest(q2, v), part.w))
+        assert not np.array_equal(h2, part.terms(calls[-1], v)[1])
+
+
+def test_fast_terms_remembered_at_a_repeated_state_equal_a_fresh_evaluation_and_follow_the_active_flags(exact):
+    """The period's second query at the measured state (after BEM candidates) returns what a fresh model computes."""
+    fast, fresh = FastStructuredGp(exact), FastStructuredGp(exact)
+    queries = _queries(exact, 40, 3)
+    for i, x in enumerate(queries):
+        q, v = x[:2], x[2:4]
+        fast.mean_and_variance(x)                      # the estimator, at the measured state
+        for cand in queries[(i + 1) % 40:(i + 1) % 40 + 2]:
+            fast.terms(cand[:2], cand[2:4])            # BEM candidates: other states
+        A, b = fast.terms(q, v)                        # the law's model, at the measured state again
+        fresh._memo.clear()
+        A0, b0 = fresh.terms(q, v)                     # computed anew
+        assert np.array_equal(A, A0) and np.array_equal(b, b0)
+    exact.set_active([False, True])
+    try:
+        A, b = fast.terms(queries[-1][:2], queries[-1][2:4])  # remembered, but the flags apply
+        assert b[0] == 0.0 and np.all(A[0] == 0.0) and b[1] != 0.0
+    finally:
+        exact.set_active([True, True])
+
+
+def test_remembered_terms_follow_a_replaced_or_changed_parametric_part(exact):
+    """A structured-iv model whose parametric part is replaced (analysis.linearize) or changed in place answers
+    with the new part at a state asked before."""
+    from eic_drake.gp.instrumental import PhysicalBasis, ParametricPart, acceleration_columns
+
+    cols = acceleration_columns([True, False])
+    rng = np.random.default_rng(6)
+    beta = [rng.normal(0, 0.1, len(c) + len(PhysicalBasis.FEATURES)) for c in cols]
+    part = ParametricPart(PhysicalBasis("furuta", cols), beta)
+    iv = StructuredGp(exact.X, exact.Y, exact.hyper, exact.scaling,
+                      dict(exact.metadata, variance_kind="coverage", parametric=part.to_json()))
+    fast = FastStructuredGp(iv)
+    q, v = np.array([0.0, 0.1]), np.array([0.3, -0.2])
+    before = fast.terms(q, v)[1]
+    zeroed = [b.copy() for b in beta]
+    for b in zeroed:
+        b[-2] = 0.0  # the Coulomb feature off, as analysis.linearize.without_learned_coulomb does
+    iv.parametric = ParametricPart(iv.parametric.basis, zeroed)
+    after = fast.terms(q, v)[1]
+    assert not np.array_equal(after, before)
+    fast._memo.clear()
+    assert np.array_equal(after, fast.terms(q, v)[1])  # what the new part gives, computed anew
+    h0 = iv.parametric.terms(q, v)[1]
+    iv.parametric.w[:, 1] *= 2.0  # coefficients changed in place
+    assert np.array_equal(iv.parametric.terms(q, v)[1], np.einsum("cf,cf->c", iv.parametric.basis.rest(q, v),
+                                                                   iv.parametric.w))
+    assert not np.array_equal(iv.parametric.terms(q, v)[1], h0)
+
+
 def test_low_rank_variance_falls_back_to_the_exact_solve_when_its_bound_fails(exact):
     K = exact.kernel_matrix(0)
     s2 = exact.hyper["sn2"][0] + 1e-8
