@@ -43,6 +43,7 @@ METRICS_HOOKS = [
     "eic_drake.analysis.lyapunov:lyapunov_metrics",
     "eic_drake.analysis.bound:bound_metrics",
     "eic_drake.analysis.model_error:model_error_metrics",
+    "eic_drake.analysis.orbit_bound:orbit_metrics",
 ]
 
 #: ``hook(result, out_dir) -> [paths]`` writing more plots for every saved run.

@@ -117,6 +117,17 @@ def bound_rows(b: dict):
                  ("model-error bound: samples with ‖e_q‖ ≤ radius", me["inside_fraction"])]
     elif me:
         rows.append(("model-error bound", f"not available: {me.get('reason', '')}"))
+    ob = b.get("orbit") or {}
+    if ob.get("available"):
+        rows += [("orbit bound (linearised along the periodic orbit): certified radius", ob["radius"]),
+                 ("orbit bound: ratio radius / observed", ob["ratio"]),
+                 ("orbit bound: reference period (s)", ob["orbit_period"]),
+                 ("orbit bound: max ‖e_orb‖ of the orbit", ob["orbit_max"]),
+                 ("orbit bound: monodromy spectral radius", ob["monodromy_spectral_radius"]),
+                 ("orbit bound: samples with ‖e_q‖ ≤ radius", ob["inside_fraction"])]
+    elif ob:
+        rows.append(("orbit bound", f"not available: {ob.get('reason', '')}; {ob.get('method', '')}"
+                     + ("" if ob.get("radius") is None else f" radius {ob['radius']:.4g}, ratio {ob['ratio']:.4g}")))
     return rows
 
 

@@ -1,0 +1,580 @@
+"""A certified bound linearised along the periodic orbit (docs/bounds.md#orbit-bound).
+
+With a periodic reference (every frequency a multiple of ``ω0``, period ``P = 2π/ω0``) the
+deterministic *true* loop — the robot with the seed's parameter errors (so the model error
+is inside it), the controller with its model, viscous friction and delay; Coulomb friction,
+quantisation, noise and any push off — settles to a periodic orbit: its state just before
+the control update at ``t_k`` is a function of the reference's phase, ``x_k = X(θ_k)``,
+``θ_k = ω0 k T mod 2π``. The run's error is split as
+
+    e(k) = e_orb(θ_k) + δe(k),
+
+- ``e_orb``: the orbit's error, **computed** (:func:`periodic_orbit`: the deterministic loop
+  from the run's initial state for the settling time, then one period recorded, and one
+  more to measure the closure ``‖e(θ) − e(θ + 2π)‖``);
+- ``δe``: the deviation from the orbit driven by the disturbance channels (Coulomb friction,
+  quantisation, noise; the same channels and bounds as docs/bounds.md#certified-bound),
+  through the one-period map **linearised at samples of the orbit**
+  (:func:`orbit_linearisation`):
+
+      δx_{k+1} = A(θ_k) δx_k + B(θ_k) w_k,   δe_{k+1} = E_x(θ_k) δx_k + E_w(θ_k) w_k,
+
+  with the matrices interpolated linearly in phase between the linearisation points.
+
+The deviation is bounded by the exact ℓ1 bound of this periodic system at every phase
+(:func:`periodic_l1_bound`), the noise through its Gaussian response at ``κ σ``; its
+stability by the monodromy ``Φ_P = Π A(θ_k)`` over one period and a periodic discrete
+Lyapunov function ``P_k = A_kᵀ P_{k+1} A_k + Q``, ``P_M = P_0``
+(:func:`periodic_lyapunov`, Drake's ``RealDiscreteLyapunovEquation`` on the lifted system).
+Then per sample and component
+
+    |e_j(k)| ≤ |e_orb,j(θ_k)| + ε_j + b_j(θ_k),   radius = max over the steady window of ‖·‖₂,
+
+``ε`` the orbit's closure plus its phase-interpolation error.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Optional
+
+import numpy as np
+
+from ..errors import EicError
+
+#: Longest reference period handled, in control samples (longer: fall back).
+MAX_PERIOD_SAMPLES = 20000
+
+
+def _orbit_setup(result):
+    """The deterministic true loop of a run (no push) and its scenario."""
+    from ..experiment import get_experiment
+    from .bound import deterministic_copy
+
+    s = deterministic_copy(result.scenario)
+    s.disturbance = None
+    s.validate()
+    return get_experiment(result.name).build(s), s
+
+
+def _reference_q(terms, n: int, t: np.ndarray) -> np.ndarray:
+    """``q_a^d(t)`` (K × n) of a sum of sinusoids ``[A, ω, φ]`` per actuated coordinate."""
+    t = np.asarray(t, float)
+    q = np.zeros((len(t), n))
+    for j, tt in enumerate(terms):
+        for A, w, p in np.asarray(tt, float).reshape(-1, 3):
+            q[:, j] += A * np.sin(w * t + p)
+    return q
+
+
+def periodic_orbit(setup, scenario, ch, w0: float, settle: Optional[float] = None,
+                   closure_fraction: float = 0.25) -> dict:
+    """The orbit of the deterministic loop: states and errors over one reference period.
+
+    The loop (the run's integrator settings, from the run's initial state) is simulated for
+    ``settle`` seconds (rounded up to whole control periods), then one reference period is
+    recorded (the orbit) and ``closure_fraction`` of the next; that part gives the closure:
+    the largest difference of the errors at equal phase (linear interpolation in phase).
+
+    Parameters
+    ----------
+    setup : Setup
+        The deterministic true loop (:func:`_orbit_setup`).
+    scenario : Scenario
+        Its scenario (for the integrator settings).
+    ch : LoopChannels
+        The linearisation at the upright (for ``error_of`` and the state layout).
+    w0 : float
+        Fundamental frequency of the reference (rad/s).
+    settle : float, optional
+        Settling time (default: the scenario's steady window, at least one period).
+    closure_fraction : float
+        Part of the next period compared with the orbit.
+
+    Returns
+    -------
+    dict
+        ``k`` (sample indices of the recorded period), ``x`` (whole states), ``e`` (errors
+        as logged at those samples), ``theta`` (phases), ``closure`` (per component),
+        ``samples_per_period``.
+    """
+    from ..simulation import make_simulator
+    from .linearize import StateLayout
+
+    loop = setup.loop
+    T = loop.period
+    P = 2 * np.pi / w0
+    M = int(np.ceil(P / T))
+    if settle is None:
+        settle = max(float(scenario.steady_window), P)
+    k0 = int(np.ceil(settle / T))
+    context = loop.create_context(np.asarray(setup.q0, float), np.asarray(setup.v0, float))
+    if setup.bem_guess is not None:
+        ctrl = loop.controller
+        ctrl.initial_bem_guess(ctrl.GetMyMutableContextFromRoot(context), setup.bem_guess)
+    layout = StateLayout(loop.diagram, context)
+    if layout.size != ch.x_star.size:
+        raise EicError("the true loop's state layout differs from the analysis loop's")
+    sim = make_simulator(loop, context, scenario.simulator_config)
+    sim.Initialize()
+    sim.AdvanceTo(k0 * T)
+    closure_samples = max(2, min(M + 1, int(np.ceil(closure_fraction * M))))
+    xs = []
+    for k in range(k0, k0 + M + 1 + closure_samples):
+        if k > k0:
+            sim.AdvanceTo(k * T)
+        xs.append(layout.get(context))
+    xs = np.array(xs)
+    ks = np.arange(k0, k0 + M + 1 + closure_samples)
+    terms = loop.reference._terms
+    n = loop.partition.n
+    qd = _reference_q(terms, n, ks * T)
+    e = np.array([ch.error_of(x) for x in xs])
+    e[:, :n] -= qd
+    if not np.all(np.isfinite(e)) or np.max(np.abs(e)) > 10.0:
+        raise EicError("the deterministic loop does not settle to an orbit (diverged)")
+    theta = np.mod(w0 * ks * T, 2 * np.pi)
+    first = slice(0, M + 1)
+    # Closure: the second period against the first at equal phase.
+    second = e[M + 1:M + 1 + closure_samples]
+    interp = phase_interpolate(theta[first], e[first], theta[M + 1:M + 1 + closure_samples])
+    closure = np.max(np.abs(second - interp), axis=0)
+    return {"k": ks[first], "x": xs[first], "e": e[first], "theta": theta[first], "closure": closure,
+            "samples_per_period": P / T, "settle": k0 * T}
+
+
+def phase_interpolate(theta_s: np.ndarray, values: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Linear interpolation, periodic in the phase, of ``values`` sampled at ``theta_s``.
+
+    Parameters
+    ----------
+    theta_s : (M,) ndarray
+        Sample phases (any order, in ``[0, 2π)``).
+    values : (M, ...) ndarray
+        Values at the samples.
+    theta : (K,) ndarray
+        Phases to interpolate at.
+    """
+    order = np.argsort(theta_s)
+    ts = np.asarray(theta_s, float)[order]
+    vs = np.asarray(values)[order]
+    ts = np.concatenate([ts[-1:] - 2 * np.pi, ts, ts[:1] + 2 * np.pi])
+    vs = np.concatenate([vs[-1:], vs, vs[:1]])
+    th = np.mod(np.asarray(theta, float), 2 * np.pi)
+    j = np.clip(np.searchsorted(ts, th, side="right") - 1, 0, len(ts) - 2)
+    a = (th - ts[j]) / (ts[j + 1] - ts[j])
+    shape = (-1,) + (1,) * (vs.ndim - 1)
+    return (1 - a).reshape(shape) * vs[j] + a.reshape(shape) * vs[j + 1]
+
+
+def phase_bracket_max(theta_s: np.ndarray, values: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """At each phase of ``theta``, the larger of ``values`` at the two sample phases around it.
+
+    Parameters
+    ----------
+    theta_s : (M,) ndarray
+        Sample phases, increasing, in ``[0, 2π)``.
+    values : (M, N) ndarray
+        Values at the samples.
+    theta : (K,) ndarray
+        Phases.
+    """
+    ts = np.asarray(theta_s, float)
+    vs = np.asarray(values)
+    th = np.mod(np.asarray(theta, float), 2 * np.pi)
+    j = np.searchsorted(ts, th, side="right") - 1  # -1: before the first sample (wraps)
+    return np.maximum(vs[j % len(ts)], vs[(j + 1) % len(ts)])
+
+
+def orbit_linearisation(name: str, scenario, ch, orbit: dict, points: int = 48, eps: float = 1e-6) -> dict:
+    """``A, B, E_x, E_w`` of the one-period map at ``points`` samples of the orbit, evenly in phase.
+
+    Central differences of :class:`~eic_drake.analysis.model_error.TimedPeriodMap` (the true
+    deterministic loop, exact BEM, tight integrator) at ``(x_k, t_k)``; the torque channels by
+    a joint couple on the plant's force port (as :func:`~eic_drake.analysis.bound.loop_channels`),
+    the encoder channels exactly from the estimator's filter.
+
+    Parameters
+    ----------
+    name : str
+        Experiment name.
+    scenario : Scenario
+        The deterministic true scenario (:func:`_orbit_setup`).
+    ch : LoopChannels
+        The linearisation at the upright (layout, ``error_of``).
+    orbit : dict
+        :func:`periodic_orbit`.
+    points : int
+        Linearisation points over one period.
+    eps : float
+        Relative central-difference step.
+
+    Returns
+    -------
+    dict
+        ``theta`` (M,), ``A`` (M, k, k), ``B`` (M, k, c), ``E_x`` (M, N, k), ``E_w`` (M, N, c).
+    """
+    from ..experiment import get_experiment
+    from .bound import _encoder_channels, _group_offsets, joint_couple
+    from .model_error import TimedPeriodMap
+
+    loop = get_experiment(name).build(scenario).loop
+    N = len(ch.error_names)
+    pm = TimedPeriodMap(loop, N)
+    layout, idx, error_of = pm.layout, ch.included, ch.error_of
+    offsets = _group_offsets(layout)
+    plant = loop.plant
+    names = list(loop.partition.joint_names)
+    force_port = plant.get_applied_spatial_force_input_port()
+    plant_context = plant.GetMyMutableContextFromRoot(pm.context)
+    M = len(orbit["k"]) - 1
+    picks = np.unique(np.rint(np.linspace(0, M, points, endpoint=False)).astype(int))
+    out = {"theta": [], "A": [], "B": [], "E_x": [], "E_w": []}
+    for m in picks:
+        x0, k = orbit["x"][m], int(orbit["k"][m])
+
+        def central(fun, size, step):
+            cx, ce = [], []
+            for j in range(size):
+                xp, xm = fun(j, step[j]), fun(j, -step[j])
+                cx.append((xp[idx] - xm[idx]) / (2 * step[j]))
+                ce.append((error_of(xp) - error_of(xm)) / (2 * step[j]))
+            return np.array(cx).T.reshape(idx.size, size), np.array(ce).T.reshape(N, size)
+
+        def perturb_state(j, h):
+            x = x0.copy()
+            x[idx[j]] += h
+            return pm(x, k)
+
+        def perturb_torque(j, h):
+            layout.set(pm.context, x0)
+            force_port.FixValue(plant_context, joint_couple(plant, plant_context, names[j], h))
+            try:
+                return pm(x0, k)
+            finally:
+                force_port.FixValue(plant_context, [])
+
+        A, E_x = central(perturb_state, idx.size, eps * (1.0 + np.abs(x0[idx])))
+        B_tau, E_tau = central(perturb_torque, N, np.full(N, 1e-4))
+        B_enc, E_enc = _encoder_channels(loop, layout, offsets, A, E_x, idx)
+        out["theta"].append(orbit["theta"][m])
+        out["A"].append(A)
+        out["B"].append(np.hstack([B_tau, B_enc]))
+        out["E_x"].append(E_x)
+        out["E_w"].append(np.hstack([E_tau, E_enc]))
+    return {key: np.array(v) for key, v in out.items()}
+
+
+def sample_matrices(lin: dict, theta: np.ndarray) -> dict:
+    """The linearisation interpolated (linearly, periodic in phase) at the phases ``theta``.
+
+    Parameters
+    ----------
+    lin : dict
+        :func:`orbit_linearisation` (or any dict of ``theta`` and stacked matrices).
+    theta : (K,) ndarray
+        Phases.
+    """
+    return {key: phase_interpolate(lin["theta"], lin[key], theta) for key in ("A", "B", "E_x", "E_w")}
+
+
+def monodromy(A_seq: np.ndarray) -> np.ndarray:
+    """``Φ = A_{M−1} ⋯ A_1 A_0``: the deviation's map over one period.
+
+    Parameters
+    ----------
+    A_seq : (M, k, k) ndarray
+        The sampled ``A_k`` over one period, in time order.
+    """
+    Phi = np.eye(A_seq.shape[1])
+    for A in A_seq:
+        Phi = A @ Phi
+    return Phi
+
+
+def periodic_lyapunov(A_seq: np.ndarray, Q: Optional[np.ndarray] = None) -> np.ndarray:
+    """The periodic solution ``P_k = A_kᵀ P_{k+1} A_k + Q``, ``P_M = P_0`` (``k = 0 … M−1``).
+
+    Lifted: ``P_0 = Φᵀ P_0 Φ + Σ_k Ψ_kᵀ Q Ψ_k`` (``Ψ_k = A_{k−1} ⋯ A_0``, ``Φ = Ψ_M``) is a
+    discrete Lyapunov equation, solved by Drake's ``RealDiscreteLyapunovEquation``; the
+    other ``P_k`` follow backwards from ``P_M = P_0``. Positive definite iff the monodromy is
+    stable; ``V_k(δx) = δxᵀ P_k δx`` decreases by ``δxᵀ Q δx`` along every step.
+
+    Parameters
+    ----------
+    A_seq : (M, k, k) ndarray
+        ``A_k`` over one period.
+    Q : (k, k) ndarray, optional
+        Positive definite weight (default identity).
+
+    Returns
+    -------
+    (M + 1, k, k) ndarray
+        ``P_0 … P_M`` (``P_M = P_0``).
+
+    Raises
+    ------
+    EicError
+        If the monodromy is not stable.
+    """
+    from pydrake.math import RealDiscreteLyapunovEquation
+
+    M, k = A_seq.shape[0], A_seq.shape[1]
+    Q = np.eye(k) if Q is None else np.asarray(Q, float)
+    Psi = np.eye(k)
+    Qt = np.zeros((k, k))
+    for A in A_seq:
+        Qt += Psi.T @ Q @ Psi
+        Psi = A @ Psi
+    rho = float(np.max(np.abs(np.linalg.eigvals(Psi))))
+    if not rho < 1.0:
+        raise EicError(f"the orbit is not stable (monodromy spectral radius {rho:.6g}): no bound")
+    P0 = RealDiscreteLyapunovEquation(Psi, 0.5 * (Qt + Qt.T))
+    P = np.zeros((M + 1, k, k))
+    P[M] = 0.5 * (P0 + P0.T)
+    for m in range(M - 1, -1, -1):
+        P[m] = A_seq[m].T @ P[m + 1] @ A_seq[m] + Q
+        P[m] = 0.5 * (P[m] + P[m].T)
+    return P
+
+
+def periodic_l1_bound(lin: dict, theta_out: np.ndarray, step: float, W: np.ndarray, monodromy_radius: float,
+                      n_noise: int = 0, tol: float = 1e-6, max_steps: int = 200000) -> dict:
+    """ℓ1 bound of the periodic deviation system at output phases, and the noise's ℓ2 gains.
+
+    For the error logged at a sample of phase ``θ`` (the update before it at ``θ − ω0 T``),
+    ``|δe_j| ≤ Σ_i Σ_c |h_jc(θ, i)| W_c`` with ``h(θ, 0) = E_w(θ − s)`` and
+    ``h(θ, i) = E_x(θ − s) A(θ − 2s) ⋯ A(θ − i s) B(θ − (i + 1) s)``, ``s = ω0 T`` the
+    phase step; summed backwards for all output phases at once until a step's terms are
+    below ``tol`` of the sum for 50 steps (and at least one period), the tail bounded by the
+    last period's sum continued geometrically at the monodromy's spectral radius per period.
+
+    Parameters
+    ----------
+    lin : dict
+        :func:`orbit_linearisation`.
+    theta_out : (K,) ndarray
+        Phases of the outputs.
+    step : float
+        Phase advance per control period, ``ω0 T``.
+    W : (c,) ndarray
+        Channel bounds (worst case).
+    monodromy_radius : float
+        Spectral radius of the monodromy over one period (< 1).
+    n_noise : int
+        The last ``n_noise`` channels also get their ℓ2 gain (``l2``, K × N).
+    tol : float
+        Relative size of the terms at which the sum stops.
+    max_steps : int
+        Longest impulse response summed.
+
+    Returns
+    -------
+    dict
+        ``b`` (K × N), ``l2`` (K × N, noise channels), ``steps``, ``tail``.
+    """
+    W = np.asarray(W, float)
+    th = np.asarray(theta_out, float) - step
+    mats = sample_matrices(lin, th)
+    b = np.abs(mats["E_w"]) @ W
+    sq = np.sum(mats["E_w"][:, :, -n_noise:] ** 2, axis=2) if n_noise else np.zeros_like(b)
+    L = mats["E_x"]  # (K, N, k)
+    quiet, steps, last = 0, 0, None
+    period = int(np.ceil(2 * np.pi / step))
+    recent = []
+    for steps in range(1, max_steps + 1):
+        th = th - step
+        m = sample_matrices(lin, th)
+        G = L @ m["B"]  # (K, N, c)
+        term = np.abs(G) @ W
+        b += term
+        if n_noise:
+            sq += np.sum(G[:, :, -n_noise:] ** 2, axis=2)
+        L = L @ m["A"]
+        recent.append(term)
+        if len(recent) > period:
+            recent.pop(0)
+        s = float(term.max())
+        quiet = quiet + 1 if s <= tol * max(float(b.max()), 1e-300) else 0
+        if quiet >= 50 and steps >= period:
+            last = np.sum(recent, axis=0)
+            break
+    if last is None:
+        raise EicError("the periodic impulse response did not decay within max_steps")
+    # Tail: the sum over the last period, continued geometrically at the monodromy's rate per period.
+    rho = float(monodromy_radius)
+    if not rho < 1.0:
+        raise EicError(f"the orbit is not stable (monodromy spectral radius {rho:.6g})")
+    tail = last * rho / (1.0 - rho)
+    return {"b": b + tail, "l2": np.sqrt(sq), "steps": steps, "tail": float(tail.max())}
+
+
+def orbit_bound(result, ch, samples_lin: int = 48, kappa: float = 4.0, output_phases: int = 256) -> dict:
+    """The bound of the module docstring for a finished run (the ``bound.orbit`` section).
+
+    Parameters
+    ----------
+    result : RunResult
+        A finished run with a periodic reference and no push.
+    ch : LoopChannels
+        The linearisation of the run's analysis scenario at the upright (layout, ``error_of``).
+    samples_lin : int
+        Linearisation points over one reference period.
+    kappa : float
+        Noise bound in standard deviations.
+    output_phases : int
+        Phases (evenly over the period) at which the deviation bound is computed; between
+        two of them the larger is used.
+    """
+    from ..metrics import steady_mask
+    from .bound import _two_sided_tail, channel_bounds, error_of_arrays
+    from .model_error import fundamental_frequency
+
+    start = time.perf_counter()
+    scenario = result.scenario
+    if scenario.disturbance is not None:
+        raise EicError("a push: the response is not periodic (the orbit bound does not cover it)")
+    loop = result.setup.loop
+    terms = [np.asarray(tt, float).reshape(-1, 3) for tt in loop.reference._terms]
+    w0 = fundamental_frequency(terms)
+    T = loop.period
+    if w0 <= 0:
+        raise EicError("the reference is not periodic")
+    if 2 * np.pi / w0 / T > MAX_PERIOD_SAMPLES:
+        raise EicError(f"the reference period ({2 * np.pi / w0:g} s) exceeds {MAX_PERIOD_SAMPLES} control periods")
+    t = np.asarray(result.arrays["t"], float)
+    mask = steady_mask(t, scenario.steady_window)
+    if not mask.any():
+        raise EicError("no steady samples: no bound")
+    setup, s_true = _orbit_setup(result)
+    orbit = periodic_orbit(setup, s_true, ch, w0)
+    t_orbit = time.perf_counter() - start
+    lin = orbit_linearisation(result.name, s_true, ch, orbit, samples_lin)
+    t_lin = time.perf_counter() - start - t_orbit
+    # Monodromy and the periodic Lyapunov function over the orbit's samples (phase order of time).
+    seq = sample_matrices(lin, orbit["theta"][:-1])["A"]
+    Phi = monodromy(seq)
+    rho_P = float(np.max(np.abs(np.linalg.eigvals(Phi))))
+    if not rho_P < 1.0:
+        raise EicError(f"the orbit is not stable (monodromy spectral radius {rho_P:.6g})")
+    P = periodic_lyapunov(seq)
+    lyap_res = max(float(np.max(np.abs(seq[m].T @ P[m + 1] @ seq[m] + np.eye(seq.shape[1]) - P[m])))
+                   for m in range(len(seq)))
+    P_eigs = np.array([np.linalg.eigvalsh(p) for p in P[:-1]])
+    # Deviation bound at every orbit phase.
+    gap = scenario.reality_gap()
+    N = len(ch.error_names)
+    W_worst, notes = channel_bounds(loop, gap, kappa)
+    W = W_worst.copy()
+    W[N:] -= kappa * gap.noise_std
+    theta_o = orbit["theta"][:-1]
+    theta_b = np.linspace(0.0, 2 * np.pi, min(len(theta_o), output_phases), endpoint=False)
+    l1 = periodic_l1_bound(lin, theta_b, w0 * T, W, rho_P, n_noise=N)
+    b_phase = l1["b"] + kappa * gap.noise_std * l1["l2"]
+    # Envelope at the run's samples: orbit error and deviation bound by phase.
+    e_orb = orbit["e"][:-1]
+    d2 = np.abs(np.roll(e_orb, -1, 0) - 2 * e_orb + np.roll(e_orb, 1, 0))
+    d2 = d2[1:-1] if len(d2) > 2 else d2
+    eps = orbit["closure"] + np.max(d2, axis=0) / 8.0  # closure + linear-interpolation error (from 2nd differences)
+    theta_run = np.mod(w0 * np.rint(t / T) * T, 2 * np.pi)
+    e_orb_run = phase_interpolate(theta_o, e_orb, theta_run)
+    b_run = phase_bracket_max(theta_b, b_phase, theta_run)
+    env = np.abs(e_orb_run) + eps + b_run
+    e = error_of_arrays(result.arrays)
+    k = min(len(e), len(env))
+    m = mask[:k]
+    radius = float(np.linalg.norm(env[:k], axis=1)[m].max())
+    e_norm = np.linalg.norm(e[:k], axis=1)
+    observed = float(e_norm[m].max())
+    contained = np.all(np.abs(e[:k]) <= env[:k] * (1 + 1e-9), axis=1)
+    assumptions = [
+        f"periodic reference: fundamental {w0:g} rad/s, period {2 * np.pi / w0:.6g} s "
+        f"({2 * np.pi / w0 / T:.1f} control periods); the deterministic true loop (robot with the seed's parameter "
+        "errors, so the model error is inside it; Coulomb friction, quantisation, noise off) settles to an orbit "
+        f"that is a function of the reference's phase: computed by simulating it for {orbit['settle']:g} s from the "
+        f"run's initial state, then one period recorded; closure against the start of the next period "
+        f"{float(np.max(orbit['closure'])):.2e} (added to the envelope)",
+        "the orbit's error at the run's phases by linear interpolation between its samples; the interpolation "
+        "error is estimated from second differences (added): a sampling argument",
+        f"the one-period map linearised (central differences) at {len(lin['theta'])} points of the orbit, evenly "
+        "in phase, and interpolated linearly in phase between them: a sampling argument, not a proof",
+        f"the deviation from the orbit is first order (the disturbances' response is small): monodromy spectral "
+        f"radius {rho_P:.3e} over one period; periodic Lyapunov function P_k > 0 (residual {lyap_res:.1e})",
+        "the transient from the initial state has decayed by the steady window (the orbit contracts by the "
+        "monodromy per period)",
+        "Coulomb friction <= F_c on every joint and quantisation <= step/2 (exact, worst case in the l1 bound); "
+        f"encoder noise white Gaussian, its filtered response within {kappa:g} standard deviations per component "
+        f"(probability {_two_sided_tail(kappa):.1e} per sample of exceeding)",
+        "no push",
+    ]
+    return {
+        "available": True,
+        "method": "orbit",
+        "radius": radius,
+        "ratio": radius / observed if observed > 0 else float("inf"),
+        "observed_max": observed,
+        "orbit_max": float(np.linalg.norm(e_orb, axis=1).max()),
+        "orbit_period": float(2 * np.pi / w0),
+        "samples_per_period": float(orbit["samples_per_period"]),
+        "orbit_closure": [float(v) for v in orbit["closure"]],
+        "interpolation_error": [float(v) for v in (eps - orbit["closure"])],
+        "b_max": [float(v) for v in b_phase.max(axis=0)],
+        "b_min": [float(v) for v in b_phase.min(axis=0)],
+        "monodromy_spectral_radius": rho_P,
+        "lyapunov_residual": lyap_res,
+        "lyapunov_min_eigenvalue": float(P_eigs.min()),
+        "lyapunov_max_eigenvalue": float(P_eigs.max()),
+        "linearisation_points": int(len(lin["theta"])),
+        "impulse_steps": int(l1["steps"]),
+        "contained_fraction": float(np.mean(contained[m])),
+        "inside_fraction": float(np.mean(e_norm[m] <= radius)),
+        "assumptions": assumptions,
+        "seconds": float(time.perf_counter() - start),
+        "seconds_orbit": float(t_orbit),
+        "seconds_linearisation": float(t_lin),
+    }
+
+
+def orbit_metrics(result) -> dict:
+    """Metrics hook after the model-error bound: adds the orbit bound to ``bound``.
+
+    Adds ``bound.orbit`` (:func:`orbit_bound`), ``bound.radius_orbit``, ``bound.ratio_orbit``,
+    ``bound.orbit_period``, and the section's assumptions to ``bound.assumptions`` (prefixed
+    "orbit bound"). When the orbit bound does not apply (no periodic reference, too long a
+    period, a push, TVLQR), it falls back: ``radius_orbit`` is the model-error bound's
+    radius where that is available, else the certified bound's, and the section says so.
+    Never raises.
+
+    Parameters
+    ----------
+    result : RunResult
+        A finished run whose metrics hold the ``bound`` section.
+    """
+    from ..experiment import get_experiment
+    from .bound import analysis_copy, loop_channels
+
+    bound = dict(result.metrics.get("bound") or {})
+    if not bound.get("available"):
+        return {}
+    try:
+        ch = loop_channels(get_experiment(result.name).build(analysis_copy(result.scenario)))
+        ob = orbit_bound(result, ch)
+    except Exception as exc:  # a run must finish even if the analysis fails
+        reason = str(exc) if isinstance(exc, EicError) else f"{type(exc).__name__}: {exc}"
+        me = bound.get("model_error") or {}
+        if me.get("available"):
+            ob = {"available": False, "method": "fallback: model-error bound", "reason": reason,
+                  "radius": me["radius"], "ratio": me["ratio"],
+                  "assumptions": [f"not available ({reason}): falls back to the model-error bound (radius_model_error)"]}
+        else:
+            ob = {"available": False, "method": "fallback: certified bound", "reason": reason,
+                  "radius": bound.get("radius"), "ratio": bound.get("ratio"),
+                  "assumptions": [f"not available ({reason}): falls back to the certified bound (radius; the "
+                                  "deterministic loop simulated)"]}
+    bound["orbit"] = ob
+    bound["radius_orbit"] = ob.get("radius")
+    bound["ratio_orbit"] = ob.get("ratio")
+    bound["orbit_period"] = ob.get("orbit_period")
+    bound["assumptions"] = list(bound.get("assumptions", [])) + [f"orbit bound (radius_orbit): {a}"
+                                                                 for a in ob.get("assumptions", [])]
+    return {"bound": bound}
