@@ -437,7 +437,8 @@ def _deterministic_errors(name: str, scenario) -> tuple:
     return arrays["t"], error_of_arrays(arrays), log.status
 
 
-def certified_bound(result, kappa: float = 4.0, channels: Optional[LoopChannels] = None) -> dict:
+def certified_bound(result, kappa: float = 4.0, channels: Optional[LoopChannels] = None,
+                    resimulate: Optional[bool] = None) -> dict:
     """The certified ultimate bound of a run (the ``bound`` section of ``metrics.json``).
 
     Parameters
@@ -448,6 +449,12 @@ def certified_bound(result, kappa: float = 4.0, channels: Optional[LoopChannels]
         Noise bound in standard deviations.
     channels : LoopChannels, optional
         A linearisation already computed for this scenario.
+    resimulate : bool, optional
+        ``True``: simulate the deterministic loop over the whole run. Default: with a
+        periodic reference, no push and a run longer than the steady window plus 1.25
+        reference periods, simulate it only to there and take later samples from its
+        periodic orbit (:func:`~eic_drake.analysis.orbit_bound.deterministic_errors_from_orbit`,
+        docs/bounds.md#orbit-bound); the re-simulation otherwise.
 
     Returns
     -------
@@ -480,26 +487,42 @@ def certified_bound(result, kappa: float = 4.0, channels: Optional[LoopChannels]
     b_worst = l1_bound(channels, W_worst)["b"]
     notes[-1] = (f"encoder noise white Gaussian: its filtered response within {kappa:g} of its standard "
                  f"deviation per component (probability {_two_sided_tail(kappa):.1e} per sample of exceeding)")
-    t_nom, e_nom, status = _deterministic_errors(result.name, scenario)
-    e = error_of_arrays(result.arrays)
+    from .orbit_bound import deterministic_errors_from_orbit
+
     t = result.arrays["t"]
+    if channels.x_star is not None and channels.error_of is not None and resimulate is not True:
+        from_orbit = deterministic_errors_from_orbit(result, channels)
+    else:
+        from_orbit = None
+    if from_orbit is not None:  # the run's own samples on the deterministic loop's orbit (no whole re-simulation)
+        t_nom, e_nom, status, eps_nom = t, from_orbit["e"], "ok", from_orbit["eps"]
+        source = (f"orbit: simulated to {from_orbit['orbit']['k'][-1] * channels.period:g} s, later samples at "
+                  "their phase of the reference period")
+    else:
+        t_nom, e_nom, status = _deterministic_errors(result.name, scenario)
+        eps_nom, source = np.zeros(N), "simulated: the whole run length"
+    e = error_of_arrays(result.arrays)
     k = min(len(t), len(t_nom))
     mask = steady_mask(t[:k], scenario.steady_window)
     if status != "ok" or not mask.any():
         raise EicError(f"deterministic loop {status} or no steady samples: no bound")
-    env = np.abs(e_nom[:k]) + b
+    env = np.abs(e_nom[:k]) + eps_nom + b
     r_k = np.linalg.norm(env, axis=1)
     radius = float(r_k[mask].max())
     e_norm = np.linalg.norm(e[:k], axis=1)
     observed = float(e_norm[mask].max())
     contained = np.all(np.abs(e[:k]) <= env * (1 + 1e-9), axis=1)
-    radius_worst = float(np.linalg.norm(np.abs(e_nom[:k]) + b_worst, axis=1)[mask].max())
+    radius_worst = float(np.linalg.norm(np.abs(e_nom[:k]) + eps_nom + b_worst, axis=1)[mask].max())
     assumptions = notes + [
         "deviation from the deterministic loop is first order: the one-period map linearised at the upright "
         f"(spectral radius {channels.spectral_radius:.5f}) describes it",
         "the deterministic loop (same plant, parameter errors, viscous friction, delay, reference, impact) "
         "is simulated, not bounded",
     ]
+    if from_orbit is not None:
+        assumptions.append("the deterministic loop is simulated to the end of the steady window's first reference "
+                           "period; later samples take its periodic orbit's value at their phase, with the orbit's "
+                           f"closure and interpolation error (max {float(np.max(eps_nom)):.1e}) added to the envelope")
     return {
         "available": True,
         "radius": radius,
@@ -513,6 +536,8 @@ def certified_bound(result, kappa: float = 4.0, channels: Optional[LoopChannels]
         "radius_worst_case": radius_worst,
         "ratio_worst_case": radius_worst / observed if observed > 0 else float("inf"),
         "deterministic_max": float(np.linalg.norm(e_nom[:k], axis=1)[mask].max()),
+        "deterministic_source": source,
+        "deterministic_eps": [float(x) for x in eps_nom],
         "contained_fraction": float(np.mean(contained[mask])),
         "inside_fraction": float(np.mean(e_norm[mask] <= radius)),
         "channel_bounds": {nm: float(w) for nm, w in zip(channels.channel_names, W)},

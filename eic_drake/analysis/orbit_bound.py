@@ -87,7 +87,8 @@ def periodic_orbit(setup, scenario, ch, w0: float, settle: Optional[float] = Non
     w0 : float
         Fundamental frequency of the reference (rad/s).
     settle : float, optional
-        Settling time (default: the scenario's steady window, at least one period).
+        Settling time (default: the scenario's steady window, the run's own premise that the
+        transient has decayed by then; the closure measures what is left).
     closure_fraction : float
         Part of the next period compared with the orbit.
 
@@ -106,7 +107,7 @@ def periodic_orbit(setup, scenario, ch, w0: float, settle: Optional[float] = Non
     P = 2 * np.pi / w0
     M = int(np.ceil(P / T))
     if settle is None:
-        settle = max(float(scenario.steady_window), P)
+        settle = float(scenario.steady_window)
     k0 = int(np.ceil(settle / T))
     context = loop.create_context(np.asarray(setup.q0, float), np.asarray(setup.v0, float))
     if setup.bem_guess is not None:
@@ -141,6 +142,99 @@ def periodic_orbit(setup, scenario, ch, w0: float, settle: Optional[float] = Non
     closure = np.max(np.abs(second - interp), axis=0)
     return {"k": ks[first], "x": xs[first], "e": e[first], "theta": theta[first], "closure": closure,
             "samples_per_period": P / T, "settle": k0 * T}
+
+
+def orbit_applicable(result) -> Optional[str]:
+    """Why the orbit does not apply to a run (``None`` if it does).
+
+    Parameters
+    ----------
+    result : RunResult
+        A finished run.
+    """
+    from .model_error import fundamental_frequency
+
+    if result.scenario.disturbance is not None:
+        return "a push: the response is not periodic (the orbit does not cover it)"
+    if getattr(result.setup.loop.controller, "feedforward", None) == "trajectory":
+        return "time-varying controller (TVLQR)"
+    loop = result.setup.loop
+    w0 = fundamental_frequency([np.asarray(tt, float).reshape(-1, 3) for tt in loop.reference._terms])
+    if w0 <= 0:
+        return "the reference is not periodic"
+    if 2 * np.pi / w0 / loop.period > MAX_PERIOD_SAMPLES:
+        return f"the reference period ({2 * np.pi / w0:g} s) exceeds {MAX_PERIOD_SAMPLES} control periods"
+    return None
+
+
+def deterministic_errors_from_orbit(result, ch, closure_fraction: float = 0.25) -> Optional[dict]:
+    """The deterministic loop's error at the run's samples, from its orbit instead of a whole re-simulation.
+
+    The deterministic loop (:func:`~eic_drake.analysis.bound.deterministic_copy`, no push) is
+    simulated from the run's initial state to the end of the steady window's first
+    reference period (and ``closure_fraction`` of the next), exactly as the whole
+    re-simulation would; later samples take the orbit's value at their phase. The
+    difference to the re-simulation there is below the closure (the orbit contracts by the
+    monodromy every period) plus the phase-interpolation error, returned as ``eps``, which
+    the caller adds to the envelope. ``None`` when the orbit does not apply
+    (:func:`orbit_applicable`) or the run is shorter than the orbit's simulation (then the
+    re-simulation is cheaper).
+
+    Parameters
+    ----------
+    result : RunResult
+        A finished run.
+    ch : LoopChannels
+        The linearisation at the upright (layout, ``error_of``).
+    closure_fraction : float
+        Part of the next period simulated for the closure.
+
+    Returns
+    -------
+    dict or None
+        ``e`` (run samples × N), ``eps`` (N,), ``orbit`` (:func:`periodic_orbit`), ``seconds``.
+    """
+    from .model_error import fundamental_frequency
+
+    if orbit_applicable(result) is not None:
+        return None
+    start = time.perf_counter()
+    loop = result.setup.loop
+    w0 = fundamental_frequency([np.asarray(tt, float).reshape(-1, 3) for tt in loop.reference._terms])
+    P = 2 * np.pi / w0
+    sw = float(result.scenario.steady_window)
+    if sw + (1 + closure_fraction) * P > float(result.scenario.duration):
+        return None
+    setup, s_true = _orbit_setup(result)
+    orbit = periodic_orbit(setup, s_true, ch, w0, settle=sw, closure_fraction=closure_fraction)
+    T = loop.period
+    t = np.asarray(result.arrays["t"], float)
+    e_orb = orbit["e"][:-1]
+    theta_o = orbit["theta"][:-1]
+    e = phase_interpolate(theta_o, e_orb, np.mod(w0 * np.rint(t / T) * T, 2 * np.pi))
+    # Samples of the simulated stretch take its values exactly.
+    k_run = np.rint(t / T).astype(int)
+    pos = k_run - int(orbit["k"][0])
+    exact = (pos >= 0) & (pos < len(orbit["k"]))
+    e[exact] = orbit["e"][pos[exact]]
+    return {"e": e, "eps": orbit["closure"] + interpolation_error(e_orb), "orbit": orbit,
+            "seconds": float(time.perf_counter() - start)}
+
+
+def interpolation_error(e_orb: np.ndarray) -> np.ndarray:
+    """Estimated error of linear interpolation between successive orbit samples, per component.
+
+    ``max |Δ²e| / 8`` (second differences over the period, cyclic): the bound ``h² max|e''| / 8``
+    of linear interpolation with ``h² e''`` estimated by a second difference.
+
+    Parameters
+    ----------
+    e_orb : (M, N) ndarray
+        The orbit's errors over one period, in time order.
+    """
+    d2 = np.abs(np.roll(e_orb, -1, 0) - 2 * e_orb + np.roll(e_orb, 1, 0))
+    d2 = d2[1:-1] if len(d2) > 2 else d2  # the wrap joins two ends at slightly different phases
+    return np.max(d2, axis=0) / 8.0
 
 
 def phase_interpolate(theta_s: np.ndarray, values: np.ndarray, theta: np.ndarray) -> np.ndarray:
@@ -186,7 +280,7 @@ def phase_bracket_max(theta_s: np.ndarray, values: np.ndarray, theta: np.ndarray
     return np.maximum(vs[j % len(ts)], vs[(j + 1) % len(ts)])
 
 
-def orbit_linearisation(name: str, scenario, ch, orbit: dict, points: int = 48, eps: float = 1e-6) -> dict:
+def orbit_linearisation(name: str, scenario, ch, orbit: dict, points: int = 32, eps: float = 1e-6) -> dict:
     """``A, B, E_x, E_w`` of the one-period map at ``points`` samples of the orbit, evenly in phase.
 
     Central differences of :class:`~eic_drake.analysis.model_error.TimedPeriodMap` (the true
@@ -409,7 +503,7 @@ def periodic_l1_bound(lin: dict, theta_out: np.ndarray, step: float, W: np.ndarr
     return {"b": b + tail, "l2": np.sqrt(sq), "steps": steps, "tail": float(tail.max())}
 
 
-def orbit_bound(result, ch, samples_lin: int = 48, kappa: float = 4.0, output_phases: int = 256) -> dict:
+def orbit_bound(result, ch, samples_lin: int = 32, kappa: float = 4.0, output_phases: int = 256) -> dict:
     """The bound of the module docstring for a finished run (the ``bound.orbit`` section).
 
     Parameters
@@ -432,16 +526,13 @@ def orbit_bound(result, ch, samples_lin: int = 48, kappa: float = 4.0, output_ph
 
     start = time.perf_counter()
     scenario = result.scenario
-    if scenario.disturbance is not None:
-        raise EicError("a push: the response is not periodic (the orbit bound does not cover it)")
+    why = orbit_applicable(result)
+    if why is not None:
+        raise EicError(why)
     loop = result.setup.loop
     terms = [np.asarray(tt, float).reshape(-1, 3) for tt in loop.reference._terms]
     w0 = fundamental_frequency(terms)
     T = loop.period
-    if w0 <= 0:
-        raise EicError("the reference is not periodic")
-    if 2 * np.pi / w0 / T > MAX_PERIOD_SAMPLES:
-        raise EicError(f"the reference period ({2 * np.pi / w0:g} s) exceeds {MAX_PERIOD_SAMPLES} control periods")
     t = np.asarray(result.arrays["t"], float)
     mask = steady_mask(t, scenario.steady_window)
     if not mask.any():
@@ -473,9 +564,7 @@ def orbit_bound(result, ch, samples_lin: int = 48, kappa: float = 4.0, output_ph
     b_phase = l1["b"] + kappa * gap.noise_std * l1["l2"]
     # Envelope at the run's samples: orbit error and deviation bound by phase.
     e_orb = orbit["e"][:-1]
-    d2 = np.abs(np.roll(e_orb, -1, 0) - 2 * e_orb + np.roll(e_orb, 1, 0))
-    d2 = d2[1:-1] if len(d2) > 2 else d2
-    eps = orbit["closure"] + np.max(d2, axis=0) / 8.0  # closure + linear-interpolation error (from 2nd differences)
+    eps = orbit["closure"] + interpolation_error(e_orb)
     theta_run = np.mod(w0 * np.rint(t / T) * T, 2 * np.pi)
     e_orb_run = phase_interpolate(theta_o, e_orb, theta_run)
     b_run = phase_bracket_max(theta_b, b_phase, theta_run)
@@ -541,7 +630,8 @@ def orbit_metrics(result) -> dict:
     Adds ``bound.orbit`` (:func:`orbit_bound`), ``bound.radius_orbit``, ``bound.ratio_orbit``,
     ``bound.orbit_period``, and the section's assumptions to ``bound.assumptions`` (prefixed
     "orbit bound"). When the orbit bound does not apply (no periodic reference, too long a
-    period, a push, TVLQR), it falls back: ``radius_orbit`` is the model-error bound's
+    period, a push, TVLQR, or a run shorter than the orbit's own simulation, the steady
+    window plus 1.25 reference periods), it falls back: ``radius_orbit`` is the model-error bound's
     radius where that is available, else the certified bound's, and the section says so.
     Never raises.
 
@@ -553,10 +643,22 @@ def orbit_metrics(result) -> dict:
     from ..experiment import get_experiment
     from .bound import analysis_copy, loop_channels
 
+    from .model_error import fundamental_frequency
+
     bound = dict(result.metrics.get("bound") or {})
     if not bound.get("available"):
         return {}
     try:
+        why = orbit_applicable(result)
+        if why is not None:
+            raise EicError(why)
+        terms = [np.asarray(tt, float).reshape(-1, 3) for tt in result.setup.loop.reference._terms]
+        P = 2 * np.pi / fundamental_frequency(terms)
+        sc = result.scenario
+        if float(sc.steady_window) + 1.25 * P > float(sc.duration) + 1e-9:
+            # Cost: the orbit's simulation would be longer than the run (orbit_bound computes it on demand).
+            raise EicError(f"run shorter than the orbit's simulation (steady window + 1.25 reference periods = "
+                           f"{float(sc.steady_window) + 1.25 * P:.4g} s)")
         ch = loop_channels(get_experiment(result.name).build(analysis_copy(result.scenario)))
         ob = orbit_bound(result, ch)
     except Exception as exc:  # a run must finish even if the analysis fails
