@@ -193,3 +193,24 @@ def test_certified_bound_from_the_orbit_matches_the_resimulation(leg_run):
         assert via_orbit[key] == pytest.approx(resim[key], rel=2e-3)
     assert via_orbit["radius"] >= resim["radius"] * (1 - 1e-3)
     assert via_orbit["contained_fraction"] == resim["contained_fraction"] == 1.0
+
+
+def test_fourier_fit_reproduces_a_band_limited_linearisation_between_the_points():
+    from eic_drake.analysis.orbit_bound import fourier_fit
+    rng = np.random.default_rng(4)
+    C = rng.normal(size=(7, 3, 3))  # harmonics 0..3 (cos, sin)
+
+    def A_of(th):
+        out = C[0] + 0 * th[:, None, None]
+        for h in range(1, 4):
+            out = out + np.cos(h * th)[:, None, None] * C[2 * h - 1] + np.sin(h * th)[:, None, None] * C[2 * h]
+        return out
+
+    th = np.sort(np.mod(np.arange(11) * 2 * np.pi / 11 + 0.01 * rng.uniform(size=11), 2 * np.pi))  # not quite even
+    lin = {"theta": th, "A": A_of(th), "B": A_of(th), "E_x": A_of(th), "E_w": A_of(th)}
+    fit = fourier_fit(lin)
+    probe = rng.uniform(0, 2 * np.pi, size=20)
+    got = sample_matrices(fit, probe)
+    assert np.max(np.abs(got["A"] - A_of(probe))) < 1e-10
+    # Linear interpolation between the same points is far off: the fit is what makes 64 points enough.
+    assert np.max(np.abs(sample_matrices(lin, probe)["A"] - A_of(probe))) > 1e-2
