@@ -102,6 +102,7 @@ def bound_rows(b: dict):
             ("ℓ1 bound b per component (" + ", ".join(b["error_names"]) + ")",
              ", ".join(f"{x:.4g}" for x, _ in zip(b["b"], b["error_names"]))),
             ("max ‖e_nom‖ of the deterministic loop", b["deterministic_max"]),
+            ("deterministic loop", b.get("deterministic_source", "simulated: the whole run length")),
             ("certified radius", b["radius"]),
             ("observed max ‖e_q‖ (steady)", b["observed_max"]),
             ("ratio radius / observed", b["ratio"]),
