@@ -490,10 +490,12 @@ def certified_bound(result, kappa: float = 4.0, channels: Optional[LoopChannels]
     from .orbit_bound import deterministic_errors_from_orbit
 
     t = result.arrays["t"]
+    from_orbit = None
     if channels.x_star is not None and channels.error_of is not None and resimulate is not True:
-        from_orbit = deterministic_errors_from_orbit(result, channels)
-    else:
-        from_orbit = None
+        try:
+            from_orbit = deterministic_errors_from_orbit(result, channels)
+        except EicError:  # no orbit (e.g. it does not settle): the whole re-simulation decides
+            from_orbit = None
     if from_orbit is not None:  # the run's own samples on the deterministic loop's orbit (no whole re-simulation)
         t_nom, e_nom, status, eps_nom = t, from_orbit["e"], "ok", from_orbit["eps"]
         source = (f"orbit: simulated to {from_orbit['orbit']['k'][-1] * channels.period:g} s, later samples at "
