@@ -215,7 +215,8 @@ _LYAPUNOV_KEYS = ("available", "reason", "gamma", "r", "d1", "d2", "denominator_
                   "held_after_convergence", "max_error_after_convergence", "envelope_holds", "converged_after")
 
 
-_BOUND_KEYS = ("available", "reason", "radius", "ratio", "observed_max", "inside_fraction", "contained_fraction")
+_BOUND_KEYS = ("available", "reason", "radius", "ratio", "observed_max", "inside_fraction", "contained_fraction",
+               "radius_orbit", "ratio_orbit")
 
 
 def run_one(task: dict) -> dict:

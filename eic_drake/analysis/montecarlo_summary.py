@@ -96,6 +96,8 @@ def summarize(records: list) -> dict:
         "eta_certified_interval": list(wilson_interval(k_cert, len(done))),
         "certified_ratio": _stats([(r.get("bound") or {}).get("ratio") for r in balanced]),
         "certified_radius": _stats([(r.get("bound") or {}).get("radius") for r in balanced]),
+        # The bound linearised along the periodic orbit (docs/bounds.md#orbit-bound), or its fallback.
+        "orbit_ratio": _stats([(r.get("bound") or {}).get("ratio_orbit") for r in balanced]),
         "runs_bound_unavailable": int(unavailable),
         "mean_abs_error": {c: _stats([r["errors"].get(c) for r in balanced]) for c in coords},
         "error_norm": _stats([r["error_norm"] for r in balanced]),

@@ -223,6 +223,10 @@ def cmd_montecarlo(args):
     if cr.get("count"):
         rows.append(("certified radius / observed max: mean ± std [max]",
                      f"{cr['mean']:.3g} ± {cr['std']:.2g} [{cr['max']:.3g}]"))
+    orr = s.get("orbit_ratio") or {}
+    if orr.get("count"):
+        rows.append(("orbit bound radius / observed max: mean ± std [max]",
+                     f"{orr['mean']:.3g} ± {orr['std']:.2g} [{orr['max']:.3g}]"))
     print(format_table(rows, ["", "value"]))
     erows = [(c, st.get("mean"), st.get("std"), st.get("median"), st.get("p95"), st.get("max"))
              for c, st in s["mean_abs_error"].items() if st.get("count")]
