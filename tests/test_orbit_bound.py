@@ -214,3 +214,15 @@ def test_fourier_fit_reproduces_a_band_limited_linearisation_between_the_points(
     assert np.max(np.abs(got["A"] - A_of(probe))) < 1e-10
     # Linear interpolation between the same points is far off: the fit is what makes 64 points enough.
     assert np.max(np.abs(sample_matrices(lin, probe)["A"] - A_of(probe))) > 1e-2
+
+
+def test_montecarlo_summary_gives_the_orbit_ratio():
+    from eic_drake.analysis.montecarlo_summary import summarize
+    records = [{"status": "ok", "balanced": True, "errors": {"x": 0.1}, "error_norm": 0.1, "lyapunov": {},
+                "diverged_at": None, "index": i, "seed": i, "error": None,
+                "bound": {"available": True, "ratio": 1.1, "inside_fraction": 1.0, "ratio_orbit": r}}
+               for i, r in enumerate([1.2, 1.4, None])]
+    s = summarize(records)
+    assert s["orbit_ratio"]["count"] == 2
+    assert s["orbit_ratio"]["mean"] == pytest.approx(1.3)
+    assert s["orbit_ratio"]["max"] == pytest.approx(1.4)
