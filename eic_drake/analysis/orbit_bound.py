@@ -350,7 +350,7 @@ def orbit_bound(result, ch, samples_lin: int = 64, kappa: float = 4.0, output_ph
         raise EicError(f"the orbit is not stable (monodromy spectral radius {rho_P:.6g})")
     P = periodic_lyapunov(seq)
     lyap_res = max(float(np.max(np.abs(seq[m].T @ P[m + 1] @ seq[m] + np.eye(seq.shape[1]) - P[m])))
-                   for m in range(len(seq)))
+                   for m in range(len(seq))) / float(np.max(np.abs(P)))  # relative to the largest entry
     P_eigs = np.array([np.linalg.eigvalsh(p) for p in P[:-1]])
     # Deviation bound at every orbit phase.
     gap = scenario.reality_gap()
@@ -387,10 +387,10 @@ def orbit_bound(result, ch, samples_lin: int = 64, kappa: float = 4.0, output_ph
         "error is estimated from second differences (added): a sampling argument",
         f"the one-period map linearised (central differences) at {len(lin['theta'])} points of the orbit, evenly "
         f"in phase, and between them its Fourier series in the phase ({lin['harmonics']} harmonics, through the "
-        "points): a sampling argument, not a proof (on leg3-neic seed 0 it gives the deviation bound of the "
-        "linearisation at every one of the 838 samples within 0.2 %)",
+        "points): a sampling argument, not a proof (docs/bounds.md#orbit-bound compares it with the "
+        "linearisation at every sample)",
         f"the deviation from the orbit is first order (the disturbances' response is small): monodromy spectral "
-        f"radius {rho_P:.3e} over one period; periodic Lyapunov function P_k > 0 (residual {lyap_res:.1e})",
+        f"radius {rho_P:.3e} over one period; periodic Lyapunov function P_k > 0 (relative residual {lyap_res:.1e})",
         "the transient from the initial state has decayed by the steady window (the orbit contracts by the "
         "monodromy per period)",
         "Coulomb friction <= F_c on every joint and quantisation <= step/2 (exact, worst case in the l1 bound); "
