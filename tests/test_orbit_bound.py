@@ -226,3 +226,14 @@ def test_montecarlo_summary_gives_the_orbit_ratio():
     assert s["orbit_ratio"]["count"] == 2
     assert s["orbit_ratio"]["mean"] == pytest.approx(1.3)
     assert s["orbit_ratio"]["max"] == pytest.approx(1.4)
+
+
+def test_uniform_table_reproduces_the_fourier_series():
+    from eic_drake.analysis.orbit_bound import fourier_fit, uniform_table
+    lin, rng = _lin_toy(points=16)
+    fit = fourier_fit(lin)
+    table = uniform_table(fit, 4096)
+    probe = rng.uniform(0, 2 * np.pi, size=50)
+    a, b = sample_matrices(fit, probe), sample_matrices(table, probe)
+    for key in ("A", "B", "E_x", "E_w"):
+        assert np.max(np.abs(a[key] - b[key])) < 1e-4 * np.max(np.abs(a[key]))

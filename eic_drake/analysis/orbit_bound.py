@@ -43,7 +43,7 @@ import numpy as np
 
 from ..errors import EicError
 from .periodic import (fourier_fit, interpolation_error, monodromy, periodic_l1_bound, periodic_lyapunov,  # noqa: F401
-                       phase_bracket_max, phase_interpolate, sample_matrices)
+                       phase_bracket_max, phase_interpolate, sample_matrices, uniform_table)
 
 #: Longest reference period handled, in control samples (longer: fall back).
 MAX_PERIOD_SAMPLES = 20000
@@ -360,7 +360,8 @@ def orbit_bound(result, ch, samples_lin: int = 64, kappa: float = 4.0, output_ph
     W[N:] -= kappa * gap.noise_std
     theta_o = orbit["theta"][:-1]
     theta_b = np.linspace(0.0, 2 * np.pi, min(len(theta_o), output_phases), endpoint=False)
-    l1 = periodic_l1_bound(lin, theta_b, w0 * T, W, rho_P, n_noise=N)
+    table = uniform_table(lin, max(4 * len(theta_o), 1024))  # the Fourier series on a fine grid (fast look-up)
+    l1 = periodic_l1_bound(table, theta_b, w0 * T, W, rho_P, n_noise=N)
     b_phase = l1["b"] + kappa * gap.noise_std * l1["l2"]
     # Envelope at the run's samples: orbit error and deviation bound by phase.
     e_orb = orbit["e"][:-1]

@@ -116,6 +116,27 @@ def _fourier_basis(theta: np.ndarray, H: int) -> np.ndarray:
     return np.column_stack(cols)
 
 
+def uniform_table(lin: dict, points: int) -> dict:
+    """The linearisation tabulated on ``points`` phases evenly over the period (fast look-up).
+
+    :func:`sample_matrices` then interpolates linearly between neighbouring table phases by
+    index (no search); with a table much finer than the linearisation points, of a
+    :func:`fourier_fit`, this is the Fourier series to ``O((2π/points)²)``.
+
+    Parameters
+    ----------
+    lin : dict
+        A linearisation (usually with :func:`fourier_fit`'s coefficients).
+    points : int
+        Table size.
+    """
+    grid = np.arange(int(points)) * (2 * np.pi / int(points))
+    out = sample_matrices(lin, grid)
+    out["theta"] = grid
+    out["grid_step"] = 2 * np.pi / int(points)
+    return out
+
+
 def sample_matrices(lin: dict, theta: np.ndarray) -> dict:
     """The linearisation at the phases ``theta``: its Fourier series if fitted, else linear interpolation.
 
@@ -127,6 +148,17 @@ def sample_matrices(lin: dict, theta: np.ndarray) -> dict:
     theta : (K,) ndarray
         Phases.
     """
+    if "grid_step" in lin:  # uniform table: linear interpolation by index
+        x = np.mod(np.asarray(theta, float), 2 * np.pi) / lin["grid_step"]
+        G = len(lin["theta"])
+        j = np.floor(x).astype(int) % G
+        a = x - np.floor(x)
+        out = {}
+        for key in _KEYS:
+            V = lin[key]
+            shape = (-1,) + (1,) * (V.ndim - 1)
+            out[key] = (1 - a).reshape(shape) * V[j] + a.reshape(shape) * V[(j + 1) % G]
+        return out
     if "fourier" in lin:
         F = _fourier_basis(np.asarray(theta, float), lin["harmonics"])
         return {key: (F @ lin["fourier"][key]).reshape((len(F),) + np.asarray(lin[key]).shape[1:]) for key in _KEYS}
@@ -201,8 +233,9 @@ def periodic_l1_bound(lin: dict, theta_out: np.ndarray, step: float, W: np.ndarr
     ``|δe_j| ≤ Σ_i Σ_c |h_jc(θ, i)| W_c`` with ``h(θ, 0) = E_w(θ − s)`` and
     ``h(θ, i) = E_x(θ − s) A(θ − 2s) ⋯ A(θ − i s) B(θ − (i + 1) s)``, ``s = ω0 T`` the
     phase step; summed backwards for all output phases at once until a step's terms are
-    below ``tol`` of the sum for 50 steps (and at least one period), the tail bounded by the
-    last period's sum continued geometrically at the monodromy's spectral radius per period.
+    below ``tol`` of the sum for 50 steps, the tail bounded by the last terms continued
+    geometrically at the monodromy's average rate per step, ``ρ(Φ_P)^{s/2π}`` (as
+    :func:`~eic_drake.analysis.bound.l1_bound` does with the spectral radius).
 
     Parameters
     ----------
@@ -235,8 +268,7 @@ def periodic_l1_bound(lin: dict, theta_out: np.ndarray, step: float, W: np.ndarr
     sq = np.sum(mats["E_w"][:, :, -n_noise:] ** 2, axis=2) if n_noise else np.zeros_like(b)
     L = mats["E_x"]  # (K, N, k)
     quiet, steps, last = 0, 0, None
-    period = int(np.ceil(2 * np.pi / step))
-    recent = []
+    period = 2 * np.pi / step
     for steps in range(1, max_steps + 1):
         th = th - step
         m = sample_matrices(lin, th)
@@ -246,19 +278,17 @@ def periodic_l1_bound(lin: dict, theta_out: np.ndarray, step: float, W: np.ndarr
         if n_noise:
             sq += np.sum(G[:, :, -n_noise:] ** 2, axis=2)
         L = L @ m["A"]
-        recent.append(term)
-        if len(recent) > period:
-            recent.pop(0)
         s = float(term.max())
         quiet = quiet + 1 if s <= tol * max(float(b.max()), 1e-300) else 0
-        if quiet >= 50 and steps >= period:
-            last = np.sum(recent, axis=0)
+        if quiet >= 50:
+            last = term
             break
     if last is None:
         raise EicError("the periodic impulse response did not decay within max_steps")
-    # Tail: the sum over the last period, continued geometrically at the monodromy's rate per period.
+    # Tail: the last terms continued geometrically at the monodromy's average rate per step.
     rho = float(monodromy_radius)
     if not rho < 1.0:
         raise EicError(f"the orbit is not stable (monodromy spectral radius {rho:.6g})")
-    tail = last * rho / (1.0 - rho)
+    r = rho ** (1.0 / period)
+    tail = last * r / (1.0 - r)
     return {"b": b + tail, "l2": np.sqrt(sq), "steps": steps, "tail": float(tail.max())}
