@@ -33,13 +33,13 @@ bounded.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 from typing import Optional
 
 import numpy as np
 
 from ..errors import ConfigurationError, EicError
+from .scenario_copies import analysis_copy, deterministic_copy  # noqa: F401 (public here)
 
 
 # ----------------------------------------------------------------------------- channels
@@ -376,40 +376,6 @@ def _two_sided_tail(kappa: float) -> float:
 
 # ----------------------------------------------------------------------------- runs
 
-def analysis_copy(scenario):
-    """A copy of a scenario at the upright: zero reference, no push, no noise, quantisation or Coulomb.
-
-    Parameters
-    ----------
-    scenario : Scenario
-        A validated scenario (left unchanged).
-    """
-    s = copy.deepcopy(scenario)
-    s.reference = {}
-    s.disturbance = None
-    s.initial_state = {}
-    s.initial_velocity = {}
-    if getattr(s, "training_gap_options", False) is None:  # a learned model keeps its training data
-        s.training_gap_options = dict(s.gap_options)
-    s.gap_options = dict(s.gap_options, noise_std=0.0, encoder_counts=0,
-                         coulomb_actuated=0.0, coulomb_unactuated=0.0)
-    return s.validate()
-
-
-def deterministic_copy(scenario):
-    """A copy of a scenario without Coulomb friction, quantisation and noise (all else kept).
-
-    Parameters
-    ----------
-    scenario : Scenario
-        A validated scenario (left unchanged).
-    """
-    s = copy.deepcopy(scenario)
-    if getattr(s, "training_gap_options", False) is None:  # a learned model keeps its training data
-        s.training_gap_options = dict(s.gap_options)
-    s.gap_options = dict(s.gap_options, noise_std=0.0, encoder_counts=0,
-                         coulomb_actuated=0.0, coulomb_unactuated=0.0)
-    return s.validate()
 
 
 def error_of_arrays(arrays: dict) -> np.ndarray:
@@ -453,7 +419,7 @@ def certified_bound(result, kappa: float = 4.0, channels: Optional[LoopChannels]
         ``True``: simulate the deterministic loop over the whole run. Default: with a
         periodic reference, no push and a run longer than the steady window plus 1.25
         reference periods, simulate it only to there and take later samples from its
-        periodic orbit (:func:`~eic_drake.analysis.orbit_bound.deterministic_errors_from_orbit`,
+        periodic orbit (:func:`~eic_drake.analysis.orbit.deterministic_errors_from_orbit`,
         docs/bounds.md#orbit-bound); the re-simulation otherwise.
 
     Returns
@@ -487,7 +453,7 @@ def certified_bound(result, kappa: float = 4.0, channels: Optional[LoopChannels]
     b_worst = l1_bound(channels, W_worst)["b"]
     notes[-1] = (f"encoder noise white Gaussian: its filtered response within {kappa:g} of its standard "
                  f"deviation per component (probability {_two_sided_tail(kappa):.1e} per sample of exceeding)")
-    from .orbit_bound import deterministic_errors_from_orbit
+    from .orbit import deterministic_errors_from_orbit
 
     t = result.arrays["t"]
     from_orbit = None

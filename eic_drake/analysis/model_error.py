@@ -42,6 +42,7 @@ from pydrake.systems.analysis import Simulator
 
 from ..errors import EicError
 from .bound import LoopChannels, l1_bound
+from .periodic import fundamental_frequency  # noqa: F401 (public here)
 
 
 class TimedPeriodMap:
@@ -273,26 +274,6 @@ def structured_remainder_bound(ch: LoopChannels, R_x: np.ndarray, directions: in
                         ch.error_names, ch.period, ch.fixed_point_residual)
     b = l1_bound(main, W_s)["b"] + l1_bound(full, res)["b"]
     return b, {"directions": p, "direction_bounds": [float(v) for v in W_s], "residual_max": float(res.max())}
-
-
-def fundamental_frequency(terms, tol: float = 1e-9) -> float:
-    """The reference's fundamental ``ω0`` (every term's frequency an integer multiple), or 0 if none.
-
-    Parameters
-    ----------
-    terms : list of (k, 3) array_like
-        ``[A, ω, φ]`` per term and actuated coordinate.
-    tol : float
-        Relative tolerance of the integer ratios.
-    """
-    ws = sorted({float(w) for tt in terms for _, w, _ in np.asarray(tt, float).reshape(-1, 3) if w > 0})
-    if not ws:
-        return 0.0
-    for div in range(1, 65):  # ω0 = ω_min / div
-        w0 = ws[0] / div
-        if all(abs(w / w0 - round(w / w0)) < tol * w / w0 for w in ws):
-            return w0
-    return 0.0
 
 
 def _fourier_design(theta: np.ndarray, H: int) -> np.ndarray:

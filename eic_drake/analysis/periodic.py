@@ -292,3 +292,23 @@ def periodic_l1_bound(lin: dict, theta_out: np.ndarray, step: float, W: np.ndarr
     r = rho ** (1.0 / period)
     tail = last * r / (1.0 - r)
     return {"b": b + tail, "l2": np.sqrt(sq), "steps": steps, "tail": float(tail.max())}
+
+
+def fundamental_frequency(terms, tol: float = 1e-9) -> float:
+    """The reference's fundamental ``ω0`` (every term's frequency an integer multiple), or 0 if none.
+
+    Parameters
+    ----------
+    terms : list of (k, 3) array_like
+        ``[A, ω, φ]`` per term and actuated coordinate.
+    tol : float
+        Relative tolerance of the integer ratios.
+    """
+    ws = sorted({float(w) for tt in terms for _, w, _ in np.asarray(tt, float).reshape(-1, 3) if w > 0})
+    if not ws:
+        return 0.0
+    for div in range(1, 65):  # ω0 = ω_min / div
+        w0 = ws[0] / div
+        if all(abs(w / w0 - round(w / w0)) < tol * w / w0 for w in ws):
+            return w0
+    return 0.0
