@@ -36,6 +36,9 @@ import numpy as np
 
 from ..errors import ConfigurationError, ModelError
 
+#: Queries :meth:`ParametricPart.terms` remembers (a control period makes about four).
+MEMO_QUERIES = 8
+
 #: Velocity scale of the smooth Coulomb feature ``tanh(q̇ / v_s)`` (rad/s).
 COULOMB_VELOCITY = 0.05
 
@@ -258,14 +261,47 @@ class ParametricPart:
             self.w[c] = b[k:]
 
     def terms(self, q, v):
-        """``(A_iv, h(q, q̇))``.
+        """``(A_iv, h(q, q̇))``, ``h_c = Σ_f w_cf Φ_rest,cf`` (:meth:`PhysicalBasis.rest`; docs/gp-speed.md#parametric-part).
+
+        The same values as ``einsum(basis.rest(q, q̇), w)`` bit for bit, with three plant calls
+        (positions, velocities set once; one gravity evaluation shared by the actuated and
+        unactuated rows). The last :data:`MEMO_QUERIES` queries are remembered: a control
+        period asks at the measured state twice (the estimator, then the law's model after
+        its BEM candidates), and the second answer is the first (a pure function of
+        ``(q, q̇)``: no simulation state).
 
         Parameters
         ----------
         q, v : (N,) array_like
             Plant positions and velocities.
         """
-        return self.A, np.einsum("cf,cf->c", self.basis.rest(q, v), self.w)
+        q = np.asarray(q, float)
+        v = np.asarray(v, float)
+        key = q.tobytes() + v.tobytes()
+        memo = self.__dict__.setdefault("_memo", {})
+        w = self.w.tobytes()
+        if memo.get("w") != w:  # coefficients changed in place: forget
+            memo.clear()
+            memo["w"] = w
+        elif key in memo:
+            return self.A, memo[key].copy()
+        basis = self.basis
+        plant, ctx = basis._plant, basis._context
+        plant.SetPositions(ctx, q)
+        plant.SetVelocities(ctx, v)
+        g = plant.CalcGravityGeneralizedForces(ctx).tolist()
+        bias = plant.CalcBiasTerm(ctx).tolist()
+        rest = np.empty((basis.N, len(PhysicalBasis.FEATURES)))
+        rest[:, 0] = [-gc if act else bc - gc for act, gc, bc in zip(basis.actuated.tolist(), g, bias)]
+        rest[:, 1] = v
+        rest[:, 2] = np.tanh(v / COULOMB_VELOCITY)
+        rest[:, 3] = 1.0
+        h = np.einsum("cf,cf->c", rest, self.w)
+        if len(memo) > MEMO_QUERIES:
+            memo.clear()
+            memo["w"] = w
+        memo[key] = h
+        return self.A, h.copy()
 
     def to_json(self) -> dict:
         """The part as JSON-able metadata (robot, columns, coefficients)."""
