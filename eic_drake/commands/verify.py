@@ -102,6 +102,7 @@ def bound_rows(b: dict):
             ("ℓ1 bound b per component (" + ", ".join(b["error_names"]) + ")",
              ", ".join(f"{x:.4g}" for x, _ in zip(b["b"], b["error_names"]))),
             ("max ‖e_nom‖ of the deterministic loop", b["deterministic_max"]),
+            ("deterministic loop", b.get("deterministic_source", "simulated: the whole run length")),
             ("certified radius", b["radius"]),
             ("observed max ‖e_q‖ (steady)", b["observed_max"]),
             ("ratio radius / observed", b["ratio"]),
@@ -117,6 +118,17 @@ def bound_rows(b: dict):
                  ("model-error bound: samples with ‖e_q‖ ≤ radius", me["inside_fraction"])]
     elif me:
         rows.append(("model-error bound", f"not available: {me.get('reason', '')}"))
+    ob = b.get("orbit") or {}
+    if ob.get("available"):
+        rows += [("orbit bound (linearised along the periodic orbit): certified radius", ob["radius"]),
+                 ("orbit bound: ratio radius / observed", ob["ratio"]),
+                 ("orbit bound: reference period (s)", ob["orbit_period"]),
+                 ("orbit bound: max ‖e_orb‖ of the orbit", ob["orbit_max"]),
+                 ("orbit bound: monodromy spectral radius", ob["monodromy_spectral_radius"]),
+                 ("orbit bound: samples with ‖e_q‖ ≤ radius", ob["inside_fraction"])]
+    elif ob:
+        rows.append(("orbit bound", f"not available: {ob.get('reason', '')}; {ob.get('method', '')}"
+                     + ("" if ob.get("radius") is None else f" radius {ob['radius']:.4g}, ratio {ob['ratio']:.4g}")))
     return rows
 
 
