@@ -191,3 +191,29 @@ def test_literal_input_makes_the_bem_degenerate(furuta_data):
     # gravity slope (nominal S^n1 alone: −1 V/rad; the robot scaled to the model: ≈ −0.9).
     assert abs(slopes["q,v,a"]) < 1e-3
     assert -1.5 < slopes["q,v,a_a"] < -0.2
+
+
+def test_a_data_run_that_falls_keeps_its_balanced_part_and_is_named():
+    """Leg, hardware gap, seed 4: the data run with reference × [0.6, 1.2, 1.2] falls at 0.8 s.
+    The log keeps that run's samples up to FALL_MARGIN before the fall, the other run whole, the
+    run indices intact (the instruments are per run), and its status names the fall."""
+    import dataclasses
+
+    from eic_drake.diagrams.gp import data_settings
+    from eic_drake.experiment import make_scenario
+    from eic_drake.gp.data import FALL_MARGIN
+    from eic_drake.gp.instrumental import run_index
+
+    base = data_settings(make_scenario("leg3-peic-gp", {"gap": "hardware", "nominal": "physical",
+                                                        "gp_channels": "actuated"}, seed=4))
+    settings = dataclasses.replace(base, duration=3.0, runs=[[0.6, 1.2, 1.2], [1.0, 1.0, 0.0]])
+    data = collect(settings)
+    assert data.status.startswith("partial: run 1 ") and "fell at" in data.status
+    idx = run_index(data.t)
+    first = data.t[idx == 0]
+    fell_at = float(data.status.split("fell at ")[1].split(" s")[0])
+    assert 0 < fell_at < 3.0 and first[-1] < fell_at - FALL_MARGIN + 1e-9
+    assert data.t[idx == 1][-1] == pytest.approx(3.0, abs=0.01) and idx.max() == 1
+    assert len(data.q) == len(data.t) == len(data.a) == len(data.u_filtered) == len(data.q_true)
+    with pytest.raises(Exception, match="every data run"):
+        collect(dataclasses.replace(settings, runs=[[0.6, 1.2, 1.2]]))

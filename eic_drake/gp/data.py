@@ -216,6 +216,10 @@ class DataSettings:
         return settings_hash(dataclasses.asdict(self))
 
 
+#: Seconds of a fallen data run dropped before its fall (docs/gp.md#data): the samples of the
+#: fall itself are not the robot's balancing behaviour.
+FALL_MARGIN = 0.5
+
 #: Gains of the ``peic`` data controller (docs/findings.md's leg recipe).
 DATA_PEIC_GAINS = (15.0, 3.0, 1000.0, 100.0)
 
@@ -377,7 +381,8 @@ class DataLog:
     q_true : (T, N) ndarray
         True plant positions.
     status : str
-        ``ok`` (a data run that falls raises instead).
+        ``ok``, or ``partial: ...`` naming the data runs that fell (their samples up to
+        :data:`FALL_MARGIN` s before the fall are kept; :func:`collect`).
     wall_s : float
         Wall-clock seconds of the runs.
     partition : Partition
@@ -440,11 +445,14 @@ def collect(settings: DataSettings, progress: bool = False) -> DataLog:
     -------
     DataLog
 
+    A data run that loses balance keeps its samples up to :data:`FALL_MARGIN` s before the
+    fall (at least its first sample, so that the runs keep their indices) and the log's
+    ``status`` names it; the other runs are complete.
+
     Raises
     ------
     ConfigurationError
-        If a data run loses balance (the settings do not stabilise the robot: the log
-        would end in a fall).
+        If every data run loses balance (the settings do not stabilise the robot).
     """
     settings.validate()
     motor = DcMotorParameters(voltage_limit=settings.input_limit) if settings.motor else None
@@ -462,7 +470,7 @@ def collect(settings: DataSettings, progress: bool = False) -> DataLog:
         return DitheredController(base, settings.dither, 1.0 / settings.rate)
 
     N = len(partition.joint_names)
-    parts = []
+    parts, fell = [], []
     wall = 0.0
     for r, variation in enumerate(settings.runs or [[1.0, 1.0, 0.0]]):
         terms = varied_reference(settings.reference, variation)
@@ -477,9 +485,19 @@ def collect(settings: DataSettings, progress: bool = False) -> DataLog:
         if progress:
             print(f"  data run {r + 1}/{len(settings.runs or [0])}: reference × {variation}", file=sys.stderr, flush=True)
         log = simulate(loop, settings.duration, q0, v0, label="data")
+        if log.status == "interrupted":
+            raise KeyboardInterrupt("data run interrupted")
         if log.status != "ok":
-            raise ConfigurationError(f"data run {r + 1} on {settings.robot} (reference variation {variation}) lost "
-                                     f"balance at {log.diverged_at:.2f} s ({log.reason}): change the excitation")
+            fell.append(f"run {r + 1} (reference × {variation}) fell at {log.diverged_at:.2f} s ({log.reason})")
+            if len(fell) == len(settings.runs or [0]):
+                raise ConfigurationError(f"every data run on {settings.robot} lost balance; the last: "
+                                         f"{fell[-1]}: change the excitation")
+            if progress:
+                print(f"  data {fell[-1]}: its samples up to {FALL_MARGIN:g} s before the fall are kept",
+                      file=sys.stderr, flush=True)
+            keep = max(1, int(np.searchsorted(log.t, log.diverged_at - FALL_MARGIN)))
+            log = dataclasses.replace(log, t=log.t[:keep], state=log.state[:keep], estimate=log.estimate[:keep],
+                                      u=log.u[:keep], extra={k: v[:keep] for k, v in log.extra.items()})
         T, bw = 1.0 / settings.rate, settings.estimator_bandwidth
         u_f = filter_like_acceleration(log.u, T, bw)
         q, v = log.estimate[:, :N], log.estimate[:, N:]
@@ -488,7 +506,8 @@ def collect(settings: DataSettings, progress: bool = False) -> DataLog:
         parts.append((log.t, q, v, log.extra["a_est"], log.u, u_f, log.state[:, :N]))
         wall += log.wall_s
     cat = [np.concatenate([p[k] for p in parts]) for k in range(7)]
-    return DataLog(settings, *cat[:6], cat[6], "ok", wall, partition)
+    status = "ok" if not fell else "partial: " + "; ".join(fell)
+    return DataLog(settings, *cat[:6], cat[6], status, wall, partition)
 
 
 def residual_targets(data: DataLog, nominal: DynamicsModel) -> np.ndarray:
