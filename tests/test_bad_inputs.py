@@ -891,6 +891,7 @@ class _FullDisk:
     def __init__(self, limit):
         self.limit = limit
         self.written = 0
+        self.refused = None  # size of the write that did not fit
 
     def __call__(self, path, mode="wb"):
         outer = self
@@ -900,6 +901,7 @@ class _FullDisk:
             def write(self, data):
                 room = outer.limit - outer.written
                 if len(data) > room:
+                    outer.refused = len(data)
                     f.write(bytes(data)[:max(room, 0)])
                     outer.written = outer.limit
                     raise OSError(errno.ENOSPC, "No space left on device", str(path))
@@ -985,11 +987,15 @@ def test_disk_full_during_a_study_keeps_the_complete_records(tmp_path, monkeypat
     from eic_drake.analysis.montecarlo import run_monte_carlo
 
     records = tmp_path / "records.jsonl"
-    monkeypatch.setattr(eio, "_open", _FullDisk(1500))  # room for one or two records, not four
+    disk = _FullDisk(1500)  # room for one or two records, not four
+    monkeypatch.setattr(eio, "_open", disk)
     with ThreadPoolExecutor(1) as pool, pytest.raises(DiskFullError, match="disk full"):
         run_monte_carlo("furuta-eic", 4, executor=pool, duration=0.05, progress=False, records_path=records)
     lines = records.read_text().splitlines()
-    assert 1 <= len(lines) < 4 and records.read_text().endswith("\n")
+    kept = len(records.read_bytes())
+    # exactly the records that fitted: the next one's write is the one the full disk refused
+    assert lines and len(lines) < 4 and records.read_text().endswith("\n")
+    assert disk.refused is not None and kept + disk.refused > 1500
     assert len(records.read_bytes()) <= 1500  # only what fitted before the disk filled, no partial line
     assert [json.loads(line)["status"] for line in lines] == ["ok"] * len(lines)
 

@@ -71,7 +71,12 @@ def test_model_error_bound_contains_a_furuta_run():
     me = res.metrics["bound"]["model_error"]
     assert me["available"], me
     assert me["inside_fraction"] == 1.0 and me["contained_fraction"] == 1.0
-    assert 1.0 < me["ratio"] <= 5.0  # the goal of the issue, on the Furuta
+    # the ratio recomputed from the log itself: the bound's radius against the largest steady error
+    from eic_drake.analysis.bound import error_of_arrays
+    a = res.arrays
+    observed = np.max(np.linalg.norm(error_of_arrays(a), axis=1)[a["t"] >= res.scenario.steady_window])
+    assert me["ratio"] == pytest.approx(me["radius"] / observed, rel=1e-9)
+    assert observed < me["radius"] <= 5.0 * observed  # the goal of the issue, on the Furuta
     assert any(a.startswith("model-error bound") for a in res.metrics["bound"]["assumptions"])
 
 

@@ -7,6 +7,7 @@ and, for ``montecarlo``, that no worker process is left (docs/errors.md#interrup
 """
 
 import json
+import re
 import signal
 import subprocess
 import sys
@@ -78,7 +79,10 @@ def test_signal_during_run_keeps_log_and_metrics_and_replaces_the_earlier_run(tm
     assert "Traceback" not in stderr and "interrupted" in stderr.splitlines()[-1]
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "interrupted" and "status interrupted" in stdout
-    assert 1.0 <= metrics["final_time"] < 20.0
+    # Progress marks come once per simulated second: the run stopped after the last mark it
+    # printed and before the next one.
+    marks = [float(m) for m in re.findall(r"t =\s+([0-9.]+) / 20 s", stderr)]
+    assert marks and marks[-1] <= metrics["final_time"] < marks[-1] + 1.0 < 20.0
     log = np.load(out / "log.npz")
     assert log["t"][-1] == pytest.approx(metrics["final_time"], abs=2.5e-3)  # the log reaches the stop
     assert verify_folder(out) == []
@@ -99,6 +103,7 @@ def test_sigterm_to_montecarlo_stops_its_workers_keeps_records_and_resumes(tmp_p
         proc.communicate(timeout=10)[1]
     workers = _children(proc.pid)
     assert len(workers) >= 2  # two pool workers (and the resource tracker)
+    written = records.read_text().count("\n")
     proc.send_signal(signal.SIGTERM)
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
@@ -110,7 +115,9 @@ def test_sigterm_to_montecarlo_stops_its_workers_keeps_records_and_resumes(tmp_p
     study = json.loads((out / "montecarlo.json").read_text())
     assert study["options"]["status"] == "interrupted"
     kept = [json.loads(line) for line in records.read_text().splitlines()]
-    assert 1 <= len(kept) < 5 and len(study["records"]) == len(kept)
+    # every record written before the signal is kept, the two runs in flight at most added,
+    # and the study stopped short of its 5 runs
+    assert written <= len(kept) <= written + 2 and len(kept) < 5 and len(study["records"]) == len(kept)
     assert verify_folder(out, "montecarlo.json") == []
 
     # Without --resume the unfinished study is not silently thrown away.
@@ -152,6 +159,7 @@ def test_dask_scheduler_going_away_mid_study_keeps_the_records(tmp_path):
                                  "--executor", "dask", "--scheduler", address, "--timeout", "3", "--out", str(out),
                                  "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         assert _wait_for(lambda: (out / "records.jsonl").is_file(), 120, proc), proc.communicate(timeout=10)[1]
+        written = (out / "records.jsonl").read_text().count("\n")
         sched.kill()
         t0 = time.time()
         _, stderr = proc.communicate(timeout=60)
@@ -164,7 +172,9 @@ def test_dask_scheduler_going_away_mid_study_keeps_the_records(tmp_path):
     assert stderr.strip().splitlines()[-1].startswith("eic-drake: error: ")
     assert "records.jsonl (--resume continues)" in stderr
     kept = [json.loads(line) for line in (out / "records.jsonl").read_text().splitlines()]
-    assert 1 <= len(kept) < 6 and all(r["status"] != "failed" for r in kept)
+    # what was written before the scheduler went away is kept (one worker: at most its run in
+    # flight added), and the study did not complete
+    assert written <= len(kept) <= written + 1 and len(kept) < 6 and all(r["status"] != "failed" for r in kept)
 
 
 def test_sigint_during_faults_stops_the_catalogue_at_the_interrupted_run(tmp_path):
