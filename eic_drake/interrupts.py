@@ -7,16 +7,19 @@ simulation (``faults``, ``reproduce``, ``train``'s data runs) is stopped there:
 :func:`raise_if_pending`, called as each simulation starts, raises again. A second
 signal while the command is finishing exits the process at once (code 130).
 
-Outside the command line nothing is installed and nothing is pending: a library user's
-Ctrl-C is Python's own.
+Outside the command line a library user's Ctrl-C is Python's own; for the length of one
+simulation :func:`recorded` also counts it, so that the run's monitor stops the run even when
+the ``KeyboardInterrupt`` is lost on its way through Drake's C++.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
+import threading
 
-_STATE = {"count": 0, "installed": False}
+_STATE = {"count": 0, "installed": False, "recording": False}
 
 
 def handler(signum, frame):
@@ -57,9 +60,35 @@ def restore(previous: dict):
     _STATE["count"] = 0
 
 
+@contextlib.contextmanager
+def recorded():
+    """For one simulation: Python's own SIGINT handler also counts the signal (:func:`pending`).
+
+    Only in the main thread, only over Python's default handler and only when the command
+    line's :func:`handler` is not installed (that one counts already); a caller's own handler
+    is left alone. The handler it puts in place still raises ``KeyboardInterrupt``.
+    """
+    wrap = (not _STATE["installed"] and threading.current_thread() is threading.main_thread()
+            and signal.getsignal(signal.SIGINT) is signal.default_int_handler)
+    previous = None
+    if wrap:
+        def counting(signum, frame):
+            _STATE["count"] += 1
+            raise KeyboardInterrupt
+
+        previous = signal.signal(signal.SIGINT, counting)
+        _STATE["recording"] = True
+    try:
+        yield
+    finally:
+        if wrap:
+            signal.signal(signal.SIGINT, previous)
+            _STATE["recording"], _STATE["count"] = False, 0
+
+
 def pending() -> bool:
-    """Whether the command line received SIGINT or SIGTERM during the current command."""
-    return _STATE["installed"] and _STATE["count"] > 0
+    """Whether SIGINT or SIGTERM arrived during the current command (or :func:`recorded` run)."""
+    return (_STATE["installed"] or _STATE["recording"]) and _STATE["count"] > 0
 
 
 def raise_if_pending():

@@ -20,9 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import signal
 import sys
-import threading
 import time
 from typing import Optional
 
@@ -224,12 +222,13 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
         state["status"], state["reason"] = status, reason
         return EventStatus.ReachedTermination(loop.diagram, reason)
 
-    # A Ctrl-C is recorded as well as raised: if the KeyboardInterrupt is lost on its way
-    # through Drake's C++ (raised where Python can only print it), the next check stops.
-    flagged = _flag_interrupts()
+    # A Ctrl-C is counted as well as raised (interrupts.recorded): if the KeyboardInterrupt is
+    # lost on its way through Drake's C++ (raised where Python can only print it), the next
+    # check stops the run.
+    pending = interrupts.pending
 
     def check(t, x):
-        if flagged[0] or interrupts.pending():
+        if pending():
             return stop("interrupted", "interrupted (signal)")
         xl = x.tolist()
         # A NaN or an infinity makes the sum non-finite (inf - inf is NaN).
@@ -260,8 +259,9 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
         simulator.set_monitor(lambda root: check(root.get_time(),
                                                  plant_context.get_continuous_state_vector().CopyToVector()))
     try:
-        simulator.Initialize()
-        simulator.AdvanceTo(duration)
+        with interrupts.recorded():
+            simulator.Initialize()
+            simulator.AdvanceTo(duration)
     except KeyboardInterrupt:
         state["status"], state["reason"] = "interrupted", "interrupted (KeyboardInterrupt)"
     except RuntimeError as exc:
@@ -275,7 +275,6 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
     finally:
         if monitor is not None:
             monitor.arm(None)
-        _unflag_interrupts(flagged)
     wall = time.perf_counter() - start
     stopped = state["status"] != "ok"
     if progress and not stopped and state["printed"] < duration - 1e-9:
@@ -297,31 +296,6 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
                   diagnostics=data["diagnostics"], extra=extra,
                   status=state["status"], diverged_at=float(context.get_time()) if stopped else None,
                   reason=state["reason"], wall_s=wall, integrator_stats=_stats(simulator))
-
-
-def _flag_interrupts() -> list:
-    """Wrap Python's default SIGINT handler for one run: it also sets ``flag[0]``.
-
-    Only in the main thread and only over Python's own handler (a caller's handler, the
-    command line's included, is left alone: the command line's is read through
-    :func:`eic_drake.interrupts.pending`). Returns ``[flag, previous handler or None]``.
-    """
-    flag = [False, None]
-    if threading.current_thread() is threading.main_thread() \
-            and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
-        def handler(signum, frame):
-            flag[0] = True
-            raise KeyboardInterrupt
-
-        flag[1] = signal.signal(signal.SIGINT, handler)
-    return flag
-
-
-def _unflag_interrupts(flag: list):
-    """Put back the handler :func:`_flag_interrupts` replaced."""
-    if flag[1] is not None:
-        signal.signal(signal.SIGINT, flag[1])
-        flag[1] = None
 
 
 def _stats(simulator) -> dict:

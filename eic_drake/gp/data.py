@@ -487,6 +487,7 @@ def collect(settings: DataSettings, progress: bool = False) -> DataLog:
         log = simulate(loop, settings.duration, q0, v0, label="data")
         if log.status == "interrupted":
             raise KeyboardInterrupt("data run interrupted")
+        keep = len(log.t)
         if log.status != "ok":
             fell.append(f"run {r + 1} (reference × {variation}) fell at {log.diverged_at:.2f} s ({log.reason})")
             if len(fell) == len(settings.runs or [0]):
@@ -496,14 +497,13 @@ def collect(settings: DataSettings, progress: bool = False) -> DataLog:
                 print(f"  data {fell[-1]}: its samples up to {FALL_MARGIN:g} s before the fall are kept",
                       file=sys.stderr, flush=True)
             keep = max(1, int(np.searchsorted(log.t, log.diverged_at - FALL_MARGIN)))
-            log = dataclasses.replace(log, t=log.t[:keep], state=log.state[:keep], estimate=log.estimate[:keep],
-                                      u=log.u[:keep], extra={k: v[:keep] for k, v in log.extra.items()})
         T, bw = 1.0 / settings.rate, settings.estimator_bandwidth
         u_f = filter_like_acceleration(log.u, T, bw)
         q, v = log.estimate[:, :N], log.estimate[:, N:]
         if settings.filter_inputs:
             q, v = filter_like_acceleration(q, T, bw), filter_like_acceleration(v, T, bw)
-        parts.append((log.t, q, v, log.extra["a_est"], log.u, u_f, log.state[:, :N]))
+        # The filters are causal: cutting after filtering keeps the samples before the cut as they are.
+        parts.append(tuple(x[:keep] for x in (log.t, q, v, log.extra["a_est"], log.u, u_f, log.state[:, :N])))
         wall += log.wall_s
     cat = [np.concatenate([p[k] for p in parts]) for k in range(7)]
     status = "ok" if not fell else "partial: " + "; ".join(fell)
