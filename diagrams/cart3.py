@@ -373,7 +373,7 @@ cart3_lqr = Experiment("cart3-lqr", "triple cart, discrete LQR with output-regul
 # 0.9 s mild). Default "q,v".
 
 try:  # the GP package is optional for the rest of this module
-    from eic_drake.gp.data import DitheredController, filter_like_acceleration, input_dims
+    from eic_drake.gp.data import FALL_MARGIN, DitheredController, filter_like_acceleration, input_dims
     from eic_drake.gp.estimator import acceleration_extra, gp_extra
     from eic_drake.gp.fit import fit_gp
     from eic_drake.gp.regression import GpResidual
@@ -400,6 +400,16 @@ class CeicGpScenario(CeicScenario):
         Per data run, the reference's ``[amplitude factor, frequency factor]``.
     dither : list of [float, float]
         Input dither terms ``[amplitude (N), frequency (rad/s)]``.
+    gp_inputs : str
+        GP input set of the ``plain`` formulation.
+    gp_formulation : str
+        ``inertial`` (identified robot) or ``plain`` (GP over the URDF).
+    id_rounds : int
+        Identification rounds.
+    id_prior : float
+        Relative prior standard deviation of the inertial parameters.
+    training_gap_options : dict, optional
+        Gap options of the data runs (default: the run's).
     """
 
     points: int = 500
@@ -410,9 +420,27 @@ class CeicGpScenario(CeicScenario):
     #: GP inputs (``eic_drake.gp.data.INPUT_SETS``): ``q,v`` keeps the noisy measured
     #: accelerations out of the control (see the issue note).
     gp_inputs: str = "q,v"
+    #: ``inertial``: the cascade on the robot identified from the data runs (the URDF's
+    #: mass-matrix and gravity features, re-weighted; :mod:`eic_drake.diagrams.cart3_id`);
+    #: ``plain``: a GP on ``gp_inputs`` over the URDF (the previous formulation).
+    gp_formulation: str = "inertial"
+    #: Identification rounds (``inertial``): round 1 collects with the URDF's cascade, the next
+    #: ones with the previous round's model.
+    id_rounds: int = 2
+    #: Relative prior standard deviation of the identified inertial parameters.
+    id_prior: float = 0.25
+    #: Reality-gap options of the data runs when they differ from the run's (``analyze`` and the
+    #: run's linearised metrics turn noise and friction off in the loop but keep the model).
+    training_gap_options: Optional[dict] = None
 
     def validate(self):
         super().validate()
+        if self.gp_formulation not in ("inertial", "plain"):
+            raise ConfigurationError(f"gp_formulation must be 'inertial' or 'plain', got '{self.gp_formulation}'")
+        if not (isinstance(self.id_rounds, int) and self.id_rounds >= 1):
+            raise ConfigurationError(f"id_rounds must be an integer >= 1, got {self.id_rounds}")
+        if not (np.isfinite(self.id_prior) and self.id_prior > 0):
+            raise ConfigurationError(f"id_prior must be > 0, got {self.id_prior}")
         if self.gp_inputs not in ("q,v", "q,v,a_a", "q,v,a"):
             raise ConfigurationError(f"gp_inputs must be 'q,v', 'q,v,a_a' or 'q,v,a', got '{self.gp_inputs}'")
         if not (isinstance(self.points, int) and self.points >= 5):
@@ -424,7 +452,15 @@ class CeicGpScenario(CeicScenario):
         return self
 
 
+def _training_scenario(scenario: CeicGpScenario) -> CeicGpScenario:
+    """The scenario of the data runs (its ``training_gap_options`` as the gap options)."""
+    if scenario.training_gap_options is None:
+        return scenario
+    return dataclasses.replace(scenario, gap_options=dict(scenario.training_gap_options), training_gap_options=None)
+
+
 def _data_key(scenario: CeicGpScenario) -> dict:
+    scenario = _training_scenario(scenario)
     return {"robot": scenario.robot, "gap": scenario.gap, "gap_options": scenario.gap_options, "seed": scenario.seed,
             "rate": scenario.rate, "estimator_bandwidth": scenario.estimator_bandwidth,
             "input_limit": scenario.input_limit, "reference": _data_reference(scenario), "gains": [TUNED_A, TUNED_B],
@@ -437,25 +473,25 @@ def _data_reference(scenario) -> list:
     return scenario.reference.get("x") or [[2.0, 0.8]]
 
 
-def collect_cart_data(scenario: CeicGpScenario):
-    """Data runs of the cart (module comment above); returns ``(X, Y, t)`` in plant coordinates.
+def _data_runs(scenario: CeicGpScenario, model: DynamicsModel, progress: bool = False):
+    """The data runs on the robot with the scenario's gap: the flat CEIC on ``model`` with the
+    tuned gains plus the input dither, one run per ``data_runs`` entry, each cut at its fall.
 
-    Parameters
-    ----------
-    scenario : CeicGpScenario
-        The scenario.
+    Returns ``[(log, keep_fall, keep_margin)]``: the run's log, the samples before the fall
+    (all of them when it balanced) and those up to :data:`~eic_drake.gp.data.FALL_MARGIN` s
+    before it.
     """
-    physical = cart_model(scenario)
-    N = physical.n + physical.m
+    from eic_drake.simulation import simulate
+
+    scenario = _training_scenario(scenario)
     T, bw = 1.0 / scenario.rate, scenario.estimator_bandwidth
     base_scenario = dataclasses.replace(scenario, variant="flat")
-    Xs, Ys, ts = [], [], []
+    out = []
     for amp, freq in scenario.data_runs:
         terms = [[[float(t[0]) * amp, float(t[1]) * freq] for t in _data_reference(scenario)]]
 
         def factory():
-            ctrl = CeicController(physical, CascadeGains(list(TUNED_A), list(TUNED_B)), scenario.rate,
-                                  variant="flat")
+            ctrl = CeicController(model, CascadeGains(list(TUNED_A), list(TUNED_B)), scenario.rate, variant="flat")
             return DitheredController(ctrl, [scenario.dither], T)
 
         loop = build_closed_loop(scenario.robot, lambda partition: factory(), rate=scenario.rate,
@@ -463,25 +499,60 @@ def collect_cart_data(scenario: CeicGpScenario):
                                  input_limit=scenario.input_limit, estimator_bandwidth=bw, extra=acceleration_extra)
         q0, v0 = initial_conditions(dataclasses.replace(base_scenario, initial_state=dict(SMALL_INITIAL_STATE)),
                                     loop.partition, SumOfSinusoids(terms))
-        from eic_drake.simulation import simulate
-
         log = simulate(loop, scenario.data_duration, q0, v0, label="cart data")
+        if log.status == "interrupted":
+            raise KeyboardInterrupt("cart data run interrupted")
+        keep = keep_margin = len(log.t)
         if log.status != "ok":
-            raise ConfigurationError(f"cart data run (reference × [{amp}, {freq}]) lost balance at "
-                                     f"{log.diverged_at:.2f} s: reduce the dither or the reference")
+            keep = int(np.searchsorted(log.t, log.diverged_at))
+            keep_margin = int(np.searchsorted(log.t, log.diverged_at - FALL_MARGIN))
+            if progress:
+                print(f"  cart data run (reference × [{amp}, {freq}], model '{model.name}') fell at "
+                      f"{log.diverged_at:.2f} s: its samples before the fall are kept", file=sys.stderr, flush=True)
+        out.append((log, keep, keep_margin))
+    return out
+
+
+def collect_cart_data(scenario: CeicGpScenario, model: Optional[DynamicsModel] = None):
+    """Data runs of the cart (module comment above); returns ``(X, Y, t)`` in plant coordinates.
+
+    Targets ``H^e = B ũ − D(q̂) q̂̈ − H(q̂, q̂̇)`` for ``model`` (default: the physical model),
+    which also runs the data controller. A run that falls keeps its samples up to
+    :data:`~eic_drake.gp.data.FALL_MARGIN` s before the fall (as :func:`eic_drake.gp.data.collect`).
+
+    Parameters
+    ----------
+    scenario : CeicGpScenario
+        The scenario.
+    model : DynamicsModel, optional
+        The model of the data controller and of the targets.
+
+    Raises
+    ------
+    ConfigurationError
+        If no run keeps a sample after the first second.
+    """
+    physical = cart_model(scenario) if model is None else model
+    N = physical.n + physical.m
+    T, bw = 1.0 / scenario.rate, scenario.estimator_bandwidth
+    Xs, Ys, ts = [], [], []
+    for log, _, keep in _data_runs(scenario, physical):
         u_f = filter_like_acceleration(log.u, T, bw)
         q = filter_like_acceleration(log.estimate[:, :N], T, bw)
         v = filter_like_acceleration(log.estimate[:, N:], T, bw)
         a = log.extra["a_est"]
-        B = loop.partition.actuation_matrix()
+        B = physical.partition.actuation_matrix()
         Y = np.empty_like(q)
         for k in range(len(log.t)):
             D, H = physical.plant_dynamics(q[k], v[k])
             Y[k] = B @ u_f[k] - D @ a[k] - H
-        keep = log.t >= 1.0
-        Xs.append(np.hstack([q, v, a])[keep])
-        Ys.append(Y[keep])
-        ts.append(log.t[keep])
+        use = (log.t >= 1.0) & (np.arange(len(log.t)) < keep)  # causal filters: the cut keeps what it keeps
+        Xs.append(np.hstack([q, v, a])[use])
+        Ys.append(Y[use])
+        ts.append(log.t[use])
+    if sum(len(t) for t in ts) == 0:
+        raise ConfigurationError("every cart data run lost balance within its first second: reduce the dither "
+                                 "or the reference")
     return np.vstack(Xs), np.vstack(Ys), np.concatenate(ts)
 
 
@@ -550,6 +621,12 @@ def build_ceic_gp(scenario: CeicGpScenario) -> Setup:
     """
     from eic_drake.dynamics import CorrectedDynamics
 
+    if scenario.gp_formulation == "inertial":
+        from .cart3_id import cart_identification
+
+        model, info = cart_identification(scenario, progress=True)
+        model.identification = info
+        return build_ceic(scenario, model)
     gp = cart_gp_model(scenario, progress=True)
     model = CorrectedDynamics(cart_model(scenario), gp)
     return build_ceic(scenario, model, extra=gp_extra(gp, wire_variance=False))
@@ -570,7 +647,10 @@ def cart3_gp_metrics(result) -> dict:
         A ``cart3-ceic-gp`` run.
     """
     out = cart3_metrics(result)
-    gp = getattr(getattr(result.setup.loop.controller, "model", None), "residual", None)
+    model = getattr(result.setup.loop.controller, "model", None)
+    if getattr(model, "identification", None) is not None:
+        out["identification"] = model.identification
+    gp = getattr(model, "residual", None)
     if gp is not None and "held_out" in gp.metadata:
         out["gp_held_out"] = gp.metadata["held_out"]
     return out
