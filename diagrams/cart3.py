@@ -424,9 +424,10 @@ class CeicGpScenario(CeicScenario):
     #: mass-matrix and gravity features, re-weighted; :mod:`eic_drake.diagrams.cart3_id`);
     #: ``plain``: a GP on ``gp_inputs`` over the URDF (the previous formulation).
     gp_formulation: str = "inertial"
-    #: Identification rounds (``inertial``): round 1 collects with the URDF's cascade, the next
-    #: ones with the previous round's model.
-    id_rounds: int = 2
+    #: Most identification rounds (``inertial``): round 1 collects with the URDF's cascade, the
+    #: next ones with the previous round's model; they stop at the first identified model whose
+    #: data runs all balance.
+    id_rounds: int = 4
     #: Relative prior standard deviation of the identified inertial parameters.
     id_prior: float = 0.25
     #: Reality-gap options of the data runs when they differ from the run's (``analyze`` and the

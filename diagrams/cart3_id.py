@@ -28,7 +28,7 @@ from eic_drake.gp.planar_id import InertialFit, Segment, bodies_of, fit_inertial
 from eic_drake.robots import make_plant, partition_of, urdf_directory
 
 #: Version of the identification (part of the cache key).
-ID_VERSION = 4
+ID_VERSION = 6
 #: Start (s) of the window of a validation run's mean tracking error.
 VALIDATION_WINDOW = 5.0
 
@@ -71,7 +71,8 @@ def _run_score(log, keep) -> tuple:
 
 def select_round(scores) -> int:
     """Index of the candidate model kept: among those whose validation runs all balanced, the
-    smallest mean tracking error; if none balanced them all, the latest mean fall time.
+    smallest mean tracking error; if none balanced them all, the most balanced runs, then the
+    latest mean fall time of the others.
 
     Parameters
     ----------
@@ -81,7 +82,8 @@ def select_round(scores) -> int:
     balanced = [r for r, runs in enumerate(scores) if all(b for b, _ in runs)]
     if balanced:
         return min(balanced, key=lambda r: np.mean([v for _, v in scores[r]]))
-    return max(range(len(scores)), key=lambda r: np.mean([v if not b else np.inf for b, v in scores[r]]))
+    return max(range(len(scores)), key=lambda r: (sum(b for b, _ in scores[r]),
+                                                   np.mean([v for b, v in scores[r] if not b])))
 
 
 def identify_cart(scenario, progress: bool = False):
@@ -90,7 +92,8 @@ def identify_cart(scenario, progress: bool = False):
     Round ``r`` runs the data controller on the model of round ``r − 1`` (round 1: the URDF),
     adds its runs to the data and fits candidate ``r`` on all of it. Candidate ``r``'s
     validation runs are round ``r + 1``'s data runs (after the last round, one more set of
-    runs that is not fitted). The model kept is :func:`select_round`'s among the URDF (candidate
+    runs that is not fitted). The rounds stop early at the first identified candidate whose
+    validation runs all balance. The model kept is :func:`select_round`'s among the URDF (candidate
     0, validated by round 1's runs) and the identified candidates: when the URDF's own runs all
     balance and no identified model balances its runs with a smaller tracking error, the URDF
     stays (then the "identified" row is the physical one). ``falls`` is (rounds + 1, runs): the fall time of each data run (NaN when it
@@ -121,8 +124,8 @@ def identify_cart(scenario, progress: bool = False):
             falls.append([np.nan if b else v for b, v in score])
             errors.append([v if b else np.nan for b, v in score])
             scores.append(score)
-            if r == rounds:
-                break
+            if r == rounds or (r > 0 and all(b for b, _ in score)):
+                break  # the last round, or an identified model that balanced all its runs
             segments += [Segment(log.t[:keep], log.estimate[:keep, :N], log.u[:keep]) for log, keep, _ in runs]
             fits.append(fit_inertial(plant, segments, T, prior=scenario.id_prior))
             model = identified_model(scenario, fits[-1], Path(work) / f"candidate{r + 1}.urdf")

@@ -19,8 +19,8 @@ robot identification, Gautier 1997), with ``q̇, q̈`` the derivatives of the fi
 and a ridge pull ``λ ‖(π − π_0) / s‖²`` toward the URDF's ``π_0`` (``s = |π_0|``, floor
 ``1e-3``): the parameters the data cannot separate (the base-parameter groupings of a
 chain) stay at the URDF's values. The unactuated rows (``B u = 0``) fix the ratios, the
-actuated row the scale. The known sensing delay is not assumed: the shift between ``u``
-and ``q`` (0–4 periods) is the one with the smallest residual.
+actuated row the scale. ``u`` is paired with the position estimate one period later (the
+sensor's delay).
 
 :func:`identified_urdf` writes the identified robot as a URDF (mass, centre of mass and
 ``I_yy`` of every body), so the controller's model is again a plain ``MultibodyPlant``.
@@ -290,49 +290,48 @@ def rest_regressor(plant, Q, V, eps: float = 1e-6) -> np.ndarray:
     return regressor(plant, Q, V, np.zeros_like(Q)) - Ddot
 
 
-def _prepare(plant, segments, period, cutoff, trim, shifts, smooth_cutoff, lag=0):
+def _prepare(plant, segments, period, cutoff, trim, shifts, smooth_cutoff, decimate=1):
     """Filtered regressor rows (once) and, per candidate shift, the filtered targets.
 
     ``F[d/dt(Y_p π) + Y_r π] = d/dt F[Y_p] π + F[Y_r] π = F[B u] − F[friction]``, ``F`` the
     zero-phase low-pass of :func:`smooth` at ``cutoff``; ``q̇`` is the derivative of ``q``
     smoothed at ``smooth_cutoff`` (a light smoothing of the measurement noise). Sample ``k``
-    of the positions is paired with ``u[k − shift]``.
+    of the positions is paired with ``u[k − shift]``. After the ``smooth_cutoff`` smoothing
+    (which also smooths ``u``) every ``decimate``-th sample is kept: the regressor, the
+    costly part, is evaluated at ``1 / (decimate · period)`` Hz.
     """
     from ..robots import partition_of
 
     B = partition_of(plant).actuation_matrix()
     shifts = [int(s) for s in shifts]
     lead = max(shifts)
-    rows_Y, rows_F, rows_t, rows_Z = [], [], {s: [] for s in shifts}, []
+    d = max(1, int(decimate))
+    h = period * d
+    rows_Y, rows_F, rows_t = [], [], {s: [] for s in shifts}
     flat = lambda X: X.reshape(len(X), -1)
     for seg in segments:
         T = len(seg.t)
-        if T <= 2 * trim + lead + lag + 2:
+        if T <= lead + d * (2 * trim + 2):
             continue
-        q = smooth(seg.q, period, smooth_cutoff)
-        v = np.gradient(q, period, axis=0)
+        q = smooth(seg.q, period, smooth_cutoff)[lead::d]
+        v = np.gradient(q, h, axis=0)
         Yp = momentum_regressor(plant, q, v)
         Yr = rest_regressor(plant, q, v)
         Fv = friction_features(v)
-        Phi = np.gradient(smooth(flat(Yp), period, cutoff), period, axis=0) + smooth(flat(Yr), period, cutoff)
-        Ff = smooth(flat(Fv), period, cutoff)
-        sl = slice(max(trim, lead) + lag, T - trim)
+        Phi = np.gradient(smooth(flat(Yp), h, cutoff), h, axis=0) + smooth(flat(Yr), h, cutoff)
+        Ff = smooth(flat(Fv), h, cutoff)
+        sl = slice(trim, len(q) - trim)
         rows_Y.append(Phi[sl].reshape(-1, *Yp.shape[1:]))
         rows_F.append(Ff[sl].reshape(-1, *Fv.shape[1:]))
-        lagged = slice(sl.start - lag, sl.stop - lag)
-        rows_Z.append(np.concatenate([Phi[lagged].reshape(-1, *Yp.shape[1:]), Ff[lagged].reshape(-1, *Fv.shape[1:])],
-                                     axis=2))
-        u = np.asarray(seg.u, float) @ B.T
+        u = smooth(np.asarray(seg.u, float) @ B.T, period, smooth_cutoff)
         for s in shifts:
-            shifted = np.vstack([np.repeat(u[:1], s, axis=0), u[:T - s]]) if s else u
-            rows_t[s].append(smooth(shifted, period, cutoff)[sl])
+            rows_t[s].append(smooth(u[lead - s::d][:len(q)], h, cutoff)[sl])
     if not rows_Y:
         raise ModelError("planar identification: no segment is longer than its trimmed edges")
-    return (np.concatenate(rows_Y), np.concatenate(rows_F), {s: np.concatenate(v) for s, v in rows_t.items()},
-            np.concatenate(rows_Z))
+    return np.concatenate(rows_Y), np.concatenate(rows_F), {s: np.concatenate(v) for s, v in rows_t.items()}
 
 
-def _weighted_fit(Y, F, tau, w, pi0, prior, friction_prior, samples_per_dof, Z=None):
+def _weighted_fit(Y, F, tau, w, pi0, prior, friction_prior, samples_per_dof):
     """MAP estimate: ``Σ ‖w ⊙ ([Y F] θ − τ)‖² / samples_per_dof + ‖(π − π_0) / (prior s)‖² + ‖φ / friction_prior‖²``."""
     T, N, P = Y.shape
     Phi = (np.concatenate([Y, F], axis=2) * w[None, :, None]).reshape(T * N, -1) / np.sqrt(samples_per_dof)
@@ -343,18 +342,14 @@ def _weighted_fit(Y, F, tau, w, pi0, prior, friction_prior, samples_per_dof, Z=N
     R[P + np.arange(2 * N), P + np.arange(2 * N)] = 1.0 / friction_prior
     r = np.zeros(P + 2 * N)
     r[:P] = pi0 / sp
-    if Z is None:
-        theta = np.linalg.lstsq(np.vstack([Phi, R]), np.concatenate([y, r]), rcond=None)[0]
-    else:  # instrumental variables: (Zᵀ Φ + Rᵀ R) θ = Zᵀ y + Rᵀ r
-        Zw = (Z * w[None, :, None]).reshape(T * N, -1) / np.sqrt(samples_per_dof)
-        theta = np.linalg.solve(Zw.T @ Phi + R.T @ R, Zw.T @ y + R.T @ r)
+    theta = np.linalg.lstsq(np.vstack([Phi, R]), np.concatenate([y, r]), rcond=None)[0]
     res = np.einsum("tnp,p->tn", np.concatenate([Y, F], axis=2), theta) - tau
     return theta, np.sqrt(np.mean(res ** 2, axis=0))
 
 
-def fit_inertial(plant, segments, period: float, cutoff: float = 4.0, trim: int = 150, shifts=range(5),
-                 prior: float = PRIOR, smooth_cutoff: float = 20.0, iterations: int = 1,
-                 lag: int = 0) -> InertialFit:
+def fit_inertial(plant, segments, period: float, cutoff: float = 4.0, trim: int = 30, shifts=(1,),
+                 prior: float = PRIOR, smooth_cutoff: float = 20.0, iterations: int = 0,
+                 decimate: int = 5) -> InertialFit:
     """Inertial parameters and joint friction by weighted, regularised least squares (module docstring).
 
     A maximum a posteriori estimate: the prior is ``π ~ N(π_0, (prior · |π_0|)²)`` (the
@@ -378,7 +373,7 @@ def fit_inertial(plant, segments, period: float, cutoff: float = 4.0, trim: int 
     cutoff : float
         Low-pass cut-off (Hz) of :func:`smooth` on the regressor and the input.
     trim : int
-        Samples dropped at each end of a segment (filter edges).
+        Samples (after decimation) dropped at each end of a segment (filter edges).
     shifts : iterable of int
         Candidate input leads (periods).
     prior : float
@@ -387,6 +382,8 @@ def fit_inertial(plant, segments, period: float, cutoff: float = 4.0, trim: int 
         Cut-off (Hz) of the light smoothing of ``q`` before differentiating.
     iterations : int
         Reweighting passes.
+    decimate : int
+        Keep every ``decimate``-th sample after the light smoothing.
 
     Raises
     ------
@@ -399,19 +396,18 @@ def fit_inertial(plant, segments, period: float, cutoff: float = 4.0, trim: int 
                                  f"{prior}, {cutoff}, {period}")
     pi0 = nominal_parameters(plant)
     names = [b.name() for b in bodies_of(plant)]
-    Y, F, taus, Zl = _prepare(plant, segments, period, cutoff, trim, shifts, smooth_cutoff, int(lag))
-    Zl = Zl if lag else None
+    Y, F, taus = _prepare(plant, segments, period, cutoff, trim, shifts, smooth_cutoff, decimate)
     if not (np.all(np.isfinite(Y)) and all(np.all(np.isfinite(t)) for t in taus.values())):
         raise ModelError("planar identification: non-finite data")
     N = Y.shape[1]
-    per_dof = 1.0 / min(1.0, 2.0 * cutoff * period)
+    per_dof = 1.0 / min(1.0, 2.0 * cutoff * period * max(1, int(decimate)))
     best = None
     for s, tau in taus.items():
         w = np.ones(N)
-        theta, rmse = _weighted_fit(Y, F, tau, w, pi0, prior, FRICTION_PRIOR, per_dof, Zl)
+        theta, rmse = _weighted_fit(Y, F, tau, w, pi0, prior, FRICTION_PRIOR, per_dof)
         for _ in range(int(iterations)):
             w = 1.0 / np.maximum(rmse, 1e-6 * max(1.0, float(np.max(rmse))))
-            theta, rmse = _weighted_fit(Y, F, tau, w, pi0, prior, FRICTION_PRIOR, per_dof, Zl)
+            theta, rmse = _weighted_fit(Y, F, tau, w, pi0, prior, FRICTION_PRIOR, per_dof)
         cost = float(np.sum((rmse * w) ** 2))
         if best is None or cost < best[0]:
             rmse0 = np.sqrt(np.mean((Y @ pi0 - tau) ** 2, axis=0))

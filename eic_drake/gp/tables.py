@@ -288,9 +288,47 @@ def markdown(table: str, rows: list, duration: float, seeds: list, wall_s: float
             else:
                 cells.append(f"{p['errors'].get(coords[0], float('nan')):.4f}")
         lines.append(f"| {r['row']} | " + " | ".join(cells) + " |")
+    lines += paired_verdicts(rows, coords[0] if coords else None)
     lines += ["", f"Wall time {wall_s:.0f} s. Regenerate: `eic-drake reproduce {table} --seeds {len(seeds)} "
               f"--seed {seeds[0]} --duration {duration:g}`."]
     return "\n".join(lines) + "\n"
+
+
+def paired_verdicts(rows: list, coord) -> list:
+    """Markdown lines: per GP row and seed, the paired verdict and its reason (who fell when).
+
+    Parameters
+    ----------
+    rows : list of dict
+        Rows of :func:`summarize_row`; those with ``paired_e1`` (and ``paired_with``) are listed.
+    coord : str or None
+        The first coordinate (its per-seed mean ``|e|`` is quoted).
+    """
+    by_label = {r["row"]: r for r in rows}
+    out = []
+    for r in rows:
+        pe, partner = r.get("paired_e1"), by_label.get(r.get("paired_with"))
+        if not pe or partner is None:
+            continue
+        if not out:
+            out += ["", "Paired verdicts (GP row against its physical-model row, same seed):", ""]
+        phys = {p["seed"]: p for p in partner["per_seed"]}
+        cells = []
+        for p in r["per_seed"]:
+            q = phys.get(p["seed"])
+            if q is None:
+                continue
+            better = pe["per_seed"].get(p["seed"])
+            if not p["balanced"]:
+                why = f"GP falls at {p['diverged_at']:.2f} s" if p.get("diverged_at") is not None else "GP failed"
+            elif not q["balanced"]:
+                why = f"physical falls at {q['diverged_at']:.2f} s, GP balances" \
+                    if q.get("diverged_at") is not None else "physical failed, GP balances"
+            else:
+                why = f"{p['errors'].get(coord, float('nan')):.4f} against {q['errors'].get(coord, float('nan')):.4f}"
+            cells.append(f"seed {p['seed']}: {'GP better' if better else 'GP not better'} ({why})")
+        out.append(f"- {r['row']}: " + "; ".join(cells))
+    return out
 
 
 def reproduce(table: str, out_dir, duration: float = 30.0, seed: int = 0, progress: bool = True, seeds: int = 5,
