@@ -73,7 +73,8 @@ PAIRS = {
                "NEIC (GP on the physical model, α = 1)": "NEIC (model, α = 1)",
                "NEIC (GP on the physical model, α = 0.5)": "NEIC (model, α = 0.5)",
                "NEIC (GP on the physical model, α = 1.5)": "NEIC (model, α = 1.5)"},
-    "ceic-gp": {"flat CEIC (GP on the physical model)": "flat CEIC (physical model)"},
+    "ceic-gp": {"flat CEIC (GP on the physical model)": "flat CEIC (physical model)",
+                "flat CEIC (GP, plain)": "flat CEIC (physical model)"},
 }
 
 TABLES = ("table1", "table2", "ceic-gp")
@@ -123,8 +124,12 @@ def table_rows(table: str):
                 ("NEIC (GP on the physical model, α = 0.5)", "leg3-neic-gp", dict(phys, alpha=0.5)),
                 ("NEIC (GP on the physical model, α = 1.5)", "leg3-neic-gp", dict(phys, alpha=1.5))]
     if table == "ceic-gp":
-        return [("flat CEIC (GP on the physical model)", "cart3-ceic-gp", dict(hw)),
-                ("flat CEIC (physical model)", "cart3-ceic-tuned", dict(hw))]
+        # Row 1: the cascade on the robot identified from the data runs (gp_formulation
+        # inertial, the default; docs/gp.md#triple-cart-reproduce-ceic-gp); row 3: a GP on
+        # [q, q̇] over the URDF (the previous formulation).
+        return [("flat CEIC (GP on the physical model)", "cart3-ceic-gp", dict(hw, gp_formulation="inertial")),
+                ("flat CEIC (physical model)", "cart3-ceic-tuned", dict(hw)),
+                ("flat CEIC (GP, plain)", "cart3-ceic-gp", dict(hw, gp_formulation="plain"))]
     from ..errors import ConfigurationError
 
     raise ConfigurationError(f"unknown table '{table}': use one of {', '.join(TABLES)}")
@@ -135,6 +140,8 @@ def _coords(table: str):
         return ["theta1", "theta2"]
     if table == "table2":
         return ["theta1", "theta2", "theta3_abs"]
+    if table == "ceic-gp":  # the tracked coordinate e_r = x first: the paired comparison is on it
+        return ["x", "theta1", "theta2_abs", "theta3_abs"]
     return None
 
 
