@@ -373,8 +373,9 @@ cart3_lqr = Experiment("cart3-lqr", "triple cart, discrete LQR with output-regul
 # 0.9 s mild). Default "q,v".
 
 try:  # the GP package is optional for the rest of this module
-    from eic_drake.gp.data import FALL_MARGIN, DitheredController, filter_like_acceleration, input_dims
-    from eic_drake.gp.estimator import acceleration_extra, gp_extra
+    from eic_drake.gp.data import input_dims
+    from .cart3_data import data_reference, training_scenario
+    from eic_drake.gp.estimator import gp_extra
     from eic_drake.gp.fit import fit_gp
     from eic_drake.gp.regression import GpResidual
     from eic_drake.gp.cache import cached_arrays, cached_or_trained, settings_hash
@@ -453,108 +454,28 @@ class CeicGpScenario(CeicScenario):
         return self
 
 
-def _training_scenario(scenario: CeicGpScenario) -> CeicGpScenario:
-    """The scenario of the data runs (its ``training_gap_options`` as the gap options)."""
-    if scenario.training_gap_options is None:
-        return scenario
-    return dataclasses.replace(scenario, gap_options=dict(scenario.training_gap_options), training_gap_options=None)
-
-
 def _data_key(scenario: CeicGpScenario) -> dict:
-    scenario = _training_scenario(scenario)
+    scenario = training_scenario(scenario)
     return {"robot": scenario.robot, "gap": scenario.gap, "gap_options": scenario.gap_options, "seed": scenario.seed,
             "rate": scenario.rate, "estimator_bandwidth": scenario.estimator_bandwidth,
-            "input_limit": scenario.input_limit, "reference": _data_reference(scenario), "gains": [TUNED_A, TUNED_B],
+            "input_limit": scenario.input_limit, "reference": data_reference(scenario), "gains": [TUNED_A, TUNED_B],
             "data_duration": scenario.data_duration, "data_runs": scenario.data_runs, "dither": scenario.dither,
             "cart3_data_version": 1}
 
 
-def _data_reference(scenario) -> list:
-    """The reference of the data runs (the default one when the scenario has none, as in ``analyze``)."""
-    return scenario.reference.get("x") or [[2.0, 0.8]]
-
-
-def _data_runs(scenario: CeicGpScenario, model: DynamicsModel, progress: bool = False):
-    """The data runs on the robot with the scenario's gap: the flat CEIC on ``model`` with the
-    tuned gains plus the input dither, one run per ``data_runs`` entry, each cut at its fall.
-
-    Returns ``[(log, keep_fall, keep_margin)]``: the run's log, the samples before the fall
-    (all of them when it balanced) and those up to :data:`~eic_drake.gp.data.FALL_MARGIN` s
-    before it.
-    """
-    from eic_drake.simulation import simulate
-
-    scenario = _training_scenario(scenario)
-    T, bw = 1.0 / scenario.rate, scenario.estimator_bandwidth
-    base_scenario = dataclasses.replace(scenario, variant="flat")
-    out = []
-    for amp, freq in scenario.data_runs:
-        terms = [[[float(t[0]) * amp, float(t[1]) * freq] for t in _data_reference(scenario)]]
-
-        def factory():
-            ctrl = CeicController(model, CascadeGains(list(TUNED_A), list(TUNED_B)), scenario.rate, variant="flat")
-            return DitheredController(ctrl, [scenario.dither], T)
-
-        loop = build_closed_loop(scenario.robot, lambda partition: factory(), rate=scenario.rate,
-                                 gap=base_scenario.reality_gap(), seed=scenario.seed, reference_terms=terms,
-                                 input_limit=scenario.input_limit, estimator_bandwidth=bw, extra=acceleration_extra)
-        q0, v0 = initial_conditions(dataclasses.replace(base_scenario, initial_state=dict(SMALL_INITIAL_STATE)),
-                                    loop.partition, SumOfSinusoids(terms))
-        log = simulate(loop, scenario.data_duration, q0, v0, label="cart data")
-        if log.status == "interrupted":
-            raise KeyboardInterrupt("cart data run interrupted")
-        keep = keep_margin = len(log.t)
-        if log.status != "ok":
-            keep = int(np.searchsorted(log.t, log.diverged_at))
-            keep_margin = int(np.searchsorted(log.t, log.diverged_at - FALL_MARGIN))
-            if progress:
-                print(f"  cart data run (reference × [{amp}, {freq}], model '{model.name}') fell at "
-                      f"{log.diverged_at:.2f} s: its samples before the fall are kept", file=sys.stderr, flush=True)
-        out.append((log, keep, keep_margin))
-    return out
-
-
 def collect_cart_data(scenario: CeicGpScenario, model: Optional[DynamicsModel] = None):
-    """Data runs of the cart (module comment above); returns ``(X, Y, t)`` in plant coordinates.
-
-    Targets ``H^e = B ũ − D(q̂) q̂̈ − H(q̂, q̂̇)`` for ``model`` (default: the physical model),
-    which also runs the data controller. A run that falls keeps its samples up to
-    :data:`~eic_drake.gp.data.FALL_MARGIN` s before the fall (as :func:`eic_drake.gp.data.collect`).
+    """Data runs of the cart for the ``plain`` GP: :func:`eic_drake.diagrams.cart3_data.collect_cart_data`.
 
     Parameters
     ----------
     scenario : CeicGpScenario
         The scenario.
     model : DynamicsModel, optional
-        The model of the data controller and of the targets.
-
-    Raises
-    ------
-    ConfigurationError
-        If no run keeps a sample after the first second.
+        The model of the data controller and of the targets (default: the physical model).
     """
-    physical = cart_model(scenario) if model is None else model
-    N = physical.n + physical.m
-    T, bw = 1.0 / scenario.rate, scenario.estimator_bandwidth
-    Xs, Ys, ts = [], [], []
-    for log, _, keep in _data_runs(scenario, physical):
-        u_f = filter_like_acceleration(log.u, T, bw)
-        q = filter_like_acceleration(log.estimate[:, :N], T, bw)
-        v = filter_like_acceleration(log.estimate[:, N:], T, bw)
-        a = log.extra["a_est"]
-        B = physical.partition.actuation_matrix()
-        Y = np.empty_like(q)
-        for k in range(len(log.t)):
-            D, H = physical.plant_dynamics(q[k], v[k])
-            Y[k] = B @ u_f[k] - D @ a[k] - H
-        use = (log.t >= 1.0) & (np.arange(len(log.t)) < keep)  # causal filters: the cut keeps what it keeps
-        Xs.append(np.hstack([q, v, a])[use])
-        Ys.append(Y[use])
-        ts.append(log.t[use])
-    if sum(len(t) for t in ts) == 0:
-        raise ConfigurationError("every cart data run lost balance within its first second: reduce the dither "
-                                 "or the reference")
-    return np.vstack(Xs), np.vstack(Ys), np.concatenate(ts)
+    from .cart3_data import collect_cart_data as collect
+
+    return collect(scenario, cart_model(scenario) if model is None else model, (TUNED_A, TUNED_B), SMALL_INITIAL_STATE)
 
 
 def cart_gp_model(scenario: CeicGpScenario, progress: bool = False) -> GpResidual:
@@ -625,7 +546,8 @@ def build_ceic_gp(scenario: CeicGpScenario) -> Setup:
     if scenario.gp_formulation == "inertial":
         from .cart3_id import cart_identification
 
-        model, info = cart_identification(scenario, progress=True)
+        model, info = cart_identification(scenario, _data_key(scenario), (TUNED_A, TUNED_B), SMALL_INITIAL_STATE,
+                                          progress=True)
         model.identification = info
         return build_ceic(scenario, model)
     gp = cart_gp_model(scenario, progress=True)

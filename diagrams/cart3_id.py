@@ -86,7 +86,7 @@ def select_round(scores) -> int:
                                                    np.mean([v for b, v in scores[r] if not b])))
 
 
-def identify_cart(scenario, progress: bool = False):
+def identify_cart(scenario, gains, initial_state: dict, progress: bool = False):
     """Rounds of data runs, fits and validation (module docstring); returns ``(fit, falls, chosen)``.
 
     Round ``r`` runs the data controller on the model of round ``r − 1`` (round 1: the URDF),
@@ -103,15 +103,21 @@ def identify_cart(scenario, progress: bool = False):
     ----------
     scenario : CeicGpScenario
         The scenario (``data_runs``, ``dither``, ``data_duration``, ``id_rounds``, ``id_prior``).
+    gains : (sequence, sequence)
+        The data controller's flat-cascade gains ``(a0..a3, b0..b3)``.
+    initial_state : dict
+        Initial joint offsets of the data runs.
     progress : bool
         Progress lines on stderr.
     """
-    from .cart3 import _data_runs, cart_model
+    from eic_drake.eic_setup import physical_model
+
+    from .cart3_data import data_runs
 
     plant = make_plant(scenario.robot)
     N = len(partition_of(plant).joint_names)
     T = 1.0 / scenario.rate
-    model = cart_model(scenario)
+    model = physical_model(scenario)
     segments, falls, errors, fits, scores = [], [], [], [], []
     rounds = int(scenario.id_rounds)
     with tempfile.TemporaryDirectory(prefix="cart3-id-") as work:
@@ -119,7 +125,7 @@ def identify_cart(scenario, progress: bool = False):
             if progress:
                 print(f"  cart identification: data runs {r + 1}/{rounds + 1} on the "
                       f"{'URDF' if r == 0 else 'candidate-' + str(r) + ' model'}", file=sys.stderr, flush=True)
-            runs = _data_runs(scenario, model, progress)
+            runs = data_runs(scenario, model, gains, initial_state, progress)
             score = [_run_score(log, keep) for log, keep, _ in runs]
             falls.append([np.nan if b else v for b, v in score])
             errors.append([v if b else np.nan for b, v in score])
@@ -136,7 +142,7 @@ def identify_cart(scenario, progress: bool = False):
     return fit, np.array(falls, float), np.array(errors, float), chosen
 
 
-def cart_identification(scenario, progress: bool = False):
+def cart_identification(scenario, data_key: dict, gains, initial_state: dict, progress: bool = False):
     """``(model, info)``: the identified model of the scenario's seed and gap, cached.
 
     ``info``: ``parameters`` (body → mass, CoM x, CoM z, I_yy), ``urdf_parameters``, ``friction``,
@@ -146,18 +152,22 @@ def cart_identification(scenario, progress: bool = False):
     ----------
     scenario : CeicGpScenario
         The scenario.
+    data_key : dict
+        The data runs' settings (part of the cache key).
+    gains : (sequence, sequence)
+        The data controller's gains.
+    initial_state : dict
+        Initial joint offsets of the data runs.
     progress : bool
         Progress lines on stderr.
     """
-    from .cart3 import _data_key
-
-    key = settings_hash({"data": _data_key(scenario), "rounds": int(scenario.id_rounds),
+    key = settings_hash({"data": data_key, "rounds": int(scenario.id_rounds),
                          "prior": float(scenario.id_prior), "id_version": ID_VERSION})
     plant = make_plant(scenario.robot)
     names = [b.name() for b in bodies_of(plant)]
 
     def collect():
-        fit, falls, errors, chosen = identify_cart(scenario, progress)
+        fit, falls, errors, chosen = identify_cart(scenario, gains, initial_state, progress)
         return {"pi": fit.pi, "friction": fit.friction, "shift": np.array(fit.shift), "rmse": fit.rmse,
                 "rmse_urdf": fit.rmse_urdf, "samples": np.array(fit.samples), "falls": falls,
                 "errors": errors, "chosen": np.array(chosen)}
@@ -170,9 +180,9 @@ def cart_identification(scenario, progress: bool = False):
                       int(data["samples"]))
     chosen = int(data["chosen"])
     if chosen == 0:
-        from .cart3 import cart_model
+        from eic_drake.eic_setup import physical_model
 
-        model = cart_model(scenario)
+        model = physical_model(scenario)
     else:
         model = identified_model(scenario, fit, cache_path(f"{scenario.robot}-identified-{key}.urdf"))
     urdf = InertialFit(fit.pi0, fit.pi0, fit.friction, names, 0, fit.rmse, fit.rmse, 0).body_parameters()

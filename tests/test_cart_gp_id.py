@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from eic_drake.diagrams import cart3
+from eic_drake.diagrams.cart3_data import data_runs
 from eic_drake.diagrams.cart3_id import select_round
 from eic_drake.dynamics import MultibodyDynamics
 from eic_drake.errors import ConfigurationError, ModelError
@@ -90,7 +91,7 @@ def seed1_runs():
     s = cart3.cart3_ceic_gp_scenario()
     s.gap, s.seed = "hardware", 1
     s.validate()
-    return s, cart3._data_runs(s, cart3.cart_model(s))
+    return s, data_runs(s, cart3.cart_model(s), (cart3.TUNED_A, cart3.TUNED_B), cart3.SMALL_INITIAL_STATE)
 
 
 def test_fallen_data_run_keeps_its_samples_before_the_fall(seed1_runs):
