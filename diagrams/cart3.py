@@ -371,6 +371,10 @@ cart3_lqr = Experiment("cart3-lqr", "triple cart, discrete LQR with output-regul
 # fits the x row through the measured cart acceleration (12.5 → 5.9 N, hardware) and the
 # correction feeds that noisy acceleration back into the input: the cart falls (1.8 s hardware,
 # 0.9 s mild). Default "q,v".
+#
+# Since then the default formulation is ``inertial`` (diagrams/cart3_id.py): the cascade runs on the
+# robot identified from the data runs (inertial parameters, linear in the URDF's features), which
+# holds the hardware gap where the URDF's cascade is linearly unstable (docs/gp.md#triple-cart-reproduce-ceic-gp).
 
 try:  # the GP package is optional for the rest of this module
     from eic_drake.gp.data import input_dims

@@ -150,3 +150,12 @@ def test_ceic_gp_table_says_who_fell():
     assert "seed 1: GP better (physical falls at 2.83 s, GP balances)" in md
     assert "seed 2: GP not better (GP falls at 3.25 s)" in md
     assert "seed 0: GP better (0.0200 against 0.0300)" in md
+
+
+@pytest.mark.parametrize("key, value, match", [("gp_formulation", "iv", "gp_formulation"),
+                                               ("id_rounds", 0, "id_rounds"), ("id_prior", 0.0, "id_prior")])
+def test_bad_identification_settings_are_named(key, value, match):
+    s = cart3.cart3_ceic_gp_scenario()
+    setattr(s, key, value)
+    with pytest.raises(ConfigurationError, match=match):
+        s.validate()

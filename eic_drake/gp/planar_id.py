@@ -13,14 +13,17 @@ with every body's spatial inertia set to zero but parameter ``k`` set to one (ex
 dynamics being linear in ``π``; :func:`regressor`). Joint friction adds the features
 ``q̇_j`` (viscous) and ``tanh(q̇_j / v_s)`` (Coulomb) on row ``j``.
 
-The fit (:func:`fit_inertial`) is least squares of ``Y π + F φ = B u`` on zero-phase
-low-pass filtered data (the same filter on ``q`` and on ``u``: the "parallel filtering" of
-robot identification, Gautier 1997), with ``q̇, q̈`` the derivatives of the filtered ``q``,
-and a ridge pull ``λ ‖(π − π_0) / s‖²`` toward the URDF's ``π_0`` (``s = |π_0|``, floor
-``1e-3``): the parameters the data cannot separate (the base-parameter groupings of a
-chain) stay at the URDF's values. The unactuated rows (``B u = 0``) fix the ratios, the
-actuated row the scale. ``u`` is paired with the position estimate one period later (the
-sensor's delay).
+The fit (:func:`fit_inertial`) avoids the noisy measured acceleration: with the momentum
+``p = D(q) q̇ = Y_p(q, q̇) π`` (:func:`momentum_regressor`),
+``D q̈ + C q̇ + g = d/dt(Y_p π) + Y_r(q, q̇) π`` (:func:`rest_regressor`), and both sides go
+through the same zero-phase low-pass ``F`` (the "parallel filtering" of robot
+identification, Gautier 1997): ``d/dt F[Y_p] π + F[Y_r] π + F[friction] = F[B u]``, with
+``q̇`` the derivative of the lightly smoothed position estimate. It is a maximum a
+posteriori least squares with the prior ``π ~ N(π_0, (prior · |π_0|)²)`` around the URDF's
+``π_0``: the parameters the data cannot separate (the base-parameter groupings of a chain)
+stay near the URDF's values. The unactuated rows (``B u = 0``) fix the ratios, the actuated
+row the scale. ``u`` is paired with the position estimate one period later (the sensor's
+delay).
 
 :func:`identified_urdf` writes the identified robot as a URDF (mass, centre of mass and
 ``I_yy`` of every body), so the controller's model is again a plain ``MultibodyPlant``.
