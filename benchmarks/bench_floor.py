@@ -44,7 +44,7 @@ import time
 import numpy as np
 import yaml
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import MatrixGain
+from pydrake.systems.primitives import MatrixGain, ZeroOrderHold
 
 from eic_drake.controllers.base import ControllerBase, ControllerContract, DiagnosticsLayout, StepProfiler
 from eic_drake.experiment import closed_loop_setup, get_experiment, make_scenario
@@ -87,9 +87,14 @@ class CppZero(ControllerContract, Diagram):
         The experiment's controller model.
     rate : float
         Control rate (Hz).
+    held : bool
+        Hold ``u`` in a ``ZeroOrderHold`` at the control period (default): ``u`` is then
+        discrete state, as a law's is, and the derivative evaluations between samples do
+        not evaluate the sensor and estimator chain. ``False``: ``u`` feeds through from
+        the estimate (the floor of the first version of this benchmark).
     """
 
-    def __init__(self, model, rate):
+    def __init__(self, model, rate, held=True):
         Diagram.__init__(self)
         n, N = model.n, model.n + model.m
         self.model, self.period = model, 1.0 / rate
@@ -100,7 +105,12 @@ class CppZero(ControllerContract, Diagram):
         gd = b.AddNamedSystem("diag_zero", MatrixGain(np.zeros((1, 3 * n))))
         b.ExportInput(gu.get_input_port(), "estimated_state")
         b.ExportInput(gd.get_input_port(), "reference")
-        b.ExportOutput(gu.get_output_port(), "u")
+        if held:
+            hold = b.AddNamedSystem("u_hold", ZeroOrderHold(self.period, n))
+            b.Connect(gu.get_output_port(), hold.get_input_port())
+            b.ExportOutput(hold.get_output_port(), "u")
+        else:
+            b.ExportOutput(gu.get_output_port(), "u")
         b.ExportOutput(gd.get_output_port(), "diagnostics")
         b.BuildInto(self)
 

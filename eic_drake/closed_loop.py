@@ -9,8 +9,10 @@
       │   parameter errors and the viscous                                               │
       │   friction / back-EMF as joint damping)                                          │
       ├──── Coulomb friction (Drake primitives) ◄── state                                │
-      ├──── push (PushForce, when the scenario has a disturbance) ◄── state
-      state ──► RunMonitor (a check once per control period, armed by simulate)
+      └──── push (PushForce, when the scenario has a disturbance) ◄── state
+
+The run's bounds are checked by :func:`~eic_drake.simulation.simulate` on the logged
+states (docs/simulation.md#monitor), not by a block of the loop.
 
 Blocks and their equations: docs/architecture.md#blocks-of-a-closed-loop and
 docs/simulation.md.
@@ -85,8 +87,8 @@ class ClosedLoop:
     push : PushForce or None
         The impact block (when the loop was built with an ``impact``).
     monitor : RunMonitor or None
-        The once-per-period check that ends a run (armed by
-        :func:`~eic_drake.simulation.simulate`, docs/simulation.md#monitor).
+        ``None``: the loop has no monitor block; ``simulate`` checks the logged states
+        (docs/simulation.md#monitor).
     joint_damping : (N,) ndarray or None
         Viscous damping added to the URDF's per plant velocity (the gap's viscous
         friction and the motor's back-EMF), set in the plant context by
@@ -273,11 +275,8 @@ def build_closed_loop(robot: str, controller_factory: Callable, *, rate: float, 
         builder.Connect(port, sink.get_input_port())
         loggers[key] = sink
 
-    monitor = builder.AddNamedSystem("monitor", RunMonitor(plant.num_multibody_states(), period))
-    builder.Connect(plant.get_state_output_port(), monitor.get_input_port())
-
     diagram = builder.Build()
     diagram.set_name("closed_loop")
     return ClosedLoop(diagram, plant, partition, controller, sensor, estimator, reference, loggers,
-                      period, gap, seed, limit, extra=extra_handles, push=push, monitor=monitor,
+                      period, gap, seed, limit, extra=extra_handles, push=push,
                       joint_damping=damping)

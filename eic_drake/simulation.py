@@ -1,9 +1,11 @@
-"""Run a closed loop with Drake's ``Simulator``: one ``AdvanceTo`` watched by a monitor.
+"""Run a closed loop with Drake's ``Simulator``: ``AdvanceTo`` in chunks, the bounds checked on the log.
 
 The integrator is set by a Drake ``SimulatorConfig`` (``ApplySimulatorConfig``; steps
-never exceed the control period). The loop's :class:`~eic_drake.monitor.RunMonitor`,
-a periodic publish at the control period, checks the plant state at every sample and
-ends the run early (docs/simulation.md#monitor) with status
+never exceed the control period). The run advances in chunks of whole control periods
+(:data:`CHECK_INTERVAL`) that end on sample times, so the integrator takes the steps of
+one ``AdvanceTo(duration)``. After each chunk the plant states the ``state`` logger
+recorded are checked (:class:`~eic_drake.monitor.RunCheck`, docs/simulation.md#monitor);
+the log ends at the first sample past a bound, with status
 
 - ``"diverged"``: a non-finite plant state, an unactuated coordinate beyond
   ``unactuated_bound`` (balance lost) or an actuated one beyond ``actuated_bound``; also
@@ -26,9 +28,9 @@ from typing import Optional
 
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
-from pydrake.systems.framework import EventStatus
 
 from .closed_loop import ClosedLoop
+from .monitor import RunCheck
 from . import interrupts
 from .errors import ConfigurationError
 from .push import Impact
@@ -38,6 +40,9 @@ __all__ = ["Impact", "RunLog", "STATUSES", "WALL_LIMIT", "simulate", "make_simul
 
 #: Wall-clock seconds after which a run stops with status ``wall_limit`` (not scaled by duration).
 WALL_LIMIT = 600.0
+
+#: Simulated seconds between two checks of the logged samples (rounded to whole control periods).
+CHECK_INTERVAL = 0.05
 
 #: Every status a run can end with (``unbalanced`` is set by the analysis of a finished run).
 STATUSES = ("ok", "diverged", "wall_limit", "interrupted", "unbalanced")
@@ -203,98 +208,99 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
     T = controller.model.coordinates.T
     n = loop.partition.n
     N = len(loop.partition.joint_names)
-    Tu, Ta = T[n:], T[:n]
+    q_up = np.zeros(N) if upright is None else np.asarray(upright, float)
+    bounds = RunCheck(T[n:], T[:n], q_up, unactuated_bound, actuated_bound)
     state = {"status": "ok", "reason": "", "next_mark": 1.0, "printed": -1.0}
     start = time.perf_counter()
+    period = loop.period
+    chunk = max(1, int(round(CHECK_INTERVAL / period)))
+    state_sink = loop.loggers["state"]
+    checked = 0
+    cut = None  # samples kept when a bound was crossed (the crossing sample included)
 
-    q_up = np.zeros(N) if upright is None else np.asarray(upright, float)
-    # The check runs once per control period in Python: plain floats over the few
-    # nonzero entries of each row of T are ~4x cheaper than small numpy products.
-    ql = q_up.tolist()
-    u_rows = [[(j, float(c)) for j, c in enumerate(row) if c != 0] for row in np.asarray(Tu, float)]
-    a_rows = [[(j, float(c)) for j, c in enumerate(row) if c != 0] for row in np.asarray(Ta, float)] \
-        if actuated_bound is not None else []
-    ub = float(unactuated_bound)
-    ab = math.inf if actuated_bound is None else float(actuated_bound)
-    isfinite = math.isfinite
-
-    def stop(status, reason):
-        state["status"], state["reason"] = status, reason
-        return EventStatus.ReachedTermination(loop.diagram, reason)
+    def scan():
+        # The samples the state logger recorded since the last look, in order.
+        nonlocal checked, cut
+        log = state_sink.FindLog(context)
+        total = log.num_samples()
+        hit = bounds.first_violation(log.data(), checked, total)
+        checked = total
+        if hit is None:
+            return False
+        cut = hit[0] + 1
+        state["status"], state["reason"], state["at"] = "diverged", hit[1], float(log.sample_times()[hit[0]])
+        return True
 
     # A Ctrl-C is counted as well as raised (interrupts.recorded): if the KeyboardInterrupt is
-    # lost on its way through Drake's C++ (raised where Python can only print it), the next
-    # check stops the run.
+    # lost on its way through Drake's C++ (raised where Python can only print it), the check
+    # after the chunk stops the run.
     pending = interrupts.pending
-
-    def check(t, x):
-        if pending():
-            return stop("interrupted", "interrupted (signal)")
-        xl = x.tolist()
-        # A NaN or an infinity makes the sum non-finite (inf - inf is NaN).
-        if not isfinite(sum(xl)):
-            return stop("diverged", "non-finite plant state")
-        for row in u_rows:
-            if not abs(sum(c * (xl[j] - ql[j]) for j, c in row)) <= ub:
-                return stop("diverged", f"balance lost: |q_u - upright| > {unactuated_bound} rad")
-        for row in a_rows:
-            if not abs(sum(c * (xl[j] - ql[j]) for j, c in row)) <= ab:
-                return stop("diverged", f"actuated coordinate beyond {actuated_bound}")
-        wall = time.perf_counter() - start
-        if wall > wall_limit:
-            return stop("wall_limit", f"wall-clock limit ({wall_limit:g} s) reached")
-        if progress and t >= state["next_mark"] - 1e-12:
-            # The next progress mark is computed, not taken from a stored list.
-            print(f"  {label} t = {t:5.1f} / {duration:g} s  ({wall:5.1f} s wall)", file=sys.stderr, flush=True)
-            state["next_mark"] = math.floor(t + 1e-12) + 1.0
-            state["printed"] = t
-        return EventStatus.Succeeded()
-
-    monitor = getattr(loop, "monitor", None)
-    if monitor is not None:
-        # Once per control period, at the loggers' sample times (eic_drake.monitor).
-        monitor.arm(check)
-    else:
-        plant_context = loop.plant.GetMyContextFromRoot(context)
-        simulator.set_monitor(lambda root: check(root.get_time(),
-                                                 plant_context.get_continuous_state_vector().CopyToVector()))
     try:
         with interrupts.recorded():
             simulator.Initialize()
-            simulator.AdvanceTo(duration)
+            k = 0
+            while True:
+                k += chunk
+                # Chunk ends are sample times, k T exactly as Drake computes its periodic
+                # event times, so the steps are those of one AdvanceTo(duration).
+                target = k * period
+                final = not target < duration
+                simulator.AdvanceTo(duration if final else target)
+                if scan():
+                    break
+                if pending():
+                    state["status"], state["reason"] = "interrupted", "interrupted (signal)"
+                    break
+                t = context.get_time()
+                wall = time.perf_counter() - start
+                if wall > wall_limit:
+                    state["status"], state["reason"] = "wall_limit", f"wall-clock limit ({wall_limit:g} s) reached"
+                    break
+                if progress and not final and t >= state["next_mark"] - 1e-12:
+                    # The next progress mark is computed, not taken from a stored list.
+                    print(f"  {label} t = {t:5.1f} / {duration:g} s  ({wall:5.1f} s wall)", file=sys.stderr, flush=True)
+                    state["next_mark"] = math.floor(t + 1e-12) + 1.0
+                    state["printed"] = t
+                if final:
+                    break
     except KeyboardInterrupt:
-        state["status"], state["reason"] = "interrupted", "interrupted (KeyboardInterrupt)"
+        if not scan():
+            state["status"], state["reason"] = "interrupted", "interrupted (KeyboardInterrupt)"
     except RuntimeError as exc:
-        # MultibodyPlant refuses a NaN actuation (or applied force) before the monitor
-        # sees it: the run diverged here; keep the log up to this time.
-        if "NaN" not in str(exc):
+        # A bound crossed earlier in the chunk ends the run there (the check once per period
+        # would have stopped it before this error).
+        if not scan():
+            # MultibodyPlant refuses a NaN actuation (or applied force) before the check
+            # sees it: the run diverged here; keep the log up to this time.
+            if "NaN" not in str(exc):
+                raise
+            state["status"] = "diverged"
+            state["reason"] = f"non-finite input: {str(exc).strip().splitlines()[0]}"
+            state["refused"] = True
+    except Exception:
+        if not scan():
             raise
-        state["status"] = "diverged"
-        state["reason"] = f"non-finite input: {str(exc).strip().splitlines()[0]}"
-        state["refused"] = True
-    finally:
-        if monitor is not None:
-            monitor.arm(None)
     wall = time.perf_counter() - start
     stopped = state["status"] != "ok"
     if progress and not stopped and state["printed"] < duration - 1e-9:
         print(f"  {label} t = {duration:5.1f} / {duration:g} s  ({wall:5.1f} s wall)", file=sys.stderr, flush=True)
     logs = {k: sink.FindLog(context) for k, sink in loop.loggers.items()}
-    if state.get("refused") or (monitor is None and stopped and state["status"] != "interrupted"):
+    if state.get("refused"):
         # A NaN input refused by the plant: publish the final state (the updated input
-        # included), so the log shows the input that stopped the run; likewise after a
-        # Simulator-monitor stop between samples. The RunMonitor stops at a sample the
-        # loggers have already published (no second copy).
+        # included), so the log shows the input that stopped the run.
         loop.diagram.ForcedPublish(context)
     # An interrupt can land between two loggers' publishes: keep the samples every logger has.
     keep = min(log.num_samples() for log in logs.values()) if state["status"] == "interrupted" else None
+    if cut is not None:
+        keep = cut
     data = {k: log.data()[:, :keep].T for k, log in logs.items()}
     t = logs["state"].sample_times()[:keep]
     extra = {k: data[k] for k in data if k not in ("state", "estimate", "u", "reference", "diagnostics")}
+    diverged_at = state.get("at", float(context.get_time())) if stopped else None
     return RunLog(t=t, state=data["state"], estimate=data["estimate"],
                   u=data["u"], reference=data["reference"],
                   diagnostics=data["diagnostics"], extra=extra,
-                  status=state["status"], diverged_at=float(context.get_time()) if stopped else None,
+                  status=state["status"], diverged_at=diverged_at,
                   reason=state["reason"], wall_s=wall, integrator_stats=_stats(simulator))
 
 

@@ -1,4 +1,4 @@
-"""The fast loop (docs/simulation.md#speed): the once-per-period monitor, the integrator
+"""The fast loop (docs/simulation.md#speed): the bounds checked on the log between AdvanceTo chunks, the integrator
 default, and the folded motor and friction against their unfolded forms."""
 
 from __future__ import annotations
@@ -45,27 +45,76 @@ def test_monitor_stops_a_falling_run_at_the_first_sample_past_the_bound_and_keep
     assert dev[-1] > bound and np.all(dev[:-1] <= bound)  # stopped within one period of the crossing
 
 
-def test_monitor_checks_once_per_control_period_whatever_the_integrator_steps():
-    from eic_drake.simulation import make_simulator
+def test_chunked_run_is_bit_identical_to_one_advance_to():
+    """simulate's AdvanceTo chunks end on sample times: the same steps as one AdvanceTo(duration)."""
+    from eic_drake.simulation import CHECK_INTERVAL, make_simulator, simulate
 
-    _, setup = _setup(disturbance=None)
+    scenario, setup = _setup(disturbance=None)
     loop = setup.loop
-    for config in (SimulatorConfig(), SimulatorConfig(integration_scheme="runge_kutta2", use_error_control=False)):
-        ctx = loop.create_context(setup.q0, setup.v0)
-        sim = make_simulator(loop, ctx, config)
-        times = []
-        loop.monitor.arm(lambda t, x: times.append(t) or EventStatus.Succeeded())
-        try:
-            sim.Initialize()
-            sim.AdvanceTo(0.25)
-        finally:
-            loop.monitor.arm(None)
-        assert len(times) == round(0.25 / loop.period) + 1  # samples 0, T, ..., 0.25
-        assert np.allclose(np.diff(times), loop.period)
-        if config.use_error_control:
-            # the error-controlled integrator takes more steps than periods, the check does not follow it
-            assert sim.get_integrator().get_num_steps_taken() > len(times) - 1
-    assert not loop.monitor.armed
+    duration = 7 * CHECK_INTERVAL + 0.3 * loop.period  # several chunks and a partial last period
+    log = simulate(loop, duration, setup.q0, setup.v0, unactuated_bound=np.inf,
+                   simulator_config=scenario.simulator_config)
+    ctx = loop.create_context(setup.q0, setup.v0)
+    sim = make_simulator(loop, ctx, scenario.simulator_config)
+    sim.Initialize()
+    sim.AdvanceTo(duration)
+    assert log.status == "ok" and len(log.t) == round(duration / loop.period) + 1
+    for key in ("state", "estimate", "u", "reference", "diagnostics"):
+        assert np.array_equal(loop.loggers[key].FindLog(ctx).data().T, getattr(log, key)), key
+    assert log.integrator_stats["steps"] == sim.get_integrator().get_num_steps_taken()
+
+
+def test_run_check_finds_the_first_violating_sample_like_the_per_sample_check():
+    """The vectorised screen never hides a violation the exact per-sample test finds (ties at the bound included)."""
+    from eic_drake.monitor import RunCheck
+
+    rng = np.random.default_rng(3)
+    Tu = np.array([[1.0, 1.0, 0.0]])
+    Ta = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    up = np.array([0.1, -0.1, 0.0])
+    check = RunCheck(Tu, Ta, up, 0.3, actuated_bound=2.0)
+    X = rng.normal(0.0, 0.1, (6, 4000))
+    X[:3, 300:302] = up[:, None]
+    # Samples on the bound (within rounding), just past it, a NaN and an infinity.
+    X[0, 100], X[1, 100] = 0.1 + 0.15, -0.1 + 0.15
+    X[0, 200] = 0.3 + np.nextafter(0.0, 1.0) + 0.1
+    X[2, 300] = 2.0
+    X[2, 301] = np.nextafter(2.0, 3.0)
+    X[4, 500] = np.nan
+    X[5, 600] = np.inf
+    exact = [i for i in range(X.shape[1]) if check.violation(X[:, i]) is not None]
+    assert 301 in exact and 500 in exact and 600 in exact and 300 not in exact
+    found, start = [], 0
+    while True:
+        hit = check.first_violation(X, start)
+        if hit is None:
+            break
+        found.append(hit[0])
+        start = hit[0] + 1
+    assert found == exact
+    assert check.violation(X[:, 500]) == "non-finite plant state"
+    assert "actuated coordinate beyond 2.0" == check.violation(X[:, 301])
+
+
+def test_run_monitor_block_checks_once_per_period():
+    """The per-period RunMonitor block (for hand-built diagrams) runs its check at every sample."""
+    from pydrake.systems.analysis import Simulator
+
+    from eic_drake.monitor import RunMonitor
+
+    builder = DiagramBuilder()
+    src = builder.AddSystem(ConstantVectorSource(np.zeros(4)))
+    mon = builder.AddSystem(RunMonitor(4, 0.01))
+    builder.Connect(src.get_output_port(), mon.get_input_port())
+    sim = Simulator(builder.Build())
+    times = []
+    mon.arm(lambda t, x: times.append(t) or (EventStatus.ReachedTermination(mon, "stop") if t >= 0.2 - 1e-12
+                                            else EventStatus.Succeeded()))
+    sim.Initialize()
+    sim.AdvanceTo(1.0)
+    mon.arm(None)
+    assert len(times) == 21 and np.allclose(np.diff(times), 0.01)
+    assert sim.get_context().get_time() == pytest.approx(0.2) and not mon.armed
 
 
 @pytest.mark.parametrize("name", ["furuta-eic", "leg3-peic", "leg3-neic", "cart3-ceic-tuned"])
