@@ -8,8 +8,9 @@ that machine load hits them alike), medians over the rounds of:
 - the controller step, median and p95 (µs, the controller's profiler: the law's own cost);
 - the same closed loop (plant, reality gap, sensors, estimator, the five loggers) with a
   **Python zero controller** (a :class:`~eic_drake.controllers.base.ControllerBase` that
-  writes ``u = 0``) and with a **C++ zero controller** (a ``MatrixGain`` of zeros), and the
-  ratios ``CPU s / floor CPU s``.
+  writes ``u = 0``) and with a **C++ zero controller** (a ``MatrixGain`` of zeros behind a
+  ``ZeroOrderHold`` at the control period, so that ``u`` is discrete state as a law's is),
+  and the ratios ``CPU s / floor CPU s``.
 
 The zero-controller loops run without gravity (the robot stays near its initial state, as
 in a balanced run; a falling, swinging robot would make the error-controlled integrator cut

@@ -17,8 +17,9 @@ states (docs/simulation.md#monitor), not by a block of the loop.
 Blocks and their equations: docs/architecture.md#blocks-of-a-closed-loop and
 docs/simulation.md.
 
-Loggers (``VectorLogSink``, at the control period): true plant state, estimated state,
-``u`` after saturation, reference, controller diagnostics.
+Logged (one ``VectorLogSink`` behind a ``Multiplexer``, at the control period): true
+plant state, estimated state, ``u`` after saturation, reference, controller diagnostics
+and any extra signal; :attr:`ClosedLoop.loggers` gives each one's rows.
 
 The controller follows the contract of :mod:`eic_drake.controllers.base`
 (docs/controllers.md#the-controller-contract): input ports ``estimated_state`` and
@@ -36,7 +37,7 @@ import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JointIndex
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import Saturation, VectorLogSink
+from pydrake.systems.primitives import Multiplexer, Saturation, VectorLogSink
 
 from .errors import ConfigurationError
 from .estimator import StateEstimator
@@ -47,6 +48,63 @@ from .push import Impact, PushForce
 from .robots import Partition, add_robot, finalize_plant, partition_of
 from .sensors import EncoderSensor
 from .trajectory import SumOfSinusoids
+
+
+class SignalLog:
+    """The rows of one logged signal in a ``VectorLog`` (what :meth:`LoggedSignal.FindLog` returns).
+
+    Parameters
+    ----------
+    log : VectorLog
+        The loop's log (all signals stacked).
+    start, stop : int
+        The signal's rows.
+    """
+
+    def __init__(self, log, start: int, stop: int):
+        self._log, self._rows = log, slice(start, stop)
+
+    def data(self) -> np.ndarray:
+        """The signal's samples, one column per sample time (a view of the log's rows)."""
+        return self._log.data()[self._rows]
+
+    def sample_times(self) -> np.ndarray:
+        """The sample times (s)."""
+        return self._log.sample_times()
+
+    def num_samples(self) -> int:
+        """How many samples were logged."""
+        return self._log.num_samples()
+
+
+@dataclasses.dataclass
+class LoggedSignal:
+    """One logged signal: rows ``[start, stop)`` of the loop's ``VectorLogSink``.
+
+    ``FindLog(context)`` works as ``VectorLogSink.FindLog`` does for a sink of its own
+    (docs/simulation.md#loggers).
+
+    Attributes
+    ----------
+    sink : VectorLogSink
+        The loop's one logger.
+    start, stop : int
+        Rows of this signal in the logged vector.
+    """
+
+    sink: object
+    start: int
+    stop: int
+
+    def FindLog(self, context) -> SignalLog:  # noqa: N802 (Drake's name)
+        """This signal's part of the log in ``context`` (the root context).
+
+        Parameters
+        ----------
+        context : Context
+            The diagram's root context.
+        """
+        return SignalLog(self.sink.FindLog(context), self.start, self.stop)
 
 
 @dataclasses.dataclass
@@ -70,8 +128,9 @@ class ClosedLoop:
     reference : SumOfSinusoids
         The reference source.
     loggers : dict
-        ``VectorLogSink`` per logged signal (``state``, ``estimate``, ``u``, ``reference``,
-        ``diagnostics`` and any extra), sampled at the control period.
+        :class:`LoggedSignal` per logged signal (``state``, ``estimate``, ``u``,
+        ``reference``, ``diagnostics`` and any extra): its rows of the loop's one
+        ``VectorLogSink`` (named ``log``), sampled at the control period.
     period : float
         Control period (s).
     gap : RealityGap
@@ -261,19 +320,28 @@ def build_closed_loop(robot: str, controller_factory: Callable, *, rate: float, 
     handles = dict(plant=plant, controller=controller, estimator=estimator, sensor=sensor, reference=reference)
     extra_handles = extra(builder, handles) if extra is not None else {}
 
-    loggers = {}
-    for key, port in (("state", plant.get_state_output_port()),
-                      ("estimate", estimator.GetOutputPort("estimated_state")),
-                      ("u", saturation.get_output_port()),
-                      ("reference", reference.get_output_port(0)),
-                      ("diagnostics", controller.GetOutputPort("diagnostics"))):
-        sink = builder.AddNamedSystem(f"log_{key}", VectorLogSink(port.size(), period))
-        builder.Connect(port, sink.get_input_port())
-        loggers[key] = sink
-    for key, port in extra_handles.get("log_ports", {}).items():
-        sink = builder.AddNamedSystem(f"log_{key}", VectorLogSink(port.size(), period))
-        builder.Connect(port, sink.get_input_port())
-        loggers[key] = sink
+    # One VectorLogSink behind a Multiplexer logs every signal (docs/simulation.md#loggers):
+    # each logged signal is a row range of it (LoggedSignal).
+    signals = [("state", plant.get_state_output_port()),
+               ("estimate", estimator.GetOutputPort("estimated_state")),
+               ("u", saturation.get_output_port()),
+               ("reference", reference.get_output_port(0)),
+               ("diagnostics", controller.GetOutputPort("diagnostics"))]
+    signals += list(extra_handles.get("log_ports", {}).items())
+    sizes = [port.size() for _, port in signals]
+    wired = [(key, port) for key, port in signals if port.size() > 0]
+    sink = builder.AddNamedSystem("log", VectorLogSink(sum(sizes), period))
+    if len(wired) == 1:
+        builder.Connect(wired[0][1], sink.get_input_port())
+    elif wired:
+        mux = builder.AddNamedSystem("log_signals", Multiplexer([port.size() for _, port in wired]))
+        for i, (_, port) in enumerate(wired):
+            builder.Connect(port, mux.get_input_port(i))
+        builder.Connect(mux.get_output_port(0), sink.get_input_port())
+    loggers, start = {}, 0
+    for (key, _), size in zip(signals, sizes):
+        loggers[key] = LoggedSignal(sink, start, start + size)
+        start += size
 
     diagram = builder.Build()
     diagram.set_name("closed_loop")
