@@ -1,15 +1,22 @@
 """Encoder sensor: quantised, noisy, optionally delayed joint positions, from Drake primitives.
 
 ``y_k = δ ⊙ round(q(t_k) / δ) + σ w_k``, delayed by ``d`` control periods
-(docs/simulation.md#sensors). The block is a sub-diagram of Drake's own systems::
+(docs/simulation.md#sensors). The block is a sub-diagram of Drake's own systems. When
+every joint is quantised (every shipped robot)::
 
-    plant_state ─► Demultiplexer ─q─► quantiser ─► Adder ─► delay ─► measured_positions
-                                                    ▲
-                     RandomSource (Gaussian, period T) ─► Gain σ
+    plant_state ─► AffineSystem a = [diag(1/δ) 0] x + ½ ─┬─► WrapToSystem w ─► Gain(−1) ─┐
+                                                          └──────────────────► Adder ◄────┘ ⌊a⌋
+    ⌊a⌋, RandomSource w_k ─► Multiplexer ─► MatrixGain [diag(δ) σI] ─► delay ─► measured_positions
 
-- the quantiser ``y = δ floor(q / δ + ½)`` is :class:`PrimitiveQuantizer`, five C++
-  primitives (Drake has no quantiser block), when every joint is quantised; with some
-  joints at ``δ = 0`` (passed through) it is :class:`Quantizer`, a small Python block;
+(without noise the last gain is ``Gain(δ)``): ``y = δ floor(q / δ + ½)`` as in
+:class:`PrimitiveQuantizer`, with the noise added in the same rounding. Otherwise::
+
+    plant_state ─► Demultiplexer ─q─► Quantizer (Python, some δ = 0) ─► Adder ◄─ Gain σ ◄─ RandomSource
+                                                                          └─► delay ─► measured_positions
+
+- the quantiser ``y = δ floor(q / δ + ½)``: Drake has no quantiser block;
+  :class:`PrimitiveQuantizer` is the five-primitive form, :class:`Quantizer` the small
+  Python block used when some joints are passed through (``δ = 0``);
 - ``w_k`` comes from a ``RandomSource`` sampled every period; its stream is seeded by
   :meth:`EncoderSensor.seed_noise` (``SetRandomContext`` with a ``RandomGenerator(seed)``),
   so a run is repeatable;
@@ -26,8 +33,8 @@ from __future__ import annotations
 import numpy as np
 from pydrake.common import RandomDistribution, RandomGenerator
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import (Adder, AffineSystem, Demultiplexer, DiscreteTimeDelay, Gain, PassThrough,
-                                        RandomSource, WrapToSystem, ZeroOrderHold)
+from pydrake.systems.primitives import (Adder, AffineSystem, Demultiplexer, DiscreteTimeDelay, Gain, MatrixGain,
+                                        Multiplexer, PassThrough, RandomSource, WrapToSystem, ZeroOrderHold)
 
 from .errors import ConfigurationError
 
@@ -154,22 +161,29 @@ class EncoderSensor(Diagram):
         self._delay = int(delay_steps)
         self._seed = int(seed)
         builder = DiagramBuilder()
-        split = builder.AddNamedSystem("positions", Demultiplexer([N, N]))
-        builder.ExportInput(split.get_input_port(), "plant_state")
-        signal = split.get_output_port(0)
-        if np.any(step > 0):
-            quant = builder.AddNamedSystem("quantizer", PrimitiveQuantizer(step) if np.all(step > 0) else Quantizer(step))
-            builder.Connect(signal, quant.get_input_port(0))
-            signal = quant.get_output_port(0)
         self._noise = None
-        if self._noise_std > 0:
-            self._noise = builder.AddNamedSystem("noise", RandomSource(RandomDistribution.kGaussian, N, self._period))
-            gain = builder.AddNamedSystem("noise_std", Gain(self._noise_std, N))
-            add = builder.AddNamedSystem("add_noise", Adder(2, N))
-            builder.Connect(self._noise.get_output_port(), gain.get_input_port())
-            builder.Connect(signal, add.get_input_port(0))
-            builder.Connect(gain.get_output_port(), add.get_input_port(1))
-            signal = add.get_output_port()
+        if np.all(step > 0):
+            signal = self._fused_quantizer(builder, N, step)
+        else:
+            split = builder.AddNamedSystem("positions", Demultiplexer([N, N]))
+            builder.ExportInput(split.get_input_port(), "plant_state")
+            signal = split.get_output_port(0)
+            if np.any(step > 0):
+                quant = builder.AddNamedSystem("quantizer", Quantizer(step))
+                builder.Connect(signal, quant.get_input_port(0))
+                signal = quant.get_output_port(0)
+            if self._noise_std > 0:
+                self._noise = builder.AddNamedSystem("noise", RandomSource(RandomDistribution.kGaussian, N, self._period))
+                gain = builder.AddNamedSystem("noise_std", Gain(self._noise_std, N))
+                add = builder.AddNamedSystem("add_noise", Adder(2, N))
+                builder.Connect(self._noise.get_output_port(), gain.get_input_port())
+                builder.Connect(signal, add.get_input_port(0))
+                builder.Connect(gain.get_output_port(), add.get_input_port(1))
+                signal = add.get_output_port()
+            if signal is split.get_output_port(0):
+                through = builder.AddNamedSystem("exact", PassThrough(N))
+                builder.Connect(signal, through.get_input_port())
+                signal = through.get_output_port()
         self._hold = None
         if self._delay == 1:
             self._hold = builder.AddNamedSystem("delay", ZeroOrderHold(self._period, N))
@@ -178,13 +192,44 @@ class EncoderSensor(Diagram):
         if self._hold is not None:
             builder.Connect(signal, self._hold.get_input_port())
             signal = self._hold.get_output_port()
-        if signal is split.get_output_port(0):
-            through = builder.AddNamedSystem("exact", PassThrough(N))
-            builder.Connect(signal, through.get_input_port())
-            signal = through.get_output_port()
         builder.ExportOutput(signal, "measured_positions")
         builder.BuildInto(self)
         self._initial = None if initial_positions is None else np.asarray(initial_positions, float).reshape(N)
+
+    def _fused_quantizer(self, builder, N, step):
+        """Quantiser and noise from 5–6 C++ primitives reading the plant state (every ``δ_i > 0``).
+
+        :class:`PrimitiveQuantizer`'s arithmetic with two blocks fewer: the scale
+        ``a = [diag(1/δ) 0] x + ½`` reads ``[q; q̇]`` itself (no ``Demultiplexer``), and with
+        noise the last step is one ``MatrixGain`` ``[diag(δ) σI]`` on ``[⌊a⌋; w]``, which
+        rounds as ``Gain(δ)``, ``Gain(σ)`` and ``Adder`` did (two products, one sum,
+        docs/simulation.md#sensors).
+        """
+        scale = builder.AddNamedSystem("scale", AffineSystem(
+            np.zeros((0, 0)), np.zeros((0, 2 * N)), np.zeros(0), np.zeros((N, 0)),
+            np.hstack([np.diag(1.0 / step), np.zeros((N, N))]), np.full(N, 0.5)))
+        builder.ExportInput(scale.get_input_port(), "plant_state")
+        frac = builder.AddNamedSystem("fraction", WrapToSystem(N))
+        for i in range(N):
+            frac.set_interval(i, 0.0, 1.0)
+        neg = builder.AddNamedSystem("negate", Gain(-1.0, N))
+        floor = builder.AddNamedSystem("floor", Adder(2, N))
+        builder.Connect(scale.get_output_port(), frac.get_input_port())
+        builder.Connect(frac.get_output_port(), neg.get_input_port())
+        builder.Connect(scale.get_output_port(), floor.get_input_port(0))
+        builder.Connect(neg.get_output_port(), floor.get_input_port(1))
+        if self._noise_std > 0:
+            self._noise = builder.AddNamedSystem("noise", RandomSource(RandomDistribution.kGaussian, N, self._period))
+            stack = builder.AddNamedSystem("floor_and_noise", Multiplexer([N, N]))
+            out = builder.AddNamedSystem("step_and_noise", MatrixGain(
+                np.hstack([np.diag(step), self._noise_std * np.eye(N)])))
+            builder.Connect(floor.get_output_port(), stack.get_input_port(0))
+            builder.Connect(self._noise.get_output_port(), stack.get_input_port(1))
+            builder.Connect(stack.get_output_port(0), out.get_input_port())
+        else:
+            out = builder.AddNamedSystem("step", Gain(step))
+            builder.Connect(floor.get_output_port(), out.get_input_port())
+        return out.get_output_port()
 
     def measure(self, q, w=None):
         """The measurement of positions ``q`` before the delay: ``δ round(q / δ) + σ w``.

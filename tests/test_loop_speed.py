@@ -218,3 +218,47 @@ def test_primitive_quantizer_equals_the_python_quantizer_bit_for_bit():
 
     with pytest.raises(ConfigurationError, match="finite and > 0"):
         PrimitiveQuantizer([1e-3, 0.0])
+
+
+@pytest.mark.parametrize("noise_std", [0.0, 1e-3])
+def test_fused_encoder_equals_the_primitive_quantizer_and_noise_chain_bit_for_bit(noise_std):
+    """The encoder's fused primitives (no Demultiplexer, one MatrixGain for step and noise) round as the chain did."""
+    from pydrake.common import RandomDistribution, RandomGenerator
+    from pydrake.systems.primitives import Adder, Demultiplexer, Gain, RandomSource
+
+    from eic_drake.sensors import EncoderSensor, PrimitiveQuantizer
+
+    N, T = 4, 0.002
+    step = np.array([2 * np.pi / 4096, 2 * np.pi / 4096, 1e-5, 2 * np.pi / 1000])
+    fused = EncoderSensor(N, T, step, noise_std, 0, seed=5)
+    b = DiagramBuilder()
+    split = b.AddSystem(Demultiplexer([N, N]))
+    quant = b.AddSystem(PrimitiveQuantizer(step))
+    b.Connect(split.get_output_port(0), quant.get_input_port(0))
+    out, noise = quant.get_output_port(0), None
+    if noise_std > 0:
+        noise = b.AddSystem(RandomSource(RandomDistribution.kGaussian, N, T))
+        gain, add = b.AddSystem(Gain(noise_std, N)), b.AddSystem(Adder(2, N))
+        b.Connect(noise.get_output_port(), gain.get_input_port())
+        b.Connect(out, add.get_input_port(0))
+        b.Connect(gain.get_output_port(), add.get_input_port(1))
+        out = add.get_output_port()
+    b.ExportInput(split.get_input_port(), "x")
+    b.ExportOutput(out, "y")
+    chain = b.Build()
+    rng = np.random.default_rng(11)
+    for seed in range(20):
+        cf, cc = fused.CreateDefaultContext(), chain.CreateDefaultContext()
+        fused.seed_noise(cf, seed)
+        if noise is not None:
+            noise.SetRandomContext(chain.GetMutableSubsystemContext(noise, cc), RandomGenerator(seed))
+        for _ in range(50):
+            x = np.concatenate([rng.uniform(-4, 4, N) * rng.choice([1e-3, 1.0, 30.0]), rng.normal(0, 5, N)])
+            fused.get_input_port(0).FixValue(cf, x)
+            chain.get_input_port(0).FixValue(cc, x)
+            y = fused.get_output_port(0).Eval(cf)
+            assert np.array_equal(y, chain.get_output_port(0).Eval(cc)), (seed, x)
+        if noise_std == 0:
+            assert np.array_equal(y, fused.measure(x[:N]))
+        else:
+            assert not np.array_equal(y, fused.measure(x[:N]))  # the noise is there
