@@ -4,7 +4,8 @@
 ``reference`` = ``[q_d; q̇_d; q̈_d]`` (3n), one entry per coordinate in the order given.
 The block is a sub-diagram of Drake primitives: one ``Sine`` with every term (its three
 outputs are the value and the two derivatives), a ``Multiplexer`` and a ``MatrixGain``
-``diag(S, S, S)`` whose 0/1 matrix ``S`` sums each coordinate's terms.
+``diag(S, S, S)`` whose 0/1 matrix ``S`` sums each coordinate's terms (left out when every
+coordinate has one term: ``S = I``, docs/simulation.md#reference).
 """
 
 from __future__ import annotations
@@ -62,9 +63,13 @@ class SumOfSinusoids(Diagram):
             mux = builder.AddNamedSystem("stack", Multiplexer([K, K, K]))
             for i in range(3):
                 builder.Connect(sine.get_output_port(i), mux.get_input_port(i))
-            total = builder.AddNamedSystem("sum_terms", MatrixGain(np.kron(np.eye(3), self._sum)))
-            builder.Connect(mux.get_output_port(0), total.get_input_port())
-            builder.ExportOutput(total.get_output_port(), "reference")
+            if self._sum.shape == (K, K) and np.array_equal(self._sum, np.eye(K)):
+                # One term per coordinate: the sum is the identity (exact), no block for it.
+                builder.ExportOutput(mux.get_output_port(0), "reference")
+            else:
+                total = builder.AddNamedSystem("sum_terms", MatrixGain(np.kron(np.eye(3), self._sum)))
+                builder.Connect(mux.get_output_port(0), total.get_input_port())
+                builder.ExportOutput(total.get_output_port(), "reference")
         else:
             zero = builder.AddNamedSystem("zero", ConstantVectorSource(np.zeros(3 * self._n)))
             builder.ExportOutput(zero.get_output_port(), "reference")

@@ -262,3 +262,31 @@ def test_fused_encoder_equals_the_primitive_quantizer_and_noise_chain_bit_for_bi
             assert np.array_equal(y, fused.measure(x[:N]))
         else:
             assert not np.array_equal(y, fused.measure(x[:N]))  # the noise is there
+
+
+def test_one_term_reference_without_its_sum_block_equals_the_summed_form():
+    """With one term per coordinate the reference leaves out MatrixGain(I): the same numbers, bit for bit."""
+    from pydrake.systems.primitives import MatrixGain, Multiplexer, Sine
+
+    from eic_drake.trajectory import SumOfSinusoids
+
+    terms = [[[0.5, 1.5]], [[0.4, 3.0, 0.2]], [[2.0, 0.8]]]
+    ref = SumOfSinusoids(terms)
+    assert all(type(s).__name__ != "MatrixGain" for s in ref.GetSystems())
+    A, w, phi = np.array([0.5, 0.4, 2.0]), np.array([1.5, 3.0, 0.8]), np.array([0.0, 0.2, 0.0])
+    b = DiagramBuilder()
+    sine = b.AddSystem(Sine(A, w, phi, True))
+    mux = b.AddSystem(Multiplexer([3, 3, 3]))
+    for i in range(3):
+        b.Connect(sine.get_output_port(i), mux.get_input_port(i))
+    gain = b.AddSystem(MatrixGain(np.eye(9)))
+    b.Connect(mux.get_output_port(0), gain.get_input_port())
+    b.ExportOutput(gain.get_output_port(), "y")
+    summed = b.Build()
+    c1, c2 = ref.CreateDefaultContext(), summed.CreateDefaultContext()
+    for t in np.random.default_rng(2).uniform(0, 60, 300):
+        c1.SetTime(t)
+        c2.SetTime(t)
+        y = ref.get_output_port(0).Eval(c1)
+        assert np.array_equal(y, summed.get_output_port(0).Eval(c2))
+        assert np.abs(ref.evaluate(t).ravel() - y).max() < 1e-13
