@@ -8,7 +8,7 @@ from eic_drake.cli import main
 from eic_drake.commands.diagram import INSTALL_HINT
 
 #: Blocks every EIC closed loop has (``AddNamedSystem`` names in closed_loop.py).
-BLOCKS = ["plant", "controller", "saturation", "encoders", "estimator", "reference", "log_u"]
+BLOCKS = ["plant", "controller", "saturation", "encoders", "estimator", "reference", "log", "log_signals"]
 
 
 @pytest.mark.skipif(shutil.which("dot") is None, reason="Graphviz 'dot' not installed (CI installs it); "
