@@ -69,6 +69,40 @@ def log_arrays(loop: ClosedLoop, log: RunLog) -> dict:
     return arrays
 
 
+def impact_windows(t, mask, e_q, names, impact) -> dict:
+    """Errors before and after a push: ``errors_before_impact``, ``errors_after_impact``.
+
+    The steady window split at the impact's time ``t_i``: ``[steady_window, t_i)`` and
+    ``[t_i, end]``, each ``{coordinate: {mean, std}, ..., "norm": {mean, std}}`` in the
+    ``errors`` convention (docs/gp.md#push-window). Empty (``{}``) without an impact inside
+    the steady window, or when a window has no sample.
+
+    Parameters
+    ----------
+    t : (T,) ndarray
+        Sample times (s).
+    mask : (T,) ndarray of bool
+        The steady window.
+    e_q : (T, N) ndarray
+        Errors (actuated to the reference, unactuated to the BEM).
+    names : list of str
+        Controller coordinate names (actuated, then unactuated).
+    impact : Impact or None
+        The run's push.
+    """
+    if impact is None or not len(t):
+        return {}
+    t_i = float(impact.time)
+    out = {}
+    for key, window in (("errors_before_impact", mask & (t < t_i)), ("errors_after_impact", mask & (t >= t_i))):
+        if not window.any():
+            continue
+        stats = {names[i]: error_stats(e_q[window, i]) for i in range(e_q.shape[1])}
+        stats["norm"] = error_stats(np.linalg.norm(e_q[window], axis=1))
+        out[key] = stats
+    return out
+
+
 def compute_metrics(name: str, scenario: Scenario, setup, log: RunLog, arrays: dict) -> dict:
     """The ``metrics.json`` content of a run.
 
@@ -118,6 +152,7 @@ def compute_metrics(name: str, scenario: Scenario, setup, log: RunLog, arrays: d
         "units": {"t": "s", "q": [str(x) for x in arrays.get("joint_units", [])],
                   "coordinates": [str(x) for x in arrays.get("coordinate_units", [])], "u": setup.input_unit},
     }
+    metrics.update(impact_windows(t, mask, e_q, names, getattr(setup, "impact", None)))
     conv = diag_col("bem_converged")
     if conv is not None:
         metrics["bem_failures"] = int(np.sum(conv[1:] < 0.5))

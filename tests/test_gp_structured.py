@@ -120,6 +120,35 @@ def test_two_seed_table_paired_comparison():
     assert "1/2" in text and "0.0700 ± 0.0283" in text
 
 
+def test_push_windows_are_paired_separately():
+    recs = lambda before, after: [dict(r, errors_before_impact={"theta1": b}, errors_after_impact={"theta1": a})
+                                  for r, b, a in zip(_records([(True, 0.05, 0.06), (True, 0.09, 0.10)]), before, after)]
+    gp = summarize_row("S^n1 (GP)", "furuta-eic-gp", {}, recs([0.01, 0.02], [0.20, 0.30]), ["theta1", "theta2"])
+    phys = summarize_row("physical-model EIC", "furuta-eic", {}, recs([0.04, 0.05], [0.10, 0.40]),
+                         ["theta1", "theta2"])
+    before = paired(gp, phys, "theta1", window="errors_before_impact")
+    after = paired(gp, phys, "theta1", window="errors_after_impact")
+    assert (before["better"], before["of"]) == (2, 2)
+    assert before["mean_change"] == pytest.approx(np.mean([0.01 / 0.04 - 1, 0.02 / 0.05 - 1]))
+    assert after["per_seed"] == {0: False, 1: True}
+    gp["paired_errors_before_impact"], gp["paired_errors_after_impact"] = before, after
+    text = markdown("table1", [gp, phys], 20.0, [0, 1], 12.0)
+    assert "Before and after the push" in text and "0.0150 ± 0.0071" in text and "2/2 (-68 %)" in text
+
+
+def test_run_metrics_split_the_steady_window_at_the_push():
+    r = run_experiment("furuta-eic", {"disturbance": {"time": 3.0, "impulse": 0.02, "duration": 0.05},
+                                      "steady_window": 1.0}, duration=5.0, seed=0, plots=False)
+    m, a = r.metrics, r.arrays
+    t = a["t"]
+    e = np.abs(a["q_ctrl"][:, 0] - a["q_ref"][:, 0])
+    w = m["steady_window"]
+    assert m["errors_before_impact"]["theta1"]["mean"] == pytest.approx(e[(t >= w - 1e-12) & (t < 3.0)].mean())
+    assert m["errors_after_impact"]["theta1"]["mean"] == pytest.approx(e[t >= 3.0].mean())
+    # the push moves the arm: the window after it has the larger error
+    assert m["errors_after_impact"]["theta1"]["mean"] > m["errors_before_impact"]["theta1"]["mean"]
+
+
 @pytest.fixture(scope="module")
 def n2_run(tmp_path_factory):
     mp = pytest.MonkeyPatch()

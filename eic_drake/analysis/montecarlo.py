@@ -249,6 +249,9 @@ def run_one(task: dict) -> dict:
             "bound": {k: m.get("bound", {}).get(k) for k in _BOUND_KEYS if k in m.get("bound", {})},
             "error": None,
         })
+        for key in ("errors_before_impact", "errors_after_impact"):  # a push inside the window
+            if key in m:
+                record[key] = {k: v["mean"] for k, v in m[key].items()}
     except Exception as exc:  # recorded, never lost
         record.update({"status": "failed", "balanced": False, "diverged_at": None,
                        "reason": "raised", "errors": {}, "error_norm": None, "lyapunov": {},

@@ -61,6 +61,10 @@ PAPER_TABLE2 = {
 
 
 #: Paired physical-model row of each GP row (paired comparison).
+#: Per-run error windows split at the push (``metrics.json`` keys, docs/gp.md#push-window).
+WINDOWS = ("errors_before_impact", "errors_after_impact")
+
+
 PAIRS = {
     "table1": {"S^n1 (GP)": "physical-model EIC", "S^n2 (GP)": "physical-model EIC",
                "S^n2 (GP, paper k_n)": "physical-model EIC", "S^n1 (GP, paper k_n)": "physical-model EIC",
@@ -183,6 +187,9 @@ def summarize_row(label: str, experiment: str, overrides: dict, records: list, c
         per_seed.append({"seed": int(r["seed"]), "balanced": bool(r["balanced"]), "status": r["status"],
                          "diverged_at": r.get("diverged_at"), "errors": dict(r.get("errors") or {}),
                          "error_norm": r.get("error_norm"), "wall_s": r.get("wall_s"), "error": r.get("error")})
+        for key in WINDOWS:
+            if r.get(key):
+                per_seed[-1][key] = dict(r[key])
     if coords is None:
         coords = sorted({c for p in per_seed for c in p["errors"]})
     bal = [p for p in per_seed if p["balanced"]]
@@ -192,7 +199,7 @@ def summarize_row(label: str, experiment: str, overrides: dict, records: list, c
             "error_norm": _stats([p["error_norm"] for p in bal])}
 
 
-def paired(gp_row: dict, physical_row: dict, coord: str) -> dict:
+def paired(gp_row: dict, physical_row: dict, coord: str, window: Optional[str] = None) -> dict:
     """Paired comparison on the same seeds: GP better when it balanced and has the smaller
     mean error (or the physical run fell).
 
@@ -202,6 +209,9 @@ def paired(gp_row: dict, physical_row: dict, coord: str) -> dict:
         Rows of :func:`summarize_row`.
     coord : str
         Coordinate, or ``"norm"`` for ``‖e‖``.
+    window : str, optional
+        One of :data:`WINDOWS`: compare the errors of that window instead of the whole
+        steady window (seeds without it are left out).
 
     Returns
     -------
@@ -210,13 +220,16 @@ def paired(gp_row: dict, physical_row: dict, coord: str) -> dict:
         ``mean_change`` (relative change of the mean over seeds where both balanced).
     """
     def value(p):
+        if window is not None:
+            return (p.get(window) or {}).get(coord)
         return p["error_norm"] if coord == "norm" else p["errors"].get(coord)
 
     phys = {p["seed"]: p for p in physical_row["per_seed"]}
     verdict, ratios = {}, []
     for p in gp_row["per_seed"]:
         q = phys.get(p["seed"])
-        if q is None:
+        if q is None or (window is not None and p["balanced"] and q["balanced"]
+                         and (value(p) is None or value(q) is None)):
             continue
         if not p["balanced"]:
             verdict[p["seed"]] = False
@@ -288,9 +301,29 @@ def markdown(table: str, rows: list, duration: float, seeds: list, wall_s: float
             else:
                 cells.append(f"{p['errors'].get(coords[0], float('nan')):.4f}")
         lines.append(f"| {r['row']} | " + " | ".join(cells) + " |")
+    lines += _window_lines(rows)
     lines += ["", f"Wall time {wall_s:.0f} s. Regenerate: `eic-drake reproduce {table} --seeds {len(seeds)} "
               f"--seed {seeds[0]} --duration {duration:g}`."]
     return "\n".join(lines) + "\n"
+
+
+def _window_lines(rows: list) -> list:
+    """Markdown of the push windows: mean ± std across seeds before / after the push, paired change."""
+    if not any(p.get(WINDOWS[0]) for r in rows for p in r["per_seed"]):
+        return []
+    c = rows[0]["coords"][0]
+    lines = ["", f"Before and after the push (mean |e| of {c}: t ≥ 5 s before the push; from the push to the end):", "",
+             "| row | before the push | GP better before | after the push | GP better after |", "|---|---|---|---|---|"]
+    for r in rows:
+        cells = []
+        for w in WINDOWS:
+            vals = [(p.get(w) or {}).get(c) for p in r["per_seed"] if p["balanced"]]
+            pw = r.get(f"paired_{w}")
+            pair = "–" if not pw else f"{pw['better']}/{pw['of']}" + (
+                f" ({100 * pw['mean_change']:+.0f} %)" if pw["mean_change"] is not None else "")
+            cells += [_fmt(_stats(vals)), pair]
+        lines.append(f"| {r['row']} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def reproduce(table: str, out_dir, duration: float = 30.0, seed: int = 0, progress: bool = True, seeds: int = 5,
@@ -373,6 +406,9 @@ def _write(table, out, rows, duration, seed_list, wall):
             r["paired_with"] = partner
             r["paired_e1"] = paired(r, by_label[partner], r["coords"][0])
             r["paired_norm"] = paired(r, by_label[partner], "norm")
+            for w in WINDOWS:
+                if any(p.get(w) for p in r["per_seed"]):
+                    r[f"paired_{w}"] = paired(r, by_label[partner], r["coords"][0], window=w)
     md = markdown(table, rows, duration, seed_list, wall)
     paper = PAPER_TABLE1 if table == "table1" else PAPER_TABLE2 if table == "table2" else {}
     record = {"table": table, "duration": duration, "seeds": seed_list, "rows": rows, "wall_s": wall,
