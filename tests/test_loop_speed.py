@@ -45,6 +45,33 @@ def test_monitor_stops_a_falling_run_at_the_first_sample_past_the_bound_and_keep
     assert dev[-1] > bound and np.all(dev[:-1] <= bound)  # stopped within one period of the crossing
 
 
+def test_chunked_check_stops_where_a_check_after_every_step_stops():
+    """A diverging run: simulate's log ends at the sample where a per-step Simulator monitor stops the run."""
+    from eic_drake.monitor import RunCheck
+    from eic_drake.simulation import make_simulator, simulate
+
+    scenario, setup = _setup(disturbance=None)
+    loop = setup.loop
+    bound = 0.03
+    v0 = np.array([0.0, 0.4])
+    log = simulate(loop, 2.0, setup.q0, v0, unactuated_bound=bound, simulator_config=scenario.simulator_config)
+    assert log.status == "diverged" and 0 < log.diverged_at < 2.0
+    T = loop.controller.model.coordinates.T
+    check = RunCheck(T[loop.partition.n:], T[:loop.partition.n], np.zeros(2), bound)
+    ctx = loop.create_context(setup.q0, v0)
+    sim = make_simulator(loop, ctx, scenario.simulator_config)
+    plant_ctx = loop.plant.GetMyContextFromRoot(ctx)
+    sim.set_monitor(lambda root: EventStatus.ReachedTermination(loop.diagram, "stop")
+                    if check.violation(plant_ctx.get_continuous_state_vector().CopyToVector()) is not None
+                    else EventStatus.Succeeded())
+    sim.Initialize()
+    sim.AdvanceTo(2.0)
+    assert ctx.get_time() == log.diverged_at  # the same sample, to the bit
+    ref = loop.loggers["state"].FindLog(ctx)
+    assert np.array_equal(ref.sample_times(), log.t)
+    assert np.array_equal(ref.data().T, log.state)
+
+
 def test_chunked_run_is_bit_identical_to_one_advance_to():
     """simulate's AdvanceTo chunks end on sample times: the same steps as one AdvanceTo(duration)."""
     from eic_drake.simulation import CHECK_INTERVAL, make_simulator, simulate
@@ -290,3 +317,22 @@ def test_one_term_reference_without_its_sum_block_equals_the_summed_form():
         y = ref.get_output_port(0).Eval(c1)
         assert np.array_equal(y, summed.get_output_port(0).Eval(c2))
         assert np.abs(ref.evaluate(t).ravel() - y).max() < 1e-13
+
+
+def test_one_logger_splits_back_into_each_signal_at_its_rows():
+    """The single VectorLogSink's rows: each RunLog array is its own signal (a swapped range would fail)."""
+    from eic_drake.simulation import simulate
+
+    scenario, setup = _setup("leg3-peic")
+    loop = setup.loop
+    log = simulate(loop, 0.2, setup.q0, setup.v0, simulator_config=scenario.simulator_config)
+    N, n = len(loop.partition.joint_names), loop.partition.n
+    sizes = {"state": 2 * N, "estimate": 2 * N, "u": n, "reference": 3 * n,
+             "diagnostics": loop.controller.diagnostics_layout.size}
+    assert {k: s.stop - s.start for k, s in loop.loggers.items()} == sizes
+    assert log.state.shape == (len(log.t), 2 * N) and log.reference.shape == (len(log.t), 3 * n)
+    assert np.array_equal(log.state[0], np.concatenate([setup.q0, setup.v0]))
+    assert np.abs(log.estimate[:, :N] - log.state[:, :N]).max() < 0.01  # the estimate tracks the positions
+    ref = np.array([loop.reference.evaluate(t).ravel() for t in log.t])
+    assert np.abs(log.reference - ref).max() < 1e-13
+    assert np.all(np.abs(log.u) <= loop.input_limit) and np.any(log.u != 0)
