@@ -6,8 +6,10 @@ one block replaced by its cheapest stand-in, and timed in the same process (CPU 
 ``simulate``, round-robin over ``--repeats`` rounds, medians). A block's cost is the
 full loop's µs per period minus the variant's:
 
-- ``monitor``: the ``RunMonitor`` with a period of 1e9 s (its check never runs);
-- ``loggers``: the five ``VectorLogSink`` s publishing only at t = 0;
+- ``monitor``: the ``RunMonitor`` with a period of 1e9 s (its check never runs); only the
+  code before the chunked check had that block (run this script with its package on
+  ``PYTHONPATH``), on the present code the variant equals ``full``;
+- ``loggers``: the loop's ``VectorLogSink`` (s) publishing only at t = 0;
 - ``encoder``: an exact encoder (no quantiser, no noise: a ``Demultiplexer`` and a
   ``PassThrough``);
 - ``noise``: the encoder without its noise (``RandomSource``, ``Gain``, ``Adder``);
