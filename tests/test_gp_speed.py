@@ -8,6 +8,8 @@ scenario keys. Slow: a furuta-eic-gp run with the sparse GP balances, and the fa
 path runs the same closed loop as the reference code.
 """
 
+import copy
+
 import numpy as np
 import pytest
 from pydrake.systems.framework import DiagramBuilder
@@ -104,6 +106,40 @@ def test_fast_prediction_equals_the_models_own_code_for_structured_iv(exact):
         assert np.max(np.abs(A1 - A0)) < 1e-10 and np.max(np.abs(b1 - b0)) < 1e-10
         far += v0[0] > 0.5
     assert far > 0  # the queries reach beyond the data, where the coverage variance is large
+
+def test_a_pruned_remainder_skips_the_kernel_terms_and_keeps_every_output_bit_for_bit(exact):
+    """No channel keeps its GP remainder: ``terms`` forms no kernel vector, ``mean_and_variance``
+    only the coverage one, and the answers are the full path's bit for bit (docs/gp-speed.md#pruned-remainder)."""
+    from eic_drake.gp.instrumental import PhysicalBasis, ParametricPart, acceleration_columns
+
+    cols = acceleration_columns([True, False])
+    nf = len(PhysicalBasis.FEATURES)
+    rng = np.random.default_rng(7)
+    part = ParametricPart(PhysicalBasis("furuta", cols), [rng.normal(0, 0.1, len(c) + nf) for c in cols])
+    meta = dict(exact.metadata, variance_kind="coverage", parametric=part.to_json(), gp_remainder=[False, False])
+    iv = StructuredGp(exact.X, exact.Y, exact.hyper, exact.scaling, meta)
+    lean, full = FastStructuredGp(iv), FastStructuredGp(iv)
+    assert not lean._remainder
+    full._remainder = True  # the path that forms every kernel term (their product is 0)
+
+    def forbidden(q, v):
+        raise AssertionError("kernel terms formed for a pruned remainder")
+
+    lean.basis = copy.copy(lean.basis)
+    lean.basis.exp_terms = forbidden
+    for x in _queries(iv, 60, 3):
+        m1, v1 = lean.mean_and_variance(x)
+        m0, v0 = full.mean_and_variance(x)
+        assert np.array_equal(m1, m0) and np.array_equal(v1, v0)
+        (A1, b1), (A0, b0) = lean.terms(x[:2], x[2:4] + 0.1), full.terms(x[:2], x[2:4] + 0.1)
+        assert np.array_equal(A1, A0) and np.array_equal(b1, b0)
+        mi, _ = iv.mean_and_variance(x)
+        assert np.max(np.abs(m1 - mi) / (1 + np.abs(mi))) < 1e-10
+    # a model that keeps one channel's remainder forms them
+    one = FastStructuredGp(StructuredGp(exact.X, exact.Y, exact.hyper, exact.scaling,
+                                        dict(meta, gp_remainder=[True, False])))
+    assert one._remainder
+
 
 def test_parametric_part_terms_equal_the_basis_formula_bit_for_bit_and_repeat_queries_hit():
     """ParametricPart.terms (three plant calls, the last query remembered) equals einsum(basis.rest, w) exactly."""

@@ -302,6 +302,10 @@ class FastStructuredGp:
         self._weights = _stacked_weights(self.basis, [gp._wb[c] for c in range(gp.C)],
                                          [gp._wg[c] for c in range(gp.C)], [gp._W[c] for c in range(gp.C)])
         self._hyper = h
+        #: Whether any channel keeps a GP remainder in the mean (docs/gp-speed.md#pruned-remainder):
+        #: without one the kernel terms are not formed for ``terms`` (their product is exactly 0).
+        self._remainder = bool(np.any(self._weights != 0.0))
+        self._no_remainder = np.zeros(self._weights.shape[0])
         self._coverage = None
         if gp.variance_kind == "coverage":  # 1 − k_cᵀ (Q_c + ε I)⁻¹ k_c with Q_c the unit RBF on the data
             Zc, nc = gp._Zc, gp._nc
@@ -327,7 +331,10 @@ class FastStructuredGp:
         q, v = np.asarray(q, float), np.asarray(v, float)
         key = q.tobytes() + v.tobytes()
         hit = self._memo.get(key) if self._memo_part is self.gp.parametric else None
-        A, b = hit if hit is not None else self._raw_terms(key, self.basis.exp_terms(q, v), q, v)
+        if hit is None:
+            E = self.basis.exp_terms(q, v) if self._remainder else None
+            hit = self._raw_terms(key, E, q, v)
+        A, b = hit
         mask = self.gp._mask
         return A * mask[:, None], b * mask
 
@@ -345,7 +352,7 @@ class FastStructuredGp:
         is dropped when the wrapped model's parametric part is replaced.
         """
         C, N = self.gp.C, self.gp.N
-        out = self._weights @ E
+        out = self._weights @ E if E is not None else self._no_remainder
         b = self.gp._y_mean + out[:C]  # y_mean of the channels that keep their GP remainder
         A = out[C:].reshape(C, N)
         if self.gp.parametric is not None:  # structured-iv: A_iv and the URDF basis (docs/gp.md#formulations)
@@ -383,7 +390,9 @@ class FastStructuredGp:
         """
         x = np.asarray(x, float)
         gp, N = self.gp, self.gp.N
-        E = self.basis.exp_terms(x[:N], x[N:2 * N])
+        # the kernel terms serve the remainder's mean and the posterior variance only
+        need_E = self._remainder or self._coverage is None
+        E = self.basis.exp_terms(x[:N], x[N:2 * N]) if need_E else None
         A, b = self._terms_from(E, x[:N], x[N:2 * N])
         mu = b + A @ x[2 * N:]
         if self._coverage is not None:
