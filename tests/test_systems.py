@@ -310,19 +310,27 @@ def test_monitor_stops_at_the_wall_limit_and_keeps_the_log():
 
 
 def test_keyboard_interrupt_ends_the_run_as_interrupted_with_its_log():
+    """A Ctrl-C at a known simulated time (sent from the controller's step: no wall-clock race)."""
     import _thread
 
-    from eic_drake.simulation import simulate
+    from eic_drake.simulation import CHECK_INTERVAL, simulate
 
     _, setup = _short_loop(disturbance=None)
-    timer = threading.Timer(0.4, _thread.interrupt_main)
-    timer.start()
-    try:
-        log = simulate(setup.loop, 60.0, setup.q0, setup.v0)
-    finally:
-        timer.cancel()
-    assert log.status == "interrupted"
-    assert 0 < log.diverged_at < 60.0 and len(log.t) > 10
+    ctrl = setup.loop.controller
+    step, sent = ctrl.step, []
+
+    def step_then_interrupt(context, *args):
+        step(context, *args)
+        if not sent and context.get_time() >= 0.5:
+            sent.append(context.get_time())
+            _thread.interrupt_main()  # the SIGINT a Ctrl-C sends, delivered to the main thread
+
+    ctrl.step = step_then_interrupt
+    log = simulate(setup.loop, 60.0, setup.q0, setup.v0)
+    assert sent and log.status == "interrupted"
+    # stopped where the signal arrived: at the latest at the end of that check interval
+    assert sent[0] <= log.diverged_at <= sent[0] + CHECK_INTERVAL + setup.loop.period + 1e-9
+    assert len(log.t) > 10 and log.t[-1] <= log.diverged_at + 1e-9
 
 
 def test_progress_lines_are_one_per_simulated_second(capsys):
