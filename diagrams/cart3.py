@@ -408,7 +408,8 @@ class CeicGpScenario(CeicScenario):
     gp_inputs : str
         GP input set of the ``plain`` formulation.
     gp_formulation : str
-        ``inertial`` (identified robot) or ``plain`` (GP over the URDF).
+        ``plain`` (GP over the URDF, the default of ``cart3-ceic-gp``) or ``inertial`` (the
+        robot identified from the data runs, the default of ``cart3-ceic-id``).
     id_rounds : int
         Identification rounds.
     id_prior : float
@@ -428,7 +429,7 @@ class CeicGpScenario(CeicScenario):
     #: ``inertial``: the cascade on the robot identified from the data runs (the URDF's
     #: mass-matrix and gravity features, re-weighted; :mod:`eic_drake.diagrams.cart3_id`);
     #: ``plain``: a GP on ``gp_inputs`` over the URDF (the previous formulation).
-    gp_formulation: str = "inertial"
+    gp_formulation: str = "plain"
     #: Most identification rounds (``inertial``): round 1 collects with the URDF's cascade, the
     #: next ones with the previous round's model; they stop at the first identified model whose
     #: data runs all balance.
@@ -538,7 +539,8 @@ def _fit_cart_gp(scenario: CeicGpScenario, X: np.ndarray, Y: np.ndarray, key: st
 
 
 def build_ceic_gp(scenario: CeicGpScenario) -> Setup:
-    """Closed loop of the flat CEIC on ``CorrectedDynamics(physical, gp)``.
+    """Closed loop of the flat CEIC on ``CorrectedDynamics(physical, gp)`` (``plain``) or on the
+    identified robot (``inertial``, docs/gp.md#triple-cart-reproduce-ceic-gp).
 
     Parameters
     ----------
@@ -565,6 +567,11 @@ def cart3_ceic_gp_scenario() -> CeicGpScenario:
     return CeicGpScenario(**{f.name: getattr(base, f.name) for f in dataclasses.fields(CeicScenario)})
 
 
+def cart3_ceic_id_scenario() -> CeicGpScenario:
+    """Default of ``cart3-ceic-id``: ``cart3-ceic-tuned`` on the robot identified from its data runs."""
+    return dataclasses.replace(cart3_ceic_gp_scenario(), gp_formulation="inertial")
+
+
 def cart3_gp_metrics(result) -> dict:
     """:func:`cart3_metrics` plus the GP's held-out error (``gp_held_out``).
 
@@ -586,3 +593,6 @@ def cart3_gp_metrics(result) -> dict:
 if _HAVE_GP:
     cart3_ceic_gp = Experiment("cart3-ceic-gp", "triple cart, our flat cascade on the GP-corrected physical model",
                                cart3_ceic_gp_scenario, build_ceic_gp, cart3_gp_metrics)
+    cart3_ceic_id = Experiment("cart3-ceic-id",
+                               "triple cart, our flat cascade on the robot identified from its own data runs",
+                               cart3_ceic_id_scenario, build_ceic_gp, cart3_gp_metrics)

@@ -28,6 +28,7 @@ EXPERIMENTS = {
     "cart3-eic": "eic_drake.diagrams.cart3:cart3_eic",
     "cart3-lqr": "eic_drake.diagrams.cart3:cart3_lqr",
     "cart3-ceic-gp": "eic_drake.diagrams.cart3:cart3_ceic_gp",
+    "cart3-ceic-id": "eic_drake.diagrams.cart3:cart3_ceic_id",
     "leg3-lqr": "eic_drake.diagrams.baselines:leg3_lqr",
     "furuta-tvlqr": "eic_drake.diagrams.baselines:furuta_tvlqr",
     "leg3-tvlqr": "eic_drake.diagrams.baselines:leg3_tvlqr",

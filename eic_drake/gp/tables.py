@@ -78,7 +78,7 @@ PAIRS = {
                "NEIC (GP on the physical model, α = 0.5)": "NEIC (model, α = 0.5)",
                "NEIC (GP on the physical model, α = 1.5)": "NEIC (model, α = 1.5)"},
     "ceic-gp": {"flat CEIC (GP on the physical model)": "flat CEIC (physical model)",
-                "flat CEIC (GP, plain)": "flat CEIC (physical model)"},
+                "flat CEIC (identified model)": "flat CEIC (physical model)"},
 }
 
 TABLES = ("table1", "table2", "ceic-gp")
@@ -131,9 +131,9 @@ def table_rows(table: str):
         # Row 1: the cascade on the robot identified from the data runs (gp_formulation
         # inertial, the default; docs/gp.md#triple-cart-reproduce-ceic-gp); row 3: a GP on
         # [q, q̇] over the URDF (the previous formulation).
-        return [("flat CEIC (GP on the physical model)", "cart3-ceic-gp", dict(hw, gp_formulation="inertial")),
+        return [("flat CEIC (GP on the physical model)", "cart3-ceic-gp", dict(hw, gp_formulation="plain")),
                 ("flat CEIC (physical model)", "cart3-ceic-tuned", dict(hw)),
-                ("flat CEIC (GP, plain)", "cart3-ceic-gp", dict(hw, gp_formulation="plain"))]
+                ("flat CEIC (identified model)", "cart3-ceic-id", dict(hw))]
     from ..errors import ConfigurationError
 
     raise ConfigurationError(f"unknown table '{table}': use one of {', '.join(TABLES)}")
