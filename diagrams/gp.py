@@ -106,7 +106,9 @@ class GpOptions:
         ``structured`` (default of the leg: ``D̂ = D̄ + A(q)``, ``Ĥ = H̄ + b(q, q̇)`` at the
         commanded acceleration), ``structured-iv`` (default of the Furuta: ``A`` a constant
         from 2SLS on the known excitation, a URDF basis, a GP on the rest;
-        docs/gp.md#instrumental-variables) or ``literal`` (``H̄ + μ([q; q̇; q̈])`` at the
+        docs/gp.md#instrumental-variables), ``inertial-iv`` (``nominal=physical`` only: the URDF with
+        its bodies' mass, inertia and centre-of-mass factors identified by ridge 2SLS, a GP on
+        the rest; docs/gp.md#inertial-basis) or ``literal`` (``H̄ + μ([q; q̇; q̈])`` at the
         measured one); docs/gp.md#formulations.
     gp_channels : str
         ``all`` (default) or ``actuated``: correct only the actuated rows and keep the

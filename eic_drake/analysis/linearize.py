@@ -287,6 +287,9 @@ def without_learned_coulomb(setup) -> bool:
     part = getattr(gp, "parametric", None)
     if part is None:
         return False
+    if hasattr(part, "without_coulomb"):  # inertial-iv (docs/gp.md#inertial-basis)
+        gp.parametric = part.without_coulomb()
+        return True
     k = PhysicalBasis.FEATURES.index("coulomb")
     beta = [b.copy() for b in part.beta]
     for c, b in enumerate(beta):

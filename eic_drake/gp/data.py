@@ -83,6 +83,8 @@ FORMULATIONS = {
     "structured": "H^e = A(q) q̈ + b(q, q̇); D̂ = D̄ + A, Ĥ = H̄ + b at the commanded acceleration",
     "structured-iv": "as structured, with A a constant from 2SLS on the known excitation (instrumental variables) "
                      "and a physical basis (URDF gravity shape, viscous, Coulomb) under a GP b(q, q̇)",
+    "inertial-iv": "as structured-iv, with the URDF's per-body mass, inertia and centre-of-mass factors "
+                   "identified by ridge 2SLS as the basis (nominal physical only; docs/gp.md#inertial-basis)",
     "literal": "H^gp = H̄ + μ([q; q̇; q̈]) at the measured acceleration (time-delay control: needs ρ(I − D⁻¹D̄) < 1)",
 }
 
@@ -191,6 +193,9 @@ class DataSettings:
             raise ConfigurationError(f"data controller must be 'lqr' or 'peic', got '{self.controller}'")
         if self.formulation not in FORMULATIONS:
             raise ConfigurationError(f"unknown GP formulation '{self.formulation}': use one of {', '.join(FORMULATIONS)}")
+        if self.formulation == "inertial-iv" and self.nominal != "physical":
+            raise ConfigurationError(f"gp_formulation inertial-iv identifies the URDF's inertial parameters: it needs "
+                                     f"nominal physical, not '{self.nominal}'")
         if self.inputs not in INPUT_SETS:
             raise ConfigurationError(f"unknown GP input set '{self.inputs}': use one of {', '.join(INPUT_SETS)}")
         for key in ("duration", "rate", "estimator_bandwidth", "input_limit"):

@@ -350,11 +350,13 @@ def parametric_prediction(part: ParametricPart, Q, V, Aq) -> np.ndarray:
 
     Parameters
     ----------
-    part : ParametricPart
-        The fitted part.
+    part : ParametricPart or InertialPart
+        The fitted part (an :class:`~eic_drake.gp.inertial.InertialPart` predicts itself).
     Q, V, Aq : (T, N) array_like
         Positions, velocities, accelerations (plant order).
     """
+    if hasattr(part, "predict"):
+        return part.predict(Q, V, Aq)
     rest = part.basis.rest_batch(Q, V)
     return np.asarray(Aq, float) @ part.A.T + np.einsum("tcf,cf->tc", rest, part.w)
 

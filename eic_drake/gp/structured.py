@@ -160,7 +160,13 @@ class StructuredGp:
         if self.metadata.get("parametric"):
             from .instrumental import ParametricPart
 
-            self.parametric = ParametricPart.from_json(self.metadata["parametric"])
+            part = self.metadata["parametric"]
+            if part.get("kind") == "inertial":  # inertial-iv (docs/gp.md#inertial-basis)
+                from .inertial import InertialPart
+
+                self.parametric = InertialPart.from_json(part)
+            else:
+                self.parametric = ParametricPart.from_json(part)
         self.set_active(self.metadata.get("active_channels", [True] * C))
 
     # ----------------------------------------------------------------- kernels

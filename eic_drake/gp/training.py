@@ -28,7 +28,10 @@ from .regression import FORMAT_VERSION, GpResidual
 from .structured import StructuredGp, fit_structured
 
 #: Formulations whose model is a :class:`~eic_drake.gp.structured.StructuredGp`.
-STRUCTURED_FORMULATIONS = ("structured", "structured-iv")
+STRUCTURED_FORMULATIONS = ("structured", "structured-iv", "inertial-iv")
+
+#: Formulations whose basis is fitted by instrumental variables (a parametric part, a GP remainder).
+IV_FORMULATIONS = ("structured-iv", "inertial-iv")
 
 #: Shortest length scale (standardised) of ``structured-iv``'s GP on the remainder: the 2SLS
 #: basis carries the physics, the GP a smooth rest; shorter scales fit the acceleration noise
@@ -121,10 +124,15 @@ def train(settings: DataSettings, points: int = 500, held_out: int = 2000, progr
     if progress:
         print(f"  fitting {len(outputs)} GPs on {points} points ...", file=sys.stderr, flush=True)
     meta["formulation"] = settings.formulation
-    if settings.formulation == "structured-iv":
+    if settings.formulation in IV_FORMULATIONS:
         from .instrumental import fit_parametric, parametric_prediction
 
-        part = fit_parametric(data, Y, settings.robot, settings)
+        if settings.formulation == "inertial-iv":
+            from .inertial import fit_inertial
+
+            part = fit_inertial(data, Y, settings.robot, settings)
+        else:
+            part = fit_parametric(data, Y, settings.robot, settings)
         meta["parametric"] = part.to_json()
         meta["variance_kind"] = "coverage"
         # The coverage leaves out the positions the dynamics do not depend on (docs/gp.md#variance).
@@ -142,7 +150,7 @@ def train(settings: DataSettings, points: int = 500, held_out: int = 2000, progr
     else:
         model = fit_gp(X[train_idx], Y[train_idx], metadata=meta, seed=settings.seed,
                        input_dims=input_dims(data.partition, settings.inputs))
-    if settings.formulation == "structured-iv":
+    if settings.formulation in IV_FORMULATIONS:
         model = _select_remainder(model, part, data, Y, test_idx, settings)
     mu = model.predict_batch(X[test_idx], all_channels=True)
     err = Y[test_idx] - mu
@@ -157,7 +165,7 @@ def train(settings: DataSettings, points: int = 500, held_out: int = 2000, progr
               "data_status": data.status, "unit": nominal.actuator.unit,
               "hyperparameters": model.hyperparameters(), "settings": dataclasses.asdict(settings)}
     criterion = "rmse"
-    if settings.formulation == "structured-iv":
+    if settings.formulation in IV_FORMULATIONS:
         # The held-out targets carry the acceleration noise the 2SLS fit is immune to (a
         # consistent model has the larger raw RMSE); compare the errors' projections on the
         # instruments instead (docs/gp.md#instrumental-variables).
