@@ -270,8 +270,13 @@ def ridge_two_stage_least_squares(Phi, Z, y, prior_sd, regularised):
     b0 = np.linalg.lstsq(Phi_hat, y_hat, rcond=None)[0]
     r = y_hat - Phi_hat @ b0
     s2 = float(r @ r) / (Z.shape[1] - Phi.shape[1])
-    P = np.diag(np.where(np.asarray(regularised, bool), s2 / prior_sd ** 2, 0.0))
-    return np.linalg.solve(Phi_hat.T @ Phi_hat + P, Phi_hat.T @ y_hat), s2
+    # The prior as extra rows ``(σ / σ_β) β_k = 0``; least squares on the stacked system gives
+    # the minimum-norm solution along directions that neither the data nor the prior fix
+    # (noise-free data: σ = 0, and a body that only turns about a vertical axis).
+    P = np.diag(np.where(np.asarray(regularised, bool), np.sqrt(s2) / prior_sd, 0.0))
+    M = np.vstack([Phi_hat, P])
+    rhs = np.concatenate([y_hat, np.zeros(P.shape[0])])
+    return np.linalg.lstsq(M, rhs, rcond=1e-10)[0], s2
 
 
 def fit_inertial(data, Y, robot: str, settings, usable=None, channels=None) -> InertialPart:

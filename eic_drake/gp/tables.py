@@ -106,10 +106,11 @@ def table_rows(table: str):
                 ("S^n2 (GP, structured)", "furuta-eic-gp", dict(hw, nominal="n2", **st, **kn)),
                 ("S^n1 (GP, paper k_n)", "furuta-eic-gp", dict(hw, nominal="n1", kn=[50.0, 10.0, 500.0, 200.0], **iv))]
     if table == "table2":
-        # GP rows: structured-iv with k_n = 0 (docs/gp.md#tables-over-seeds); rows 1-4 on the
-        # converted paper nominal, 5, 6, 11, 12 on the physical model (actuated rows corrected).
+        # GP rows: k_n = 0 (docs/gp.md#tables-over-seeds); rows 1-4 structured-iv on the converted
+        # paper nominal; 5, 6, 11, 12 inertial-iv on the physical model (the URDF's body
+        # parameters identified, actuated rows corrected; docs/gp.md#inertial-basis).
         iv = {"gp_formulation": "structured-iv", "kn": [0.0, 0.0, 0.0, 0.0]}
-        phys = dict(hw, nominal="physical", gp_channels="actuated", **iv)
+        phys = dict(hw, nominal="physical", gp_channels="actuated", gp_formulation="inertial-iv", kn=[0.0, 0.0, 0.0, 0.0])
         return [("PEIC (GP)", "leg3-peic-gp", dict(hw, **iv)),
                 ("NEIC (GP, α = 0.5)", "leg3-neic-gp", dict(hw, alpha=0.5, **iv)),
                 ("NEIC (GP, α = 1.0)", "leg3-neic-gp", dict(hw, alpha=1.0, **iv)),
