@@ -200,4 +200,5 @@ def test_table2_gp_rows_are_paired_with_their_model_rows():
             pair = PAIRS["table2"][label]
             assert pair in rows and rows[pair][0] == exp[:-3]
             assert ov.get("alpha") == rows[pair][1].get("alpha")
-            assert ov["gp_formulation"] == "structured-iv"
+            # the physical-model rows identify the URDF's body parameters (docs/gp.md#inertial-basis)
+            assert ov["gp_formulation"] == ("inertial-iv" if ov.get("nominal") == "physical" else "structured-iv")
