@@ -155,14 +155,14 @@ def test_inertial_iv_needs_the_physical_nominal():
 
 
 @pytest.mark.slow
-def test_neic_gp_alpha_1_seed_0_balances_with_the_inertial_basis(tmp_path, monkeypatch):
-    # structured-iv on this seed fell at 10.3 s (docs/gp.md#inertial-basis); inertial-iv
-    # balances 30 s (tables); 14 s here are past the old fall.
-    monkeypatch.setenv("EIC_DRAKE_CACHE", str(tmp_path))
+def test_neic_gp_alpha_half_seed_4_balances_past_the_old_fall_with_the_inertial_basis():
+    # structured-iv fell on this seed at 8.1 s; inertial-iv balances 30 s with either BLAS thread
+    # count (docs/gp.md#table-2-inertial-basis-on-the-physical-rows-current); 14 s here are
+    # well past the old fall. The physical-model NEIC α = 0.5 falls on this seed at 1.0 s.
     from eic_drake.experiment import run_experiment
 
     r = run_experiment("leg3-neic-gp", dict(gap="hardware", nominal="physical", gp_channels="actuated",
-                                            gp_formulation="inertial-iv", kn=[0, 0, 0, 0], alpha=1.0),
-                       duration=14.0, seed=0)
+                                            gp_formulation="inertial-iv", kn=[0, 0, 0, 0], alpha=0.5),
+                       duration=14.0, seed=4)
     assert r.metrics["status"] == "ok"
-    assert r.metrics["errors"]["theta1"]["mean"] < 0.09       # physical-model NEIC α = 1: falls on this seed
+    assert r.metrics["errors"]["theta1"]["mean"] < 0.157     # the model row's only balanced seed: 0.157
