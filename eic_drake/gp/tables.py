@@ -77,7 +77,8 @@ PAIRS = {
                "NEIC (GP on the physical model, α = 1)": "NEIC (model, α = 1)",
                "NEIC (GP on the physical model, α = 0.5)": "NEIC (model, α = 0.5)",
                "NEIC (GP on the physical model, α = 1.5)": "NEIC (model, α = 1.5)"},
-    "ceic-gp": {"flat CEIC (GP on the physical model)": "flat CEIC (physical model)"},
+    "ceic-gp": {"flat CEIC (GP on the physical model)": "flat CEIC (physical model)",
+                "flat CEIC (GP, plain)": "flat CEIC (physical model)"},
 }
 
 TABLES = ("table1", "table2", "ceic-gp")
@@ -128,8 +129,12 @@ def table_rows(table: str):
                 ("NEIC (GP on the physical model, α = 0.5)", "leg3-neic-gp", dict(phys, alpha=0.5)),
                 ("NEIC (GP on the physical model, α = 1.5)", "leg3-neic-gp", dict(phys, alpha=1.5))]
     if table == "ceic-gp":
-        return [("flat CEIC (GP on the physical model)", "cart3-ceic-gp", dict(hw)),
-                ("flat CEIC (physical model)", "cart3-ceic-tuned", dict(hw))]
+        # Row 1: the cascade on the robot identified from the data runs (gp_formulation
+        # inertial, the default; docs/gp.md#triple-cart-reproduce-ceic-gp); row 3: a GP on
+        # [q, q̇] over the URDF (the previous formulation).
+        return [("flat CEIC (GP on the physical model)", "cart3-ceic-gp", dict(hw, gp_formulation="inertial")),
+                ("flat CEIC (physical model)", "cart3-ceic-tuned", dict(hw)),
+                ("flat CEIC (GP, plain)", "cart3-ceic-gp", dict(hw, gp_formulation="plain"))]
     from ..errors import ConfigurationError
 
     raise ConfigurationError(f"unknown table '{table}': use one of {', '.join(TABLES)}")
@@ -140,6 +145,8 @@ def _coords(table: str):
         return ["theta1", "theta2"]
     if table == "table2":
         return ["theta1", "theta2", "theta3_abs"]
+    if table == "ceic-gp":  # the tracked coordinate e_r = x first: the paired comparison is on it
+        return ["x", "theta1", "theta2_abs", "theta3_abs"]
     return None
 
 
@@ -303,9 +310,47 @@ def markdown(table: str, rows: list, duration: float, seeds: list, wall_s: float
                 cells.append(f"{p['errors'].get(coords[0], float('nan')):.4f}")
         lines.append(f"| {r['row']} | " + " | ".join(cells) + " |")
     lines += _window_lines(rows)
+    lines += paired_verdicts(rows, coords[0] if coords else None)
     lines += ["", f"Wall time {wall_s:.0f} s. Regenerate: `eic-drake reproduce {table} --seeds {len(seeds)} "
               f"--seed {seeds[0]} --duration {duration:g}`."]
     return "\n".join(lines) + "\n"
+
+
+def paired_verdicts(rows: list, coord) -> list:
+    """Markdown lines: per GP row and seed, the paired verdict and its reason (who fell when).
+
+    Parameters
+    ----------
+    rows : list of dict
+        Rows of :func:`summarize_row`; those with ``paired_e1`` (and ``paired_with``) are listed.
+    coord : str or None
+        The first coordinate (its per-seed mean ``|e|`` is quoted).
+    """
+    by_label = {r["row"]: r for r in rows}
+    out = []
+    for r in rows:
+        pe, partner = r.get("paired_e1"), by_label.get(r.get("paired_with"))
+        if not pe or partner is None:
+            continue
+        if not out:
+            out += ["", "Paired verdicts (GP row against its physical-model row, same seed):", ""]
+        phys = {p["seed"]: p for p in partner["per_seed"]}
+        cells = []
+        for p in r["per_seed"]:
+            q = phys.get(p["seed"])
+            if q is None:
+                continue
+            better = pe["per_seed"].get(p["seed"])
+            if not p["balanced"]:
+                why = f"GP falls at {p['diverged_at']:.2f} s" if p.get("diverged_at") is not None else "GP failed"
+            elif not q["balanced"]:
+                why = f"physical falls at {q['diverged_at']:.2f} s, GP balances" \
+                    if q.get("diverged_at") is not None else "physical failed, GP balances"
+            else:
+                why = f"{p['errors'].get(coord, float('nan')):.4f} against {q['errors'].get(coord, float('nan')):.4f}"
+            cells.append(f"seed {p['seed']}: {'GP better' if better else 'GP not better'} ({why})")
+        out.append(f"- {r['row']}: " + "; ".join(cells))
+    return out
 
 
 def _window_lines(rows: list) -> list:
