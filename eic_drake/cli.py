@@ -9,14 +9,23 @@ interrupt and disk-full behaviour are in docs/errors.md#exit-codes.
 
 from __future__ import annotations
 
-import argparse
-import errno
-import importlib
-import sys
-import threading
+import os
 
-from . import __version__, interrupts
-from .errors import DiskFullError, EicError
+# One BLAS thread for the command line and the worker processes it starts (they inherit the
+# environment), set before numpy is imported: a GP run's last bits depend on the thread
+# count, so a pinned count makes every table repeatable on any machine, and the GP's small
+# products are faster on one thread (docs/simulation.md#repeatability). A value the user set wins.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import errno  # noqa: E402
+import importlib  # noqa: E402
+import sys  # noqa: E402
+import threading  # noqa: E402
+
+from . import __version__, interrupts  # noqa: E402
+from .errors import DiskFullError, EicError  # noqa: E402
 
 #: Modules that add verbs to the command line.
 COMMAND_MODULES = [

@@ -1,6 +1,7 @@
 """The command line: contract keys, files written, one-line errors with exit code 2."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -118,3 +119,20 @@ def test_wall_limit_option_stops_a_long_run_and_keeps_its_log(tmp_path, capsys):
     assert metrics["status"] != "ok" and "wall" in metrics["reason"]
     assert 0 < metrics["final_time"] < 1e5 and metrics["wall_s"] < 5.0
     assert (out / "log.npz").is_file()
+
+
+@pytest.mark.parametrize("preset, expected", [(None, "1"), ("3", "3")])
+def test_command_line_pins_one_blas_thread_unless_the_user_set_one(preset, expected):
+    """The command line sets OPENBLAS/OMP/MKL_NUM_THREADS before numpy loads (repeatable GP runs)."""
+    import subprocess
+
+    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
+                                                          "MKL_NUM_THREADS")}
+    if preset is not None:
+        env["OPENBLAS_NUM_THREADS"] = preset
+    code = ("import sys, eic_drake.cli, os; "
+            "print(os.environ['OPENBLAS_NUM_THREADS'], os.environ['OMP_NUM_THREADS'], 'numpy' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    value, omp, numpy_loaded = out.stdout.split()
+    assert (value, omp) == (expected, "1")
+    assert numpy_loaded == "False"  # so the setting reaches OpenBLAS when numpy loads
