@@ -150,6 +150,14 @@ def test_ceic_gp_table_says_who_fell():
     assert "seed 1: GP better (physical falls at 2.83 s, GP balances)" in md
     assert "seed 2: GP not better (GP falls at 3.25 s)" in md
     assert "seed 0: GP better (0.0200 against 0.0300)" in md
+    # the same verdicts from the table read back from its JSON (seed keys become strings)
+    import json
+
+    from eic_drake.gp.tables import paired_verdicts
+
+    back = json.loads(json.dumps(record["rows"]))
+    again = "\n".join(paired_verdicts(back, "x"))
+    assert "seed 1: GP better (physical falls at 2.83 s" in again and "seed 0: GP better" in again
 
 
 @pytest.mark.parametrize("key, value, match", [("gp_formulation", "iv", "gp_formulation"),

@@ -340,7 +340,8 @@ def paired_verdicts(rows: list, coord) -> list:
             q = phys.get(p["seed"])
             if q is None:
                 continue
-            better = pe["per_seed"].get(p["seed"])
+            # a table read back from table.json has its seed keys as strings
+            better = pe["per_seed"].get(p["seed"], pe["per_seed"].get(str(p["seed"])))
             if not p["balanced"]:
                 why = f"GP falls at {p['diverged_at']:.2f} s" if p.get("diverged_at") is not None else "GP failed"
             elif not q["balanced"]:
