@@ -118,6 +118,8 @@ def test_two_seed_table_paired_comparison():
     gp["paired_e1"], gp["paired_norm"] = p, paired(gp, phys, "norm")
     text = markdown("table1", [gp, phys], 20.0, [0, 1], 12.0)
     assert "1/2" in text and "0.0700 ± 0.0283" in text
+    assert "--duration 20`" in text  # all rows: no --rows in the regenerate command
+    assert "--duration 20 --rows 2,1`" in markdown("table1", [gp, phys], 20.0, [0, 1], 12.0, [2, 1])
 
 
 def test_push_windows_are_paired_separately():

@@ -262,7 +262,8 @@ def _paper(v):
     return "–" if v is None else f"{v[0]:.4f} ± {v[1]:.4f}"
 
 
-def markdown(table: str, rows: list, duration: float, seeds: list, wall_s: float) -> str:
+def markdown(table: str, rows: list, duration: float, seeds: list, wall_s: float,
+             row_numbers: Optional[list] = None) -> str:
     """The table as Markdown: rows over seeds beside the paper's, paired comparisons, per-seed values.
 
     Parameters
@@ -277,6 +278,8 @@ def markdown(table: str, rows: list, duration: float, seeds: list, wall_s: float
         The seeds.
     wall_s : float
         Wall time of the table (s).
+    row_numbers : list of int, optional
+        The ``--rows`` the table was run with (quoted in its regenerate command).
     """
     paper = PAPER_TABLE1 if table == "table1" else PAPER_TABLE2 if table == "table2" else {}
     coords = rows[0]["coords"] if rows else []
@@ -311,8 +314,9 @@ def markdown(table: str, rows: list, duration: float, seeds: list, wall_s: float
         lines.append(f"| {r['row']} | " + " | ".join(cells) + " |")
     lines += _window_lines(rows)
     lines += paired_verdicts(rows, coords[0] if coords else None)
+    only = f" --rows {','.join(str(int(r)) for r in row_numbers)}" if row_numbers else ""
     lines += ["", f"Wall time {wall_s:.0f} s. Regenerate: `eic-drake reproduce {table} --seeds {len(seeds)} "
-              f"--seed {seeds[0]} --duration {duration:g}`."]
+              f"--seed {seeds[0]} --duration {duration:g}{only}`."]
     return "\n".join(lines) + "\n"
 
 
@@ -436,7 +440,7 @@ def reproduce(table: str, out_dir, duration: float = 30.0, seed: int = 0, progre
                                  variation=seed_variation, progress=progress)
             done.append(summarize_row(label, exp, over, mc.records, _coords(table)))
             done[-1]["wall_s"] = time.perf_counter() - row_start
-            record = _write(table, out, done, duration, seed_list, time.perf_counter() - start)
+            record = _write(table, out, done, duration, seed_list, time.perf_counter() - start, rows)
     finally:
         if own:
             executor.shutdown(wait=True, cancel_futures=True)
@@ -444,7 +448,7 @@ def reproduce(table: str, out_dir, duration: float = 30.0, seed: int = 0, progre
     return record
 
 
-def _write(table, out, rows, duration, seed_list, wall):
+def _write(table, out, rows, duration, seed_list, wall, row_numbers=None):
     """Pair the rows, write ``table.md`` and ``table.json``; return the record."""
     by_label = {r["row"]: r for r in rows}
     for r in rows:
@@ -456,7 +460,7 @@ def _write(table, out, rows, duration, seed_list, wall):
             for w in WINDOWS:
                 if any(p.get(w) for p in r["per_seed"]):
                     r[f"paired_{w}"] = paired(r, by_label[partner], r["coords"][0], window=w)
-    md = markdown(table, rows, duration, seed_list, wall)
+    md = markdown(table, rows, duration, seed_list, wall, row_numbers)
     paper = PAPER_TABLE1 if table == "table1" else PAPER_TABLE2 if table == "table2" else {}
     record = {"table": table, "duration": duration, "seeds": seed_list, "rows": rows, "wall_s": wall,
               "paper": paper}
