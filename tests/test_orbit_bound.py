@@ -170,12 +170,22 @@ def leg_run():
 
 
 @pytest.mark.slow
-def test_orbit_bound_contains_a_leg_run_within_5x(leg_run):
+def test_orbit_bound_contains_a_leg_run_within_2x(leg_run):
     b = leg_run.metrics["bound"]
     ob = b["orbit"]
     assert ob["available"], ob
     assert ob["inside_fraction"] == 1.0 and ob["contained_fraction"] == 1.0
-    assert 1.0 < ob["ratio"] <= 5.0 and b["ratio_orbit"] == ob["ratio"]
+    # The ratio is the radius over the largest error the log itself shows in the steady window
+    # (actuated coordinates to the reference, unactuated to the BEM), recomputed here from the
+    # arrays; the 5-seed measurement is 1.29 ± 0.03 (docs/bounds.md#orbit-bound), so a bound
+    # twice the error or more would be a regression.
+    a, w = leg_run.arrays, leg_run.metrics["steady_window"]
+    n = a["q_ref"].shape[1]
+    e = np.hstack([a["q_ctrl"][:, :n] - a["q_ref"], a["q_ctrl"][:, n:] - a["q_bem"]])
+    observed = np.linalg.norm(e[a["t"] >= w - 1e-12], axis=1).max()
+    assert ob["observed_max"] == pytest.approx(observed, rel=1e-12)
+    assert ob["ratio"] == pytest.approx(ob["radius"] / observed, rel=1e-12)
+    assert 1.0 < ob["ratio"] < 2.0 and b["ratio_orbit"] == ob["ratio"]
     assert b["orbit_period"] == pytest.approx(2 * np.pi / 1.5)
     assert ob["monodromy_spectral_radius"] < 1e-2
     assert ob["lyapunov_min_eigenvalue"] > 0
