@@ -9,14 +9,12 @@ interrupt and disk-full behaviour are in docs/errors.md#exit-codes.
 
 from __future__ import annotations
 
-import os
+from .blas import pin_one_thread
 
-# One BLAS thread for the command line and the worker processes it starts (they inherit the
-# environment), set before numpy is imported: a GP run's last bits depend on the thread
-# count, so a pinned count makes every table repeatable on any machine, and the GP's small
-# products are faster on one thread (docs/simulation.md#repeatability). A value the user set wins.
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+# One BLAS thread for the command line and the worker processes it starts, before numpy is
+# imported: a GP run's last bits depend on the thread count, and the GP's small products
+# are faster on one thread (docs/simulation.md#repeatability). A value the user set wins.
+pin_one_thread()
 
 import argparse  # noqa: E402
 import errno  # noqa: E402

@@ -7,8 +7,9 @@ import os
 import tempfile
 import warnings
 
+from eic_drake.blas import pin_one_thread  # imports no numpy
+
 os.environ.setdefault("MPLBACKEND", "Agg")
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+pin_one_thread()
 os.environ["EIC_DRAKE_CACHE"] = tempfile.mkdtemp(prefix="eic_drake_test_cache_")
 warnings.filterwarnings("ignore", category=DeprecationWarning, module="pydrake")

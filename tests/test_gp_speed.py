@@ -120,7 +120,7 @@ def test_a_pruned_remainder_skips_the_kernel_terms_and_keeps_every_output_bit_fo
     iv = StructuredGp(exact.X, exact.Y, exact.hyper, exact.scaling, meta)
     lean, full = FastStructuredGp(iv), FastStructuredGp(iv)
     assert not lean._remainder
-    full._remainder = True  # the path that forms every kernel term (their product is 0)
+    full._remainder = full._kernel_terms = True  # the path that forms every kernel term (their product is 0)
 
     def forbidden(q, v):
         raise AssertionError("kernel terms formed for a pruned remainder")

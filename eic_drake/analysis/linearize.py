@@ -344,17 +344,9 @@ def analysis_scenario(name: str, overrides: Optional[dict] = None, seed: Optiona
         Seed of the parameter errors.
     """
 
-    over = copy.deepcopy(overrides) if overrides else {}
-    scenario = make_scenario(name, over, seed=seed)
-    scenario.reference = {}
-    scenario.disturbance = None
-    scenario.initial_state = {}
-    scenario.initial_velocity = {}
-    if getattr(scenario, "training_gap_options", False) is None:  # a learned model keeps its training data
-        scenario.training_gap_options = dict(scenario.gap_options)
-    scenario.gap_options = dict(scenario.gap_options, noise_std=0.0, encoder_counts=0,
-                                coulomb_actuated=0.0, coulomb_unactuated=0.0)
-    return scenario.validate()
+    from .scenario_copies import analysis_copy
+
+    return analysis_copy(make_scenario(name, copy.deepcopy(overrides) if overrides else {}, seed=seed))
 
 
 def analyze_experiment(name: str, overrides: Optional[dict] = None, seed: Optional[int] = None,

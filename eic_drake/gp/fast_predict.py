@@ -311,6 +311,9 @@ class FastStructuredGp:
             Zc, nc = gp._Zc, gp._nc
             Qc = np.exp(-0.5 * np.maximum(nc[:, None] + nc[None] - 2.0 * Zc @ Zc.T, 0.0))
             self._coverage = LowRankInverse(Qc, COVERAGE_NOISE_RATIO, gp._Lc, keep, rtol)
+        #: Whether ``mean_and_variance`` forms the kernel terms: for the remainder's mean, or for
+        #: the posterior variance (the coverage variance has its own kernel vector).
+        self._kernel_terms = self._remainder or self._coverage is None
         self.approximation = "exact"
         self._memo = {}
         self._memo_part = gp.parametric
@@ -390,9 +393,7 @@ class FastStructuredGp:
         """
         x = np.asarray(x, float)
         gp, N = self.gp, self.gp.N
-        # the kernel terms serve the remainder's mean and the posterior variance only
-        need_E = self._remainder or self._coverage is None
-        E = self.basis.exp_terms(x[:N], x[N:2 * N]) if need_E else None
+        E = self.basis.exp_terms(x[:N], x[N:2 * N]) if self._kernel_terms else None
         A, b = self._terms_from(E, x[:N], x[N:2 * N])
         mu = b + A @ x[2 * N:]
         if self._coverage is not None:

@@ -201,10 +201,14 @@ def summarize_row(label: str, experiment: str, overrides: dict, records: list, c
     if coords is None:
         coords = sorted({c for p in per_seed for c in p["errors"]})
     bal = [p for p in per_seed if p["balanced"]]
-    return {"row": label, "experiment": experiment, "overrides": overrides, "seeds": [p["seed"] for p in per_seed],
-            "balanced": len(bal), "runs": len(per_seed), "per_seed": per_seed, "coords": list(coords),
-            "errors": {c: _stats([p["errors"].get(c) for p in bal]) for c in coords},
-            "error_norm": _stats([p["error_norm"] for p in bal])}
+    row = {"row": label, "experiment": experiment, "overrides": overrides, "seeds": [p["seed"] for p in per_seed],
+           "balanced": len(bal), "runs": len(per_seed), "per_seed": per_seed, "coords": list(coords),
+           "errors": {c: _stats([p["errors"].get(c) for p in bal]) for c in coords},
+           "error_norm": _stats([p["error_norm"] for p in bal])}
+    for key in WINDOWS:  # the push windows, in the same form as ``errors``
+        if any(p.get(key) for p in per_seed):
+            row[key] = {c: _stats([(p.get(key) or {}).get(c) for p in bal]) for c in coords}
+    return row
 
 
 def paired(gp_row: dict, physical_row: dict, coord: str, window: Optional[str] = None) -> dict:
@@ -360,7 +364,7 @@ def paired_verdicts(rows: list, coord) -> list:
 
 def _window_lines(rows: list) -> list:
     """Markdown of the push windows: mean ± std across seeds before / after the push, paired change."""
-    if not any(p.get(WINDOWS[0]) for r in rows for p in r["per_seed"]):
+    if not any(r.get(WINDOWS[0]) for r in rows):
         return []
     c = rows[0]["coords"][0]
     lines = ["", f"Before and after the push (mean |e| of {c}: t ≥ 5 s before the push; from the push to the end):", "",
@@ -368,11 +372,10 @@ def _window_lines(rows: list) -> list:
     for r in rows:
         cells = []
         for w in WINDOWS:
-            vals = [(p.get(w) or {}).get(c) for p in r["per_seed"] if p["balanced"]]
             pw = r.get(f"paired_{w}")
             pair = "–" if not pw else f"{pw['better']}/{pw['of']}" + (
                 f" ({100 * pw['mean_change']:+.0f} %)" if pw["mean_change"] is not None else "")
-            cells += [_fmt(_stats(vals)), pair]
+            cells += [_fmt((r.get(w) or {}).get(c)), pair]
         lines.append(f"| {r['row']} | " + " | ".join(cells) + " |")
     return lines
 
@@ -458,7 +461,7 @@ def _write(table, out, rows, duration, seed_list, wall, row_numbers=None):
             r["paired_e1"] = paired(r, by_label[partner], r["coords"][0])
             r["paired_norm"] = paired(r, by_label[partner], "norm")
             for w in WINDOWS:
-                if any(p.get(w) for p in r["per_seed"]):
+                if r.get(w):
                     r[f"paired_{w}"] = paired(r, by_label[partner], r["coords"][0], window=w)
     md = markdown(table, rows, duration, seed_list, wall, row_numbers)
     paper = PAPER_TABLE1 if table == "table1" else PAPER_TABLE2 if table == "table2" else {}
