@@ -51,6 +51,7 @@ from ..errors import ConfigurationError, PartitionError
 from ..numerics import broyden_solve, damped_right_inverse
 from .base import ControllerBase, DiagnosticsLayout
 from .eic_scalar import ScalarPlan, scalar_step
+from .eic_scalar_gp import GpScalarPlan, gp_float_path_reason, gp_scalar_step
 from .choices import (AccelerationChoice, EicChoice, EicGains, NeicChoice, PeicChoice, VarianceGains,
                       null_space_basis)
 
@@ -145,6 +146,10 @@ class EicFamilyController(ControllerBase):
             self._gain_lists = tuple(g.tolist() for g in (self.kp1, self.kd1, self.kp2, self.kd2))
             self._input_perm = [int(i) for i in np.argmax(self._input_order, axis=1)]
             self._plan = ScalarPlan(self)
+        # Float path of the GP law (n = m = 1 on a structured-GP model, variance-adaptive gains;
+        # docs/gp-speed.md#float-gp-law). ``gp_float_path`` is ``None`` when taken, else why not.
+        self.gp_float_path = gp_float_path_reason(self)
+        self._gp_plan = GpScalarPlan(self) if self.gp_float_path is None else None
 
     def choice_is_underactuated(self) -> bool:
         """Whether the choice is EIC's least-squares demonstration mode for n < m."""
@@ -212,6 +217,22 @@ class EicFamilyController(ControllerBase):
         """
         if self._scalar_path and var is None:
             return self._step_scalar(context, x, ref, u, diagnostics, memory)
+        if self._gp_plan is not None and var is not None:
+            return gp_scalar_step(self, self._gp_plan, context, x, ref, var, u, diagnostics, memory)
+        return self.array_step(context, x, ref, acc, var, u, diagnostics, memory)
+
+    def array_step(self, context, x, ref, acc, var, u, diagnostics, memory):
+        """The array form of :meth:`step` (any model and size; the reference of the float paths).
+
+        Parameters
+        ----------
+        context : Context
+            This system's context.
+        x, ref, acc, var : ndarray or None
+            The inputs (:meth:`ControllerBase.step`).
+        u, diagnostics, memory : ndarray
+            Written in place.
+        """
         n, m, N = self.n, self.m, self.N
         c = self._coords
         M = self._mem
