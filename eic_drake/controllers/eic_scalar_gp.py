@@ -108,7 +108,9 @@ class GpScalarPlan:
         self._part_plant = None
         if part is not None:
             self._part_plant = part.basis._plant
-            self._part_context = self._part_plant.CreateDefaultContext()  # scratch: q, v set before use
+            # the part's own scratch context (every ParametricPart.terms sets q and v first): one
+            # context of that plant in the loop, so less of the cache is evicted between periods
+            self._part_context = part.basis._context
 
 
 def _gains(ctrl, plan, var):

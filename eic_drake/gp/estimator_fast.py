@@ -33,7 +33,7 @@ class _GpPrediction(LeafSystem):
     def _calc(self, context, output):
         s, C = self._s, self._C
         x = self._x.Eval(context)
-        if np.all(np.isfinite(x)):
+        if np.isfinite(x).all():
             mu, var = s.gp.mean_and_variance(x, s.include_noise)
         else:
             mu, var = np.full(C, np.nan), s.gp.variance_bound(s.include_noise)

@@ -31,7 +31,7 @@ import numpy as np
 from scipy.linalg import solve_triangular
 
 from ..errors import ConfigurationError, ModelError
-from .structured import COVERAGE_NOISE_RATIO
+from .structured import COVERAGE_LENGTH, COVERAGE_NOISE_RATIO
 
 #: Eigenvalues of the noise-free kernel matrix kept: ``s_i > KEEP × σ²``.
 KEEP = 1e-4
@@ -315,6 +315,7 @@ class FastStructuredGp:
         #: the posterior variance (the coverage variance has its own kernel vector).
         self._kernel_terms = self._remainder or self._coverage is None
         self.approximation = "exact"
+        self._cov_buffers = None
         self._memo = {}
         self._memo_part = gp.parametric
 
@@ -397,11 +398,31 @@ class FastStructuredGp:
         A, b = self._terms_from(E, x[:N], x[N:2 * N])
         mu = b + A @ x[2 * N:]
         if self._coverage is not None:
-            var = np.full(gp.C, min(max(1.0 - self._coverage.quad(gp.coverage_kernel(x), 1.0)[0], 0.0), 1.0))
+            var = np.array([min(max(1.0 - self._coverage.quad(self._coverage_kernel(x), 1.0)[0], 0.0), 1.0)] * gp.C)
         else:
             var = _normalised_variance(self.basis, self.inverses, self._hyper, gp.scaling, E, x, N, include_noise)
         return mu, var * gp._mask
 
+
+    def _coverage_kernel(self, x):
+        """:meth:`StructuredGp.coverage_kernel` with its arrays kept: the same operations in place.
+
+        ``2.0 * Z_c @ z`` is ``(2 Z_c) @ z`` (Python's left-to-right ``*``, ``@``); ``2 Z_c`` is
+        formed once here instead of at every query.
+        """
+        gp = self.gp
+        if self._cov_buffers is None or self._cov_buffers[0] is not gp._Zc:
+            self._cov_buffers = (gp._Zc, 2.0 * gp._Zc, np.empty(gp.M))
+        _, Zc2, t = self._cov_buffers
+        N = gp.N
+        z = (np.asarray(x, float)[:2 * N] - gp.scaling["x_mean"]) / gp.scaling["x_scale"]
+        z = z[gp._cov_dims] / COVERAGE_LENGTH
+        np.matmul(Zc2, z, out=t)
+        np.subtract(gp._nc, t, out=t)
+        t += z @ z
+        np.maximum(t, 0.0, out=t)
+        np.multiply(-0.5, t, out=t)
+        return np.exp(t, out=t)
 
     def predict_batch(self, X, return_variance: bool = False, all_channels: bool = True):
         """Means (and normalised variances) at the rows of ``X`` by the fast path.
