@@ -18,6 +18,7 @@ from eic_drake.controllers.eic import EicGains, VarianceGains, make_eic_family_c
 from eic_drake.gp.data import nominal_for
 from eic_drake.gp.fast_predict import FastStructuredGp
 from eic_drake.gp.instrumental import ParametricPart, PhysicalBasis, acceleration_columns
+from eic_drake.gp.sparse import SparseStructuredGp
 from eic_drake.gp.structured import StructuredDynamics, StructuredGp
 
 
@@ -44,8 +45,13 @@ def _synthetic_gp(N, actuated, seed, remainder, parametric_robot=None, active=No
     return StructuredGp(X, Y, hyper, scaling, meta)
 
 
-def _furuta_law(nominal="n1", remainder=False, active=None, **kwargs):
-    gp = FastStructuredGp(_synthetic_gp(2, [True, False], 3, remainder, "furuta", active))
+def _furuta_law(nominal="n1", remainder=False, active=None, residual="fast", **kwargs):
+    gp = _synthetic_gp(2, [True, False], 3, remainder, None if residual == "sparse" else "furuta", active)
+    if residual == "fast":
+        gp = FastStructuredGp(gp)
+    elif residual == "sparse":  # FITC on the same data (the sparse GP covers the structured formulation)
+        gp.metadata["variance_kind"] = "posterior"
+        gp = SparseStructuredGp(StructuredGp(gp.X, gp.Y, gp.hyper, gp.scaling, gp.metadata), gp.X, gp.Y, 40, "fitc")
     model = StructuredDynamics(nominal_for("furuta", nominal, motor=nominal == "physical"), gp)
     return make_eic_family_controller("eic", model, EicGains(10.0, 3.0, 1000.0, 100.0), 400.0,
                                       variance_gains=VarianceGains(50.0, 10.0, 500.0, 200.0), **kwargs)
@@ -90,7 +96,7 @@ def _compare_steps(ctrl, steps=300, seed=11, guess=None):
 
 
 @pytest.mark.parametrize("case", ["pruned", "remainder", "feedforward", "physical", "inactive_unactuated",
-                                  "first_samples"])
+                                  "first_samples", "own_code", "sparse"])
 def test_gp_float_path_equals_the_array_step_bit_for_bit(case):
     """u, diagnostics (gains k̂ = k + k_n Σ̃ included) and memory of the float GP law equal the array step's
     after every one of 300 random steps."""
@@ -99,33 +105,38 @@ def test_gp_float_path_equals_the_array_step_bit_for_bit(case):
         kwargs["bem_feedforward"] = True
     if case == "inactive_unactuated":
         kwargs["active"] = [True, False]
+    if case in ("own_code", "sparse"):  # gp_approximation: reference, fitc: the GP's own terms at each candidate
+        kwargs["residual"] = "reference" if case == "own_code" else "sparse"
     ctrl = _furuta_law(**kwargs)
     assert ctrl.gp_float_path is None
-    assert ctrl.model.residual._remainder == (case == "remainder")
+    assert ctrl._gp_plan.lean == (case not in ("own_code", "sparse"))
+    if ctrl._gp_plan.lean:
+        assert ctrl.model.residual._remainder == (case == "remainder")
     converged = _compare_steps(ctrl, guess=0.01 if case == "first_samples" else None)
     assert converged > 0.2  # the comparison covers solved BEMs
 
 
 def test_the_float_path_is_taken_where_it_applies_and_the_array_step_elsewhere(monkeypatch):
-    """The Furuta GP law calls the float step; a 3-link GP law (n = 2), the model's own GP code and a law
-    without the variance input keep the array step (and say why)."""
+    """The Furuta GP law calls the float step; a 3-link GP law (n = 2), the literal GP model (not
+    StructuredDynamics) and a law without the variance input keep the array step (and say why)."""
+    from eic_drake.dynamics import CorrectedDynamics
+
     def forbidden(*args):
         raise AssertionError("float GP step taken")
 
     furuta = _furuta_law()
     leg_gp = FastStructuredGp(_synthetic_gp(3, [True, True, False], 5, True))
+    gains = VarianceGains(20.0, 10.0, 20.0, 10.0)
     leg = make_eic_family_controller("peic", StructuredDynamics(nominal_for("leg3", "leg3"), leg_gp),
-                                     EicGains(10.0, 3.0, 100.0, 20.0), 400.0, q_au=["theta2"],
-                                     variance_gains=VarianceGains(20.0, 10.0, 20.0, 10.0))
-    own_code = StructuredDynamics(nominal_for("furuta", "n1"), furuta.model.residual.gp)  # gp_approximation: reference
-    reference = make_eic_family_controller("eic", own_code, EicGains(10.0, 3.0, 1000.0, 100.0), 400.0,
-                                           variance_gains=VarianceGains(50.0, 10.0, 500.0, 200.0))
+                                     EicGains(10.0, 3.0, 100.0, 20.0), 400.0, q_au=["theta2"], variance_gains=gains)
+    literal = make_eic_family_controller("eic", CorrectedDynamics(nominal_for("furuta", "n1"), furuta.model.residual),
+                                         EicGains(10.0, 3.0, 1000.0, 100.0), 400.0, variance_gains=gains)
     no_variance = make_eic_family_controller("eic", furuta.model, EicGains(10.0, 3.0, 1000.0, 100.0), 400.0)
     assert "n = 2" in leg.gp_float_path
-    assert "StructuredGp" in reference.gp_float_path
+    assert "CorrectedDynamics" in literal.gp_float_path
     assert "variance" in no_variance.gp_float_path
     monkeypatch.setattr(eic, "gp_scalar_step", forbidden)
-    for ctrl in (leg, reference):
+    for ctrl in (leg, literal):
         _compare_steps(ctrl, steps=40)  # the array step, both times
     with pytest.raises(AssertionError, match="float GP step taken"):
         _compare_steps(furuta, steps=2)

@@ -17,7 +17,9 @@ path's stacked kernel product), and ``h_u = w_u0 (b_u − g_u) + w_u3`` the para
 exact zeros, so the four-term sum is that one sum, whatever order the array code adds in.
 The parametric part's plant has its velocities set once per step; a candidate sets its
 positions and evaluates the gravity and bias terms (three plant calls instead of four).
-The nominal ``D̄, H̄`` are the base model's own functions (numpy, unchanged). Everything
+The nominal ``D̄, H̄`` are the base model's own functions (numpy, unchanged). Any other GP
+with ``terms(q, q̇)`` (the model's own code, the sparse GP) is called as it is at each
+candidate, and the row read from its answer. Everything
 else is the float step of :mod:`eic_drake.controllers.eic_scalar` with the gains adapted
 to the variance in floats.
 
@@ -57,17 +59,26 @@ def gp_float_path_reason(ctrl):
     if type(model) is not StructuredDynamics:
         return f"model is {type(model).__name__}, not StructuredDynamics"
     gp = model.residual
-    if type(gp) is not FastStructuredGp or type(gp.gp) is not StructuredGp:
-        return f"GP is {type(gp).__name__} (the float path covers gp_approximation: exact)"
-    part = gp.gp.parametric
-    if part is not None and type(part) is not ParametricPart:
-        return f"parametric part is {type(part).__name__}"
+    if not callable(getattr(gp, "terms", None)):
+        return f"GP {type(gp).__name__} has no terms(q, q̇)"
     c = model.coordinates
     if not (c._is_identity or c._is_permutation):
         return "controller coordinates are not a permutation of the plant's"
     if type(model.base).plant_dynamics is DynamicsModel.plant_dynamics:
         return "base model has no plant_dynamics"
     return None
+
+
+def _lean_gp(gp) -> bool:
+    """Whether the BEM reads ``gp``'s terms from its parts (the fast exact GP, a 2SLS parametric part or none)."""
+    from ..gp.fast_predict import FastStructuredGp
+    from ..gp.instrumental import ParametricPart
+    from ..gp.structured import StructuredGp
+
+    if type(gp) is not FastStructuredGp or type(gp.gp) is not StructuredGp:
+        return False
+    part = gp.gp.parametric
+    return part is None or type(part) is ParametricPart
 
 
 class GpScalarPlan:
@@ -92,8 +103,10 @@ class GpScalarPlan:
         self.coords = c
         self.model = model
         self.base = model.base
-        self.fast = model.residual                    # FastStructuredGp
-        self.gp = self.fast.gp                        # StructuredGp
+        #: Whether a candidate reads the fast exact GP's parts (else it calls the GP's own ``terms``).
+        self.lean = _lean_gp(model.residual)
+        self.fast = model.residual                    # FastStructuredGp when lean
+        self.gp = self.fast.gp if self.lean else self.fast
         self.gain, self.cv = (model.actuator.gain.tolist(), model.actuator.velocity_coefficient.tolist())
         Ti = c.T_inv
         #: ``T⁻¹[:, n]`` at the actuated and unactuated plant entries (0 and 1 for a permutation).
@@ -104,7 +117,7 @@ class GpScalarPlan:
         self.k = (kp1, kd1, kp2, kd2)
         g = ctrl.variance_gains
         self.kn = (float(g.kn1), float(g.kn2), float(g.kn3), float(g.kn4))
-        part = self.gp.parametric
+        part = self.gp.parametric if self.lean else None
         self._part_plant = None
         if part is not None:
             self._part_plant = part.basis._plant
@@ -154,56 +167,23 @@ def gp_scalar_step(ctrl, plan: GpScalarPlan, context, x, ref, var, u, diagnostic
 
     # BEM: Γ0(p) = D̂_ua(q_p) v_ext + Ĥ_u(q_p, [v_bem; 0]) (module docstring)
     v_bem = rl[1] if ctrl.bem_use_reference else v_a
-    gp, fast = plan.gp, plan.fast
-    mask = gp._mask.tolist()
-    m_u = mask[ku]
-    C = gp.C
-    part = gp.parametric
-    if part is not None:
-        w_u = part.w[ku].tolist()
-        a_iv = part.A[ku, ka].item()
-        unact = not bool(part.basis.actuated[ku])
     q_buf, v_buf = plan.q_buf, plan.v_buf
     q_buf[ku] = 0.0
     v_buf[ka], v_buf[ku] = v_bem, 0.0  # v_p = T⁻¹[v_bem; 0]
     base_dyn = plan.base.plant_dynamics
-    remainder = fast._remainder
-    y_u = gp._y_mean.tolist()[ku]
-    if part is not None:
-        pplant, pctx = plan._part_plant, plan._part_context
-        pplant.SetVelocities(pctx, v_buf)
-        set_q, grav, bias = pplant.SetPositions, pplant.CalcGravityGeneralizedForces, pplant.CalcBiasTerm
-    weights = fast._weights
-    exp_terms = fast.basis.exp_terms
-    i_ua = C + ku * N + ka
     t_a, t_u = plan.t_a, plan.t_u
+    if plan.lean:
+        gamma = _lean_gamma(plan, q_a, v_ext, t_a, t_u)
+    else:
+        terms = plan.fast.terms
 
-    def gamma(p):
-        # q_p = q_p0 + T⁻¹[:, n] p: the actuated entry + 0·p, the unactuated 0 + 1·p (Gamma.scalar)
-        q_buf[ka] = q_a + t_a * p
-        q_buf[ku] = 0.0 + t_u * p
-        D_p, H_p = base_dyn(q_buf, v_buf)
-        if remainder:
-            out = (weights @ exp_terms(q_buf, v_buf)).tolist()
-            r_b, r_a = out[ku], out[i_ua]
-        else:
-            r_b = r_a = 0.0
-        if part is not None:
-            set_q(pctx, q_buf)
-            g = grav(pctx).tolist()
-            if unact:
-                f0 = bias(pctx).tolist()[ku] - g[ku]
-            else:
-                f0 = -g[ku]
-            h = f0 * w_u[0] + w_u[3]        # features [f0, 0, tanh(0), 1] at q̇_u = 0
-            A_ua = (r_a + a_iv) * m_u
-            b_u = ((y_u + r_b) + h) * m_u
-        else:
-            A_ua = r_a * m_u
-            b_u = (y_u + r_b) * m_u
-        d_ua = D_p[ku, ka].item() + A_ua
-        h_u = H_p[ku].item() + b_u
-        return d_ua * v_ext + h_u
+        def gamma(p):
+            q_buf[ka] = q_a + t_a * p  # q_p = q_p0 + T⁻¹[:, n] p (Gamma.scalar)
+            q_buf[ku] = 0.0 + t_u * p
+            q_p = q_buf.copy()         # the GP may keep its query
+            D_p, H_p = base_dyn(q_p, v_buf)
+            A, b = terms(q_p, v_buf.copy())
+            return (D_p[ku, ka].item() + A[ku, ka].item()) * v_ext + (H_p[ku].item() + b[ku].item())
 
     mem = memory.tolist()
     samples, prev, prev2, jac = mem[0], mem[1], mem[2], mem[3]
@@ -249,3 +229,49 @@ def gp_scalar_step(ctrl, plan: GpScalarPlan, context, x, ref, var, u, diagnostic
     mem[0] = 2.0 if samples >= 1 else 1.0
     memory[:] = mem
     diagnostics[:] = [q_e, e_a, e_u, r.residual, converged, r.iterations, sigma, damped, kp1, kd1, kp2, kd2]
+
+
+def _lean_gamma(plan, q_a, v_ext, t_a, t_u):
+    """``Γ0(p)`` from the fast exact GP's parts (module docstring); velocities already in ``plan.v_buf``."""
+    ka, ku, N = plan.ka, plan.ku, plan.N
+    gp, fast = plan.gp, plan.fast
+    q_buf, v_buf = plan.q_buf, plan.v_buf
+    m_u = gp._mask.tolist()[ku]
+    C = gp.C
+    part = gp.parametric
+    y_u = gp._y_mean.tolist()[ku]
+    base_dyn = plan.base.plant_dynamics
+    remainder = fast._remainder
+    weights = fast._weights
+    exp_terms = fast.basis.exp_terms
+    i_ua = C + ku * N + ka
+    if part is not None:
+        w0, w3 = part.w[ku, 0].item(), part.w[ku, 3].item()
+        a_iv = part.A[ku, ka].item()
+        unact = not bool(part.basis.actuated[ku])
+        pplant, pctx = plan._part_plant, plan._part_context
+        pplant.SetVelocities(pctx, v_buf)
+        set_q, grav, bias = pplant.SetPositions, pplant.CalcGravityGeneralizedForces, pplant.CalcBiasTerm
+
+    def gamma(p):
+        q_buf[ka] = q_a + t_a * p  # q_p = q_p0 + T⁻¹[:, n] p: q_a + 0·p, 0 + 1·p (Gamma.scalar)
+        q_buf[ku] = 0.0 + t_u * p
+        D_p, H_p = base_dyn(q_buf, v_buf)
+        if remainder:
+            out = (weights @ exp_terms(q_buf, v_buf)).tolist()
+            r_b, r_a = out[ku], out[i_ua]
+        else:
+            r_b = r_a = 0.0
+        if part is not None:
+            set_q(pctx, q_buf)
+            g = grav(pctx).tolist()[ku]
+            f0 = bias(pctx).tolist()[ku] - g if unact else -g
+            h = f0 * w0 + w3                # features [f0, 0, tanh(0), 1] at q̇_u = 0
+            A_ua = (r_a + a_iv) * m_u
+            b_u = ((y_u + r_b) + h) * m_u
+        else:
+            A_ua = r_a * m_u
+            b_u = (y_u + r_b) * m_u
+        return (D_p[ku, ka].item() + A_ua) * v_ext + (H_p[ku].item() + b_u)
+
+    return gamma
