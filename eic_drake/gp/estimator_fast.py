@@ -27,6 +27,9 @@ class _GpPrediction(LeafSystem):
         C = settings.gp.C
         self._C = C
         self._x = self.DeclareVectorInputPort("x", settings.gp.input_size)
+        self._scale = np.asarray(settings._var_scale, float).tolist()
+        self._limit = np.asarray(settings.variance_limit, float).tolist()
+        self._far = np.broadcast_to(np.asarray(settings._far_level, float), (C,)).tolist()
         self.DeclareVectorOutputPort("prediction", 4 * C, self._calc,
                                      prerequisites_of_calc={self._x.ticket()})
 
@@ -37,12 +40,11 @@ class _GpPrediction(LeafSystem):
             mu, var = s.gp.mean_and_variance(x, s.include_noise)
         else:
             mu, var = np.full(C, np.nan), s.gp.variance_bound(s.include_noise)
-        var = var * s._var_scale
-        out = output.get_mutable_value()
-        out[:C] = mu
-        out[C:2 * C] = np.minimum(var, s.variance_limit)
-        out[2 * C:3 * C] = var
-        out[3 * C:] = var > s._far_level
+        # [μ; min(Σ, Σ_max); Σ; Σ > far] in floats: the same products, minima and comparisons
+        # (Σ_max is finite and positive, so min() answers as np.minimum, NaN included)
+        var = [a * b for a, b in zip(var.tolist(), self._scale)]
+        output.get_mutable_value()[:] = (mu.tolist() + [min(a, b) for a, b in zip(var, self._limit)] + var
+                                         + [float(a > b) for a, b in zip(var, self._far)])
 
 
 class FastGpEstimator(Diagram):

@@ -316,6 +316,7 @@ class FastStructuredGp:
         self._kernel_terms = self._remainder or self._coverage is None
         self.approximation = "exact"
         self._cov_buffers = None
+        self._pruned_terms = None
         self._memo = {}
         self._memo_part = gp.parametric
 
@@ -356,9 +357,15 @@ class FastStructuredGp:
         is dropped when the wrapped model's parametric part is replaced.
         """
         C, N = self.gp.C, self.gp.N
-        out = self._weights @ E if E is not None else self._no_remainder
-        b = self.gp._y_mean + out[:C]  # y_mean of the channels that keep their GP remainder
-        A = out[C:].reshape(C, N)
+        if E is not None:
+            out = self._weights @ E
+            b = self.gp._y_mean + out[:C]  # y_mean of the channels that keep their GP remainder
+            A = out[C:].reshape(C, N)
+        else:  # the same sums with the zero product, formed once (docs/gp-speed.md#pruned-remainder)
+            if self._pruned_terms is None or self._pruned_terms[0] is not self.gp._y_mean:
+                z = self._no_remainder
+                self._pruned_terms = (self.gp._y_mean, self.gp._y_mean + z[:C], z[C:].reshape(C, N))
+            _, b, A = self._pruned_terms
         if self.gp.parametric is not None:  # structured-iv: A_iv and the URDF basis (docs/gp.md#formulations)
             A_p, h_p = self.gp.parametric.terms(q, v)
             A, b = A + A_p, b + h_p

@@ -291,11 +291,14 @@ class ParametricPart:
         plant.SetVelocities(ctx, v)
         g = plant.CalcGravityGeneralizedForces(ctx).tolist()
         bias = plant.CalcBiasTerm(ctx).tolist()
-        rest = np.empty((basis.N, len(PhysicalBasis.FEATURES)))
-        rest[:, 0] = [-gc if act else bc - gc for act, gc, bc in zip(basis.actuated.tolist(), g, bias)]
+        rest = self.__dict__.get("_rest")
+        if rest is None:  # the feature matrix, its constant column set once (einsum reads it only)
+            rest = self._rest = np.empty((basis.N, len(PhysicalBasis.FEATURES)))
+            rest[:, 3] = 1.0
+            self._actuated = basis.actuated.tolist()
+        rest[:, 0] = [-gc if act else bc - gc for act, gc, bc in zip(self._actuated, g, bias)]
         rest[:, 1] = v
         rest[:, 2] = np.tanh(v / COULOMB_VELOCITY)
-        rest[:, 3] = 1.0
         h = np.einsum("cf,cf->c", rest, self.w)
         if len(memo) > MEMO_QUERIES:
             memo.clear()
