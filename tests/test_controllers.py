@@ -123,6 +123,7 @@ def test_float_path_is_bit_identical_to_the_f7be8a3_float_path(name, overrides):
     scenario = make_scenario(name, overrides)
     new = _eic(sys.modules["eic_drake.controllers.eic"], scenario)
     assert new._scalar_path
+    assert new._plan.one == name.startswith("furuta")  # the Furuta runs the unrolled step, the leg the general one
     old = old_cls(new.model, new.choice, EicGains(*(g.copy() for g in (new.kp1, new.kd1, new.kp2, new.kd2))),
                   1.0 / new.period, bem_velocity="reference" if new.bem_use_reference else "measured",
                   bem_feedforward=new.bem_feedforward)

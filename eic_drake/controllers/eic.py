@@ -50,7 +50,7 @@ from ..dynamics import DynamicsModel, MultibodyDynamics
 from ..errors import ConfigurationError, PartitionError
 from ..numerics import broyden_solve, damped_right_inverse
 from .base import ControllerBase, DiagnosticsLayout
-from .eic_scalar import ScalarPlan, scalar_step
+from .eic_scalar import ScalarPlan
 from .choices import (AccelerationChoice, EicChoice, EicGains, NeicChoice, PeicChoice, VarianceGains,
                       null_space_basis)
 
@@ -310,7 +310,7 @@ class EicFamilyController(ControllerBase):
             np.concatenate((kp1, kd1, kp2, kd2))
 
     def _step_scalar(self, context, x, ref, u, diagnostics, memory):
-        """:meth:`step` for m = 1 in floats (:func:`~.eic_scalar.scalar_step`, docs/controllers.md#lean-control-laws).
+        """:meth:`step` for m = 1 in floats (:func:`~.eic_scalar.scalar_step`, or its unrolled Furuta form, docs/controllers.md#lean-control-laws).
 
         Parameters
         ----------
@@ -321,7 +321,7 @@ class EicFamilyController(ControllerBase):
         u, diagnostics, memory : ndarray
             Written in place.
         """
-        scalar_step(self, self._plan, context, x, ref, u, diagnostics, memory)
+        self._plan.step(self, self._plan, context, x, ref, u, diagnostics, memory)
 
     def autodiff_law(self, admodel, t, x, ref, acc, memory):
         """The law of :meth:`step` on ``AutoDiffXd`` (docs/bounds.md#drake-linearize); ``u`` in plant actuation order.

@@ -95,6 +95,10 @@ class ScalarPlan:
         self.input_perm = [int(i) for i in np.argmax(c.input_order, axis=1)]
         self.coords = c
         self.plant = model.plant
+        #: The Furuta shape (n = 1, identity coordinates, Γ0 reads and p moves one entry): its
+        #: step is :func:`scalar_step_one`, the same operations without lists and loops.
+        self.one = self.identity and n == 1 and len(self.row) == 1 and len(self.moved) == 1
+        self.step = scalar_step_one if self.one else scalar_step
 
 
 def scalar_step(ctrl, plan: ScalarPlan, context, x, ref, u, diagnostics, memory):
@@ -242,3 +246,87 @@ def scalar_step(ctrl, plan: ScalarPlan, context, x, ref, u, diagnostics, memory)
     memory[:] = mem
     diagnostics[:] = ([q_e] + e_a + [e_u] + null + [r.residual, converged, r.iterations, sigma, damped]
                       + kp1 + kd1 + [kp2, kd2])
+
+
+def scalar_step_one(ctrl, plan: ScalarPlan, context, x, ref, u, diagnostics, memory):
+    """:func:`scalar_step` for the Furuta shape (``plan.one``): n = 1, N = 2, identity coordinates.
+
+    The same floating-point operations in the same order, unrolled: no lists of one entry, no
+    loops over one term, one unpacking of each input and of the mass matrix, the memory and the
+    diagnostics written once. Bit-identical to :func:`scalar_step` (tested).
+
+    Parameters
+    ----------
+    ctrl : EicFamilyController
+        The controller.
+    plan : ScalarPlan
+        Its constants (``plan.one`` true).
+    context : Context
+        The controller's context.
+    x, ref : ndarray
+        ``estimated_state`` and ``reference``.
+    u, diagnostics, memory : ndarray
+        Written in place.
+    """
+    plant = plan.plant
+    pc = ctrl._plant_entry.get_mutable_cache_entry_value(context).GetMutableValueOrThrow()  # plant_context()
+    q_a, q_u, v_a, v_u = x.tolist()
+    (kp1,), (kd1,), (kp2,), (kd2,) = ctrl._gain_lists
+    r_q, r_v, r_a = ref.tolist()
+    e_a = q_a - r_q
+    v_ext = r_a - kp1 * e_a - kd1 * (v_a - r_v)
+
+    # BEM Γ0(p) = row (ID(q(p), v_bem, v̇) − τ_g + b v_bem), p in the one entry it moves
+    b0, b1 = plan.damping
+    (k_t, r_t), = plan.row
+    (k_m, c_m), = plan.moved
+    d_t = b1 * 0.0 if k_t == 1 else b0 * (r_v if ctrl.bem_use_reference else v_a)
+    plant.SetVelocities(pc, np.array((r_v if ctrl.bem_use_reference else v_a, 0.0)))
+    vdot_p = np.array((v_ext, 0.0))
+    q_buf = np.array((q_a, 0.0))
+    q0_m = q_a if k_m == 0 else 0.0
+    forces = ctrl._forces
+    ID, G, set_q = plant.CalcInverseDynamics, plant.CalcGravityGeneralizedForces, plant.SetPositions
+
+    def gamma(p):
+        q_buf[k_m] = q0_m + c_m * p
+        set_q(pc, q_buf)
+        return 0 + r_t * ((ID(pc, vdot_p, forces).tolist()[k_t] - G(pc).tolist()[k_t]) + d_t)
+
+    samples, prev, prev2, jac, d1_old, d2_old = memory.tolist()[:6]
+    if samples <= 0:
+        guess, jac0 = (q_u if samples == 0 else prev), None
+    elif samples == 1:
+        guess, jac0 = prev, jac
+    else:
+        guess, jac0 = 2.0 * prev - prev2, jac
+    r = _secant(gamma, guess, jac0, 10, ctrl.bem_step_tolerance, 0.5, 1e-6)  # broyden_solve's scalar path
+    converged = r.converged
+    q_e = r.x if converged else (prev if samples > 0 else guess)
+    if math.isfinite(r.jacobian):
+        jac = r.jacobian
+
+    e_u = q_u - q_e
+    if ctrl.bem_feedforward and samples > 0:
+        T = ctrl.period
+        beta = T / (ctrl.bem_filter_time + T)
+        d1 = d1_old + beta * ((q_e - prev) / T - d1_old)
+        d2 = d2_old + beta * ((d1 - d1_old) / T - d2_old)
+        memory[4], memory[5] = d1, d2
+        v_u_int = d2 - kp2 * e_u - kd2 * (v_u - d1)
+    else:
+        v_u_int = -kp2 * e_u - kd2 * v_u
+
+    plant.SetPositionsAndVelocities(pc, x)
+    (d00, d01), (d10, d11) = plant.CalcMassMatrix(pc).tolist()
+    h0, h1 = (plant.CalcBiasTerm(pc) - G(pc)).tolist()
+    h0, h1 = h0 + b0 * v_a, h1 + b1 * v_u
+    (qdd,), sigma, damped = ctrl.choice.choose_row([d10], d11, h1, v_u_int, [v_ext], None,
+                                                  ctrl.singular_tolerance * abs(d11))
+    u_new = ((0 + d00 * qdd + d01 * v_u_int + h0) + plan.cv[0] * v_a) / plan.gain[0]
+    if math.isfinite(u_new):
+        u[0] = u_new
+    else:
+        converged = False
+    memory[:4] = (2.0 if samples >= 1 else 1.0, q_e, prev if samples > 0 else q_e, jac)
+    diagnostics[:] = (q_e, e_a, e_u, r.residual, converged, r.iterations, sigma, damped, kp1, kd1, kp2, kd2)
