@@ -310,7 +310,9 @@ class EicFamilyController(ControllerBase):
             np.concatenate((kp1, kd1, kp2, kd2))
 
     def _step_scalar(self, context, x, ref, u, diagnostics, memory):
-        """:meth:`step` for m = 1 in floats (:func:`~.eic_scalar.scalar_step`, or its unrolled Furuta form, docs/controllers.md#lean-control-laws).
+        """:meth:`step` for m = 1 in floats: ``plan.step`` (docs/controllers.md#lean-control-laws).
+
+        :func:`~.eic_scalar.scalar_step`, or :func:`~.eic_scalar.scalar_step_one` for the Furuta shape.
 
         Parameters
         ----------
