@@ -59,6 +59,32 @@ class SparseMap:
             out.append(s)
         return out
 
+    def congruence(self, M):
+        """``(A M) Aᵀ`` of a square ``M`` given as rows (list of lists of float), in the sums of :meth:`apply`.
+
+        Each stage has at most two nonzero terms per entry, so each entry is rounded once, as
+        numpy's ``A @ M @ A.T`` is: the values are numpy's (zeros up to their sign).
+
+        Parameters
+        ----------
+        M : list of list of float
+            The matrix, ``c × c``.
+        """
+        AM = []
+        for r in self.rows:  # A M, row by row
+            if len(r) == 1:
+                (j, a), = r
+                AM.append([0.0 + a * m for m in M[j]])
+            elif len(r) == 2:
+                (j, a), (k, b) = r
+                AM.append([(0.0 + a * mj) + b * mk for mj, mk in zip(M[j], M[k])])
+            else:
+                acc = [0.0] * len(M)
+                for j, a in r:
+                    acc = [s + a * m for s, m in zip(acc, M[j])]
+                AM.append(acc)
+        return [self.apply(row) for row in AM]  # row i of (A M) Aᵀ is A (row i of A M)
+
 
 class ScalarPlan:
     """Constants of the float step of one controller (built once, read-only during simulation).
@@ -208,10 +234,10 @@ def scalar_step(ctrl, plan: ScalarPlan, context, x, ref, u, diagnostics, memory)
     if plan.identity:
         Dl = D.tolist()
         Hl = [h + b * w for h, b, w in zip(H.tolist(), damping, ql[N:])]
-    elif plan.sparse:  # T⁻ᵀ D T⁻¹ with contiguous factors (±1, ≤ 2 terms: numpy's values whatever the layout)
-        TiT, Ti = plan.TiT, plan.Ti
-        Dl = (TiT @ D @ Ti).tolist()
-        Hl = (TiT @ (H + plan.damping_np * x[N:])).tolist()
+    elif plan.sparse:  # T⁻ᵀ D T⁻¹ in float sums (±1, ≤ 2 terms: numpy's values)
+        force = plan.force
+        Dl = force.congruence(D.tolist())
+        Hl = force.apply([h + b * w for h, b, w in zip(H.tolist(), damping, x[N:].tolist())])
     else:
         Dm, Hm = plan.coords.transform(D, H + plan.damping_np * x[N:])
         Dl, Hl = Dm.tolist(), Hm.tolist()
