@@ -113,17 +113,23 @@ def _random_walk_steps(systems, steps=150, seed=7, start_q=0.03, x_step=0.004, r
         yield
 
 
+@pytest.mark.parametrize("general", [False, True], ids=["unrolled", "general"])
 @pytest.mark.parametrize("name,overrides", [
     ("furuta-eic", None), ("furuta-eic", {"bem_feedforward": True}), ("leg3-peic", None),
-    ("leg3-neic", {"alpha": 1.5}), ("leg3-eic", None), ("leg3-peic", {"bem_velocity": "measured"})])
-def test_float_path_is_bit_identical_to_the_f7be8a3_float_path(name, overrides):
+    ("leg3-neic", {"alpha": 1.5}), ("leg3-eic", None), ("leg3-peic", {"bem_velocity": "measured"}),
+    ("leg3-neic", {"bem_feedforward": True})])
+def test_float_path_is_bit_identical_to_the_f7be8a3_float_path(name, overrides, general):
     """The m = 1 float path gives the same u, diagnostics and memory, bit for bit, as its copy of f7be8a3
-    (so every README run is unchanged); exact zeros and the first samples included."""
+    (so every README run is unchanged); exact zeros and the first samples included. Both the
+    unrolled steps of the Furuta and 3-link shapes and the general :func:`scalar_step`."""
+    from eic_drake.controllers.eic_scalar import scalar_step, scalar_step_one, scalar_step_two
     old_cls = _reference("eic_scalar_f7be8a3").ScalarF7be8a3
     scenario = make_scenario(name, overrides)
     new = _eic(sys.modules["eic_drake.controllers.eic"], scenario)
     assert new._scalar_path
-    assert new._plan.one == name.startswith("furuta")  # the Furuta runs the unrolled step, the leg the general one
+    assert new._plan.step is (scalar_step_one if name.startswith("furuta") else scalar_step_two)
+    if general:
+        new._plan.step = scalar_step  # the general path, which other shapes take
     old = old_cls(new.model, new.choice, EicGains(*(g.copy() for g in (new.kp1, new.kd1, new.kp2, new.kd2))),
                   1.0 / new.period, bem_velocity="reference" if new.bem_use_reference else "measured",
                   bem_feedforward=new.bem_feedforward)

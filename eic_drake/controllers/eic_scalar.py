@@ -124,7 +124,11 @@ class ScalarPlan:
         #: The Furuta shape (n = 1, identity coordinates, Γ0 reads and p moves one entry): its
         #: step is :func:`scalar_step_one`, the same operations without lists and loops.
         self.one = self.identity and n == 1 and len(self.row) == 1 and len(self.moved) == 1
-        self.step = scalar_step_one if self.one else scalar_step
+        #: The 3-link shape (n = 2, N = 3, a sparse ±1 coordinate map, Γ0 reads and p moves one
+        #: entry): :func:`scalar_step_two`.
+        self.two = (not self.identity and self.sparse and n == 2 and N == 3 and len(self.row) == 1
+                    and len(self.moved) == 1)
+        self.step = scalar_step_one if self.one else (scalar_step_two if self.two else scalar_step)
 
 
 def scalar_step(ctrl, plan: ScalarPlan, context, x, ref, u, diagnostics, memory):
@@ -356,3 +360,105 @@ def scalar_step_one(ctrl, plan: ScalarPlan, context, x, ref, u, diagnostics, mem
         converged = False
     memory[:4] = (2.0 if samples >= 1 else 1.0, q_e, prev if samples > 0 else q_e, jac)
     diagnostics[:] = (q_e, e_a, e_u, r.residual, converged, r.iterations, sigma, damped, kp1, kd1, kp2, kd2)
+
+
+def scalar_step_two(ctrl, plan: ScalarPlan, context, x, ref, u, diagnostics, memory):
+    """:func:`scalar_step` for the 3-link shape (``plan.two``): n = 2, N = 3, a sparse ±1 map.
+
+    The same floating-point operations in the same order, with the two-entry lists unrolled
+    and the memory and diagnostics written once. Bit-identical to :func:`scalar_step` (tested).
+
+    Parameters
+    ----------
+    ctrl : EicFamilyController
+        The controller.
+    plan : ScalarPlan
+        Its constants (``plan.two`` true).
+    context : Context
+        The controller's context.
+    x, ref : ndarray
+        ``estimated_state`` and ``reference``.
+    u, diagnostics, memory : ndarray
+        Written in place.
+    """
+    plant = plan.plant
+    pc = ctrl._plant_entry.get_mutable_cache_entry_value(context).GetMutableValueOrThrow()  # plant_context()
+    xl = x.tolist()
+    qa0, qa1, q_u, va0, va1, v_u = plan.to_model.apply(xl)
+    (kp10, kp11), (kd10, kd11), (kp2,), (kd2,) = ctrl._gain_lists
+    rq0, rq1, rv0, rv1, ra0, ra1 = ref.tolist()
+    ea0, ea1 = qa0 - rq0, qa1 - rq1
+    vx0 = ra0 - kp10 * ea0 - kd10 * (va0 - rv0)
+    vx1 = ra1 - kp11 * ea1 - kd11 * (va1 - rv1)
+
+    # BEM Γ0(p) = row (ID(q_p(p), v_p, v̇_p) − τ_g + b v_p): velocities set once
+    f = plan.to_plant_a.apply
+    v_pl = f((rv0, rv1) if ctrl.bem_use_reference else (va0, va1))
+    q_pl = f((qa0, qa1))
+    vdot_p = np.array(f((vx0, vx1)))
+    damping = plan.damping
+    (k_t, r_t), = plan.row
+    (k_m, c_m), = plan.moved
+    d_t = damping[k_t] * v_pl[k_t]
+    plant.SetVelocities(pc, np.array(v_pl))
+    forces = ctrl._forces
+    ID, G, set_q = plant.CalcInverseDynamics, plant.CalcGravityGeneralizedForces, plant.SetPositions
+    q_buf = np.array(q_pl)
+    q0_m = q_pl[k_m]
+
+    def gamma(p):
+        q_buf[k_m] = q0_m + c_m * p  # q_p = q_p0 + T⁻¹[:, n] p
+        set_q(pc, q_buf)
+        return 0 + r_t * ((ID(pc, vdot_p, forces).tolist()[k_t] - G(pc).tolist()[k_t]) + d_t)
+
+    samples, prev, prev2, jac, d1_old, d2_old, vn_old0, vn_old1 = memory.tolist()
+    if samples <= 0:
+        guess, jac0 = (q_u if samples == 0 else prev), None
+    elif samples == 1:
+        guess, jac0 = prev, jac
+    else:
+        guess, jac0 = 2.0 * prev - prev2, jac
+    r = _secant(gamma, guess, jac0, 10, ctrl.bem_step_tolerance, 0.5, 1e-6)  # broyden_solve's scalar path
+    converged = r.converged
+    q_e = r.x if converged else (prev if samples > 0 else guess)
+    if math.isfinite(r.jacobian):
+        jac = r.jacobian
+
+    e_u = q_u - q_e
+    d1, d2 = d1_old, d2_old
+    if ctrl.bem_feedforward and samples > 0:
+        T = ctrl.period
+        beta = T / (ctrl.bem_filter_time + T)
+        d1 = d1_old + beta * ((q_e - prev) / T - d1_old)
+        d2 = d2_old + beta * ((d1 - d1_old) / T - d2_old)
+        v_u_int = d2 - kp2 * e_u - kd2 * (v_u - d1)
+    else:
+        v_u_int = -kp2 * e_u - kd2 * v_u
+
+    plant.SetPositionsAndVelocities(pc, x)
+    D = plant.CalcMassMatrix(pc)
+    H = plant.CalcBiasTerm(pc) - G(pc)
+    force = plan.force
+    D0, D1, (d20, d21, duu) = force.congruence(D.tolist())
+    b0, b1, b2 = damping
+    h0, h1, hu = force.apply([h + b * w for h, b, w in zip(H.tolist(), damping, xl[3:])])
+
+    # ker D_ua spanned by [d1, −d0]/‖·‖, orientation kept continuous
+    norm = math.hypot(d20, d21)
+    vn = [d21 / norm, -d20 / norm] if norm > 0 else [1.0, 0.0]
+    if vn_old0 * vn[0] + vn_old1 * vn[1] < 0:
+        vn = [-vn[0], -vn[1]]
+    (qdd0, qdd1), sigma, damped = ctrl.choice.choose_row([d20, d21], duu, hu, v_u_int, [vx0, vx1], vn,
+                                                         ctrl.singular_tolerance * abs(duu))
+    gain, cv = plan.gain, plan.cv
+    u0 = (((0 + D0[0] * qdd0) + D0[1] * qdd1 + D0[2] * v_u_int + h0) + cv[0] * va0) / gain[0]
+    u1 = (((0 + D1[0] * qdd0) + D1[1] * qdd1 + D1[2] * v_u_int + h1) + cv[1] * va1) / gain[1]
+    if math.isfinite(u0) and math.isfinite(u1):
+        u_new = (u0, u1)
+        k0, k1 = plan.input_perm
+        u[0], u[1] = u_new[k0], u_new[k1]
+    else:
+        converged = False
+    memory[:] = (2.0 if samples >= 1 else 1.0, q_e, prev if samples > 0 else q_e, jac, d1, d2, vn[0], vn[1])
+    diagnostics[:] = (q_e, ea0, ea1, e_u, vn[0] * ea0 + vn[1] * ea1, r.residual, converged, r.iterations, sigma,
+                      damped, kp10, kp11, kd10, kd11, kp2, kd2)
