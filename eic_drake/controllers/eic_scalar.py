@@ -131,6 +131,53 @@ class ScalarPlan:
         self.step = scalar_step_one if self.one else (scalar_step_two if self.two else scalar_step)
 
 
+def _bem_and_intended(ctrl, gamma, mem, q_u, v_u, kp2, kd2):
+    """The warm-started BEM root ``q_e`` of ``gamma`` and ``v_u^int`` (with the optional feed-forward).
+
+    ``mem`` is the memory as a list (``[samples, prev, prev2, jac, d1, d2, ...]``); its
+    entries 1–5 are updated in place. Returns ``(root, converged, q_e, e_u, v_u_int)``.
+
+    Parameters
+    ----------
+    ctrl : EicFamilyController
+        The controller (BEM options, period).
+    gamma : callable
+        ``Γ0(p)`` (float → float).
+    mem : list of float
+        The memory, updated in place.
+    q_u, v_u : float
+        The unactuated position and velocity (controller coordinates).
+    kp2, kd2 : float
+        The unactuated gains.
+    """
+    samples, prev, prev2, jac = mem[0], mem[1], mem[2], mem[3]
+    if samples <= 0:
+        guess, jac0 = (q_u if samples == 0 else prev), None
+    elif samples == 1:
+        guess, jac0 = prev, jac
+    else:
+        guess, jac0 = 2.0 * prev - prev2, jac
+    r = _secant(gamma, guess, jac0, 10, ctrl.bem_step_tolerance, 0.5, 1e-6)  # broyden_solve's scalar path
+    converged = r.converged
+    q_e = r.x if converged else (prev if samples > 0 else guess)
+    if math.isfinite(r.jacobian):
+        jac = r.jacobian
+
+    e_u = q_u - q_e
+    if ctrl.bem_feedforward and samples > 0:
+        T = ctrl.period
+        beta = T / (ctrl.bem_filter_time + T)
+        d1_old, d2_old = mem[4], mem[5]
+        d1 = d1_old + beta * ((q_e - prev) / T - d1_old)
+        d2 = d2_old + beta * ((d1 - d1_old) / T - d2_old)
+        mem[4], mem[5] = d1, d2
+        v_u_int = d2 - kp2 * e_u - kd2 * (v_u - d1)
+    else:
+        v_u_int = -kp2 * e_u - kd2 * v_u
+    mem[1], mem[2], mem[3] = q_e, (prev if samples > 0 else q_e), jac
+    return r, converged, q_e, e_u, v_u_int
+
+
 def scalar_step(ctrl, plan: ScalarPlan, context, x, ref, u, diagnostics, memory):
     """One step of the EIC family in floats (m = 1); the math of :meth:`EicFamilyController.step`.
 
@@ -206,31 +253,8 @@ def scalar_step(ctrl, plan: ScalarPlan, context, x, ref, u, diagnostics, memory)
             return s
 
     mem = memory.tolist()
-    samples, prev, prev2, jac = mem[0], mem[1], mem[2], mem[3]
-    if samples <= 0:
-        guess, jac0 = (q_u if samples == 0 else prev), None
-    elif samples == 1:
-        guess, jac0 = prev, jac
-    else:
-        guess, jac0 = 2.0 * prev - prev2, jac
-    r = _secant(gamma, guess, jac0, 10, ctrl.bem_step_tolerance, 0.5, 1e-6)  # broyden_solve's scalar path
-    converged = r.converged
-    q_e = r.x if converged else (prev if samples > 0 else guess)
-    if math.isfinite(r.jacobian):
-        jac = r.jacobian
-
-    e_u = q_u - q_e
-    if ctrl.bem_feedforward and samples > 0:
-        T = ctrl.period
-        beta = T / (ctrl.bem_filter_time + T)
-        d1_old, d2_old = mem[4], mem[5]
-        d1 = d1_old + beta * ((q_e - prev) / T - d1_old)
-        d2 = d2_old + beta * ((d1 - d1_old) / T - d2_old)
-        mem[4], mem[5] = d1, d2
-        v_u_int = d2 - kp2 * e_u - kd2 * (v_u - d1)
-    else:
-        v_u_int = -kp2 * e_u - kd2 * v_u
-    mem[1], mem[2], mem[3] = q_e, (prev if samples > 0 else q_e), jac
+    samples = mem[0]
+    r, converged, q_e, e_u, v_u_int = _bem_and_intended(ctrl, gamma, mem, q_u, v_u, kp2, kd2)
 
     plant.SetPositionsAndVelocities(pc, x)
     D = plant.CalcMassMatrix(pc)
@@ -323,29 +347,9 @@ def scalar_step_one(ctrl, plan: ScalarPlan, context, x, ref, u, diagnostics, mem
         set_q(pc, q_buf)
         return 0 + r_t * ((ID(pc, vdot_p, forces).tolist()[k_t] - G(pc).tolist()[k_t]) + d_t)
 
-    samples, prev, prev2, jac, d1_old, d2_old = memory.tolist()[:6]
-    if samples <= 0:
-        guess, jac0 = (q_u if samples == 0 else prev), None
-    elif samples == 1:
-        guess, jac0 = prev, jac
-    else:
-        guess, jac0 = 2.0 * prev - prev2, jac
-    r = _secant(gamma, guess, jac0, 10, ctrl.bem_step_tolerance, 0.5, 1e-6)  # broyden_solve's scalar path
-    converged = r.converged
-    q_e = r.x if converged else (prev if samples > 0 else guess)
-    if math.isfinite(r.jacobian):
-        jac = r.jacobian
-
-    e_u = q_u - q_e
-    if ctrl.bem_feedforward and samples > 0:
-        T = ctrl.period
-        beta = T / (ctrl.bem_filter_time + T)
-        d1 = d1_old + beta * ((q_e - prev) / T - d1_old)
-        d2 = d2_old + beta * ((d1 - d1_old) / T - d2_old)
-        memory[4], memory[5] = d1, d2
-        v_u_int = d2 - kp2 * e_u - kd2 * (v_u - d1)
-    else:
-        v_u_int = -kp2 * e_u - kd2 * v_u
+    mem = memory.tolist()
+    samples = mem[0]
+    r, converged, q_e, e_u, v_u_int = _bem_and_intended(ctrl, gamma, mem, q_u, v_u, kp2, kd2)
 
     plant.SetPositionsAndVelocities(pc, x)
     (d00, d01), (d10, d11) = plant.CalcMassMatrix(pc).tolist()
@@ -358,7 +362,8 @@ def scalar_step_one(ctrl, plan: ScalarPlan, context, x, ref, u, diagnostics, mem
         u[0] = u_new
     else:
         converged = False
-    memory[:4] = (2.0 if samples >= 1 else 1.0, q_e, prev if samples > 0 else q_e, jac)
+    mem[0] = 2.0 if samples >= 1 else 1.0
+    memory[:] = mem
     diagnostics[:] = (q_e, e_a, e_u, r.residual, converged, r.iterations, sigma, damped, kp1, kd1, kp2, kd2)
 
 
@@ -411,42 +416,21 @@ def scalar_step_two(ctrl, plan: ScalarPlan, context, x, ref, u, diagnostics, mem
         set_q(pc, q_buf)
         return 0 + r_t * ((ID(pc, vdot_p, forces).tolist()[k_t] - G(pc).tolist()[k_t]) + d_t)
 
-    samples, prev, prev2, jac, d1_old, d2_old, vn_old0, vn_old1 = memory.tolist()
-    if samples <= 0:
-        guess, jac0 = (q_u if samples == 0 else prev), None
-    elif samples == 1:
-        guess, jac0 = prev, jac
-    else:
-        guess, jac0 = 2.0 * prev - prev2, jac
-    r = _secant(gamma, guess, jac0, 10, ctrl.bem_step_tolerance, 0.5, 1e-6)  # broyden_solve's scalar path
-    converged = r.converged
-    q_e = r.x if converged else (prev if samples > 0 else guess)
-    if math.isfinite(r.jacobian):
-        jac = r.jacobian
-
-    e_u = q_u - q_e
-    d1, d2 = d1_old, d2_old
-    if ctrl.bem_feedforward and samples > 0:
-        T = ctrl.period
-        beta = T / (ctrl.bem_filter_time + T)
-        d1 = d1_old + beta * ((q_e - prev) / T - d1_old)
-        d2 = d2_old + beta * ((d1 - d1_old) / T - d2_old)
-        v_u_int = d2 - kp2 * e_u - kd2 * (v_u - d1)
-    else:
-        v_u_int = -kp2 * e_u - kd2 * v_u
+    mem = memory.tolist()
+    samples = mem[0]
+    r, converged, q_e, e_u, v_u_int = _bem_and_intended(ctrl, gamma, mem, q_u, v_u, kp2, kd2)
 
     plant.SetPositionsAndVelocities(pc, x)
     D = plant.CalcMassMatrix(pc)
     H = plant.CalcBiasTerm(pc) - G(pc)
     force = plan.force
     D0, D1, (d20, d21, duu) = force.congruence(D.tolist())
-    b0, b1, b2 = damping
     h0, h1, hu = force.apply([h + b * w for h, b, w in zip(H.tolist(), damping, xl[3:])])
 
     # ker D_ua spanned by [d1, −d0]/‖·‖, orientation kept continuous
     norm = math.hypot(d20, d21)
     vn = [d21 / norm, -d20 / norm] if norm > 0 else [1.0, 0.0]
-    if vn_old0 * vn[0] + vn_old1 * vn[1] < 0:
+    if mem[6] * vn[0] + mem[7] * vn[1] < 0:
         vn = [-vn[0], -vn[1]]
     (qdd0, qdd1), sigma, damped = ctrl.choice.choose_row([d20, d21], duu, hu, v_u_int, [vx0, vx1], vn,
                                                          ctrl.singular_tolerance * abs(duu))
@@ -459,6 +443,7 @@ def scalar_step_two(ctrl, plan: ScalarPlan, context, x, ref, u, diagnostics, mem
         u[0], u[1] = u_new[k0], u_new[k1]
     else:
         converged = False
-    memory[:] = (2.0 if samples >= 1 else 1.0, q_e, prev if samples > 0 else q_e, jac, d1, d2, vn[0], vn[1])
+    mem[0], mem[6], mem[7] = (2.0 if samples >= 1 else 1.0), vn[0], vn[1]
+    memory[:] = mem
     diagnostics[:] = (q_e, ea0, ea1, e_u, vn[0] * ea0 + vn[1] * ea1, r.residual, converged, r.iterations, sigma,
                       damped, kp10, kp11, kd10, kd11, kp2, kd2)
