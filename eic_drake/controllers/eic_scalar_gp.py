@@ -214,7 +214,10 @@ def gp_scalar_step(ctrl, plan: GpScalarPlan, context, x, ref, var, u, diagnostic
 
     # the model at the measured state (the estimator's GP terms are remembered: FastStructuredGp.terms)
     c = plan.coords
-    D, H = plan.model.dynamics(c.to_model(x[:N]), c.to_model(x[N:]))
+    if c._is_identity:  # DynamicsModel.dynamics with identity maps: the same arrays, no copies
+        D, H = plan.model.plant_dynamics(x[:N], x[N:])
+    else:
+        D, H = plan.model.dynamics(c.to_model(x[:N]), c.to_model(x[N:]))
     Dl, Hl = D.tolist(), H.tolist()
     dua, duu, hu = Dl[1][:1], Dl[1][1], Hl[1]
     stol = ctrl.singular_tolerance * abs(duu)
