@@ -13,7 +13,9 @@ on 500 points, conditioned on N points of the same data run): µs per call (medi
 2000 held-out queries, CPU time) of
 
 - ``m+v``: ``mean_and_variance`` (the GpEstimator's call, once per control period);
-- ``terms``: ``terms(q, q̇)`` (the law's call, ~4 per period: BEM candidates and the final model);
+- ``terms``: ``terms(q, q̇)`` (the array law's call, ~4 per period: BEM candidates and the final model;
+  the Furuta's float GP law reads the BEM's row from the GP's parts and calls ``terms`` once, at the
+  measured state, where it is remembered: docs/gp-speed.md#float-gp-law);
 - ``step``: ``m+v + 4 terms``, the GP's cost per control period;
 
 for ``reference`` (StructuredGp's own code: Cholesky solve), ``exact`` (FastStructuredGp: one
