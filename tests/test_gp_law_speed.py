@@ -96,7 +96,7 @@ def _compare_steps(ctrl, steps=300, seed=11, guess=None):
 
 
 @pytest.mark.parametrize("case", ["pruned", "remainder", "feedforward", "physical", "inactive_unactuated",
-                                  "first_samples", "own_code", "sparse"])
+                                  "first_samples", "own_code", "sparse", "replaced_part"])
 def test_gp_float_path_equals_the_array_step_bit_for_bit(case):
     """u, diagnostics (gains k̂ = k + k_n Σ̃ included) and memory of the float GP law equal the array step's
     after every one of 300 random steps."""
@@ -108,6 +108,9 @@ def test_gp_float_path_equals_the_array_step_bit_for_bit(case):
     if case in ("own_code", "sparse"):  # gp_approximation: reference, fitc: the GP's own terms at each candidate
         kwargs["residual"] = "reference" if case == "own_code" else "sparse"
     ctrl = _furuta_law(**kwargs)
+    if case == "replaced_part":  # as analysis.linearize does, after the controller is built
+        iv = ctrl.model.residual.gp
+        iv.parametric = ParametricPart(iv.parametric.basis, [1.5 * b for b in iv.parametric.beta])
     assert ctrl.gp_float_path is None
     assert ctrl._gp_plan.lean == (case not in ("own_code", "sparse"))
     if ctrl._gp_plan.lean:

@@ -117,13 +117,10 @@ class GpScalarPlan:
         self.k = (kp1, kd1, kp2, kd2)
         g = ctrl.variance_gains
         self.kn = (float(g.kn1), float(g.kn2), float(g.kn3), float(g.kn4))
-        part = self.gp.parametric if self.lean else None
-        self._part_plant = None
-        if part is not None:
-            self._part_plant = part.basis._plant
-            # the part's own scratch context (every ParametricPart.terms sets q and v first): one
-            # context of that plant in the loop, so less of the cache is evicted between periods
-            self._part_context = part.basis._context
+        from ..gp.instrumental import ParametricPart
+
+        #: The parametric part a lean candidate reads (read again at every step: the analysis replaces it).
+        self.part_type = ParametricPart
 
 
 def _gains(ctrl, plan, var):
@@ -172,8 +169,9 @@ def gp_scalar_step(ctrl, plan: GpScalarPlan, context, x, ref, var, u, diagnostic
     v_buf[ka], v_buf[ku] = v_bem, 0.0  # v_p = T⁻¹[v_bem; 0]
     base_dyn = plan.base.plant_dynamics
     t_a, t_u = plan.t_a, plan.t_u
-    if plan.lean:
-        gamma = _lean_gamma(plan, q_a, v_ext, t_a, t_u)
+    part = plan.gp.parametric if plan.lean else None
+    if plan.lean and (part is None or type(part) is plan.part_type):
+        gamma = _lean_gamma(plan, part, q_a, v_ext, t_a, t_u)
     else:
         terms = plan.fast.terms
 
@@ -234,14 +232,13 @@ def gp_scalar_step(ctrl, plan: GpScalarPlan, context, x, ref, var, u, diagnostic
     diagnostics[:] = [q_e, e_a, e_u, r.residual, converged, r.iterations, sigma, damped, kp1, kd1, kp2, kd2]
 
 
-def _lean_gamma(plan, q_a, v_ext, t_a, t_u):
+def _lean_gamma(plan, part, q_a, v_ext, t_a, t_u):
     """``Γ0(p)`` from the fast exact GP's parts (module docstring); velocities already in ``plan.v_buf``."""
     ka, ku, N = plan.ka, plan.ku, plan.N
     gp, fast = plan.gp, plan.fast
     q_buf, v_buf = plan.q_buf, plan.v_buf
     m_u = gp._mask.tolist()[ku]
     C = gp.C
-    part = gp.parametric
     y_u = gp._y_mean.tolist()[ku]
     base_dyn = plan.base.plant_dynamics
     remainder = fast._remainder
@@ -252,7 +249,9 @@ def _lean_gamma(plan, q_a, v_ext, t_a, t_u):
         w0, w3 = part.w[ku, 0].item(), part.w[ku, 3].item()
         a_iv = part.A[ku, ka].item()
         unact = not bool(part.basis.actuated[ku])
-        pplant, pctx = plan._part_plant, plan._part_context
+        # the part's own scratch context (every ParametricPart.terms sets q and v first): one
+        # context of that plant in the loop, so less of the cache is evicted between periods
+        pplant, pctx = part.basis._plant, part.basis._context
         pplant.SetVelocities(pctx, v_buf)
         set_q, grav, bias = pplant.SetPositions, pplant.CalcGravityGeneralizedForces, pplant.CalcBiasTerm
 
