@@ -19,9 +19,9 @@ The parametric part's plant has its velocities set once per step; a candidate se
 positions and evaluates the gravity and bias terms (three plant calls instead of four).
 The nominal ``D̄, H̄`` are the base model's own functions (numpy, unchanged). Any other GP
 with ``terms(q, q̇)`` (the model's own code, the sparse GP) is called as it is at each
-candidate, and the row read from its answer. Everything
-else is the float step of :mod:`eic_drake.controllers.eic_scalar` with the gains adapted
-to the variance in floats.
+candidate, and the row read from its answer. The rest mirrors the float step of
+:mod:`eic_drake.controllers.eic_scalar` for n = 1, with the gains adapted to the variance
+in floats.
 
 Every floating-point operation is the one of the array step, in the same order, so ``u``,
 the diagnostics and the memory equal the array step's bit for bit
@@ -47,9 +47,7 @@ def gp_float_path_reason(ctrl):
     ctrl : EicFamilyController
         The controller.
     """
-    from ..gp.fast_predict import FastStructuredGp
-    from ..gp.instrumental import ParametricPart
-    from ..gp.structured import StructuredDynamics, StructuredGp
+    from ..gp.structured import StructuredDynamics
 
     model = ctrl.model
     if ctrl.variance_gains is None:
@@ -97,7 +95,6 @@ class GpScalarPlan:
         # to_model: q = q_p[perm]; to_plant: q_p[perm[i]] = q[i] (index maps: exact)
         perm = list(range(N)) if c._is_identity else [int(k) for k in c._perm]
         self.perm = perm
-        self.perm_v = [N + k for k in perm]
         self.ka, self.ku = perm[0], perm[1]           # plant indices of q_a and q_u
         self.N = N
         self.coords = c
@@ -123,7 +120,7 @@ class GpScalarPlan:
         self.part_type = ParametricPart
 
 
-def _gains(ctrl, plan, var):
+def _gains(plan, var):
     """``k̂ = k + k_n max(Σ̃, 0)`` (0 where ``Σ̃`` is not finite), floats (``EicFamilyController._gains``)."""
     vl = var.tolist()
     sa, su = vl[plan.ka], vl[plan.ku]
@@ -157,7 +154,7 @@ def gp_scalar_step(ctrl, plan: GpScalarPlan, context, x, ref, var, u, diagnostic
     xl = x.tolist()
     q_a, q_u = xl[ka], xl[ku]
     v_a, v_u = xl[N + ka], xl[N + ku]
-    kp1, kd1, kp2, kd2 = _gains(ctrl, plan, var)
+    kp1, kd1, kp2, kd2 = _gains(plan, var)
     rl = ref.tolist()
     e_a = q_a - rl[0]
     v_ext = rl[2] - kp1 * e_a - kd1 * (v_a - rl[1])
