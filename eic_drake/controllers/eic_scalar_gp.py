@@ -36,7 +36,7 @@ import math
 import numpy as np
 
 from ..dynamics import DynamicsModel
-from ..numerics import _secant
+from .eic_scalar import _bem_and_intended
 
 
 def gp_float_path_reason(ctrl):
@@ -181,31 +181,8 @@ def gp_scalar_step(ctrl, plan: GpScalarPlan, context, x, ref, var, u, diagnostic
             return (D_p[ku, ka].item() + A[ku, ka].item()) * v_ext + (H_p[ku].item() + b[ku].item())
 
     mem = memory.tolist()
-    samples, prev, prev2, jac = mem[0], mem[1], mem[2], mem[3]
-    if samples <= 0:
-        guess, jac0 = (q_u if samples == 0 else prev), None
-    elif samples == 1:
-        guess, jac0 = prev, jac
-    else:
-        guess, jac0 = 2.0 * prev - prev2, jac
-    r = _secant(gamma, guess, jac0, 10, ctrl.bem_step_tolerance, 0.5, 1e-6)  # broyden_solve's scalar path
-    converged = r.converged
-    q_e = r.x if converged else (prev if samples > 0 else guess)
-    if math.isfinite(r.jacobian):
-        jac = r.jacobian
-
-    e_u = q_u - q_e
-    if ctrl.bem_feedforward and samples > 0:
-        T = ctrl.period
-        beta = T / (ctrl.bem_filter_time + T)
-        d1_old, d2_old = mem[4], mem[5]
-        d1 = d1_old + beta * ((q_e - prev) / T - d1_old)
-        d2 = d2_old + beta * ((d1 - d1_old) / T - d2_old)
-        mem[4], mem[5] = d1, d2
-        v_u_int = d2 - kp2 * e_u - kd2 * (v_u - d1)
-    else:
-        v_u_int = -kp2 * e_u - kd2 * v_u
-    mem[1], mem[2], mem[3] = q_e, (prev if samples > 0 else q_e), jac
+    samples = mem[0]
+    r, converged, q_e, e_u, v_u_int = _bem_and_intended(ctrl, gamma, mem, q_u, v_u, kp2, kd2)
 
     # the model at the measured state (the estimator's GP terms are remembered: FastStructuredGp.terms)
     c = plan.coords
