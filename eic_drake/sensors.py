@@ -19,7 +19,9 @@ every joint is quantised (every shipped robot)::
   Python block used when some joints are passed through (``δ = 0``);
 - ``w_k`` comes from a ``RandomSource`` sampled every period; its stream is seeded by
   :meth:`EncoderSensor.seed_noise` (``SetRandomContext`` with a ``RandomGenerator(seed)``),
-  so a run is repeatable;
+  so a run is repeatable. With a delay, the same samples are drawn before the run
+  (:func:`gaussian_samples`) and played by a ``TrajectorySource`` (:class:`NoiseSequence`):
+  no per-period unrestricted update, the same numbers (docs/simulation.md#sensors);
 - the delay is a ``ZeroOrderHold`` (``d = 1``) or a ``DiscreteTimeDelay`` of ``d − 1``
   steps (a discrete consumer updating at ``t_k`` reads the held value, i.e. the sample
   of ``t_{k−d}``); without delay the output feeds through, so a controller updating at
@@ -34,9 +36,115 @@ import numpy as np
 from pydrake.common import RandomDistribution, RandomGenerator
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import (Adder, AffineSystem, Demultiplexer, DiscreteTimeDelay, Gain, MatrixGain,
-                                        Multiplexer, PassThrough, RandomSource, WrapToSystem, ZeroOrderHold)
+                                        Multiplexer, PassThrough, RandomSource, TrajectorySource, WrapToSystem,
+                                        ZeroOrderHold)
+from pydrake.trajectories import PiecewisePolynomial
 
 from .errors import ConfigurationError
+
+
+#: Seconds of noise a delayed encoder draws when it is built; runs ask for more
+#: (:meth:`EncoderSensor.cover_noise`, called by :func:`~eic_drake.simulation.simulate`).
+NOISE_HORIZON = 30.0
+
+
+def gaussian_samples(num_samples: int, size: int, seed: int) -> np.ndarray:
+    """The samples of a seeded Gaussian ``RandomSource`` of ``size`` outputs, drawn at once.
+
+    Row 0 is what ``RandomSource(kGaussian, size, T)`` holds after
+    ``SetRandomContext(context, RandomGenerator(seed))``, row ``k`` what it holds after its
+    ``k``-th periodic update. Drake's source draws its outputs one after another from one
+    generator and one ``std::normal_distribution`` kept in its state, so the first
+    ``num_samples · size`` draws of one source of that many outputs, seeded the same way,
+    are these rows (docs/simulation.md#sensors).
+
+    Parameters
+    ----------
+    num_samples : int
+        Rows (>= 1).
+    size : int
+        Outputs of the source (>= 1).
+    seed : int
+        Seed of the ``RandomGenerator`` given to ``SetRandomContext``.
+
+    Returns
+    -------
+    (num_samples, size) ndarray
+    """
+    num_samples, size = int(num_samples), int(size)
+    if num_samples < 1 or size < 1:
+        raise ConfigurationError(f"gaussian_samples needs num_samples, size >= 1, got {num_samples}, {size}")
+    source = RandomSource(RandomDistribution.kGaussian, num_samples * size, 1.0)
+    context = source.CreateDefaultContext()
+    source.SetRandomContext(context, RandomGenerator(int(seed)))
+    return context.get_discrete_state_vector().CopyToVector().reshape(num_samples, size)
+
+
+class NoiseSequence:
+    """A seeded Gaussian noise drawn before the run and played by a ``TrajectorySource``.
+
+    For a consumer that reads it in a discrete update at ``t_k = k T``, it is the
+    ``RandomSource`` of the same size and period seeded with ``RandomGenerator(seed)``: the
+    source's unrestricted update at ``t_k`` runs before the discrete updates at ``t_k``, so
+    they read row ``k + 1`` of :func:`gaussian_samples`. The trajectory is a zero-order hold
+    with that row on ``[t_k − T/2, t_k + T/2)``, and ``NaN`` after the drawn horizon.
+
+    What it does not reproduce: a publish at ``t_k`` (a logger) reads row ``k`` from the
+    ``RandomSource`` (it runs before the updates at ``t_k``) but row ``k + 1`` here. So it
+    stands in for the ``RandomSource`` only where no publish reads the noise, i.e. behind a
+    delay line (docs/simulation.md#sensors).
+
+    Parameters
+    ----------
+    size : int
+        Outputs.
+    period : float
+        Sampling period ``T`` (s).
+    seed : int
+        Seed of the stream.
+    horizon : float, optional
+        Seconds drawn at construction (default :data:`NOISE_HORIZON`; :meth:`cover` draws
+        more).
+    """
+
+    def __init__(self, size: int, period: float, seed: int, horizon: float | None = None):
+        self.size, self.period, self.seed = int(size), float(period), int(seed)
+        if not (np.isfinite(self.period) and self.period > 0):
+            raise ConfigurationError(f"noise period must be positive, got {period}")
+        self.samples = 0
+        self.source = TrajectorySource(self._trajectory(self._count(NOISE_HORIZON if horizon is None else horizon)))
+
+    def _count(self, t_end: float) -> int:
+        # Updates at t_0 .. t_K with K = floor(t_end / T), and one more.
+        return int(np.floor(float(t_end) / self.period + 1e-9)) + 2
+
+    def _trajectory(self, count: int):
+        rows = gaussian_samples(count + 1, self.size, self.seed)
+        values = np.hstack([rows[1:].T, np.full((self.size, 2), np.nan)])
+        breaks = (np.arange(count + 2) - 0.5) * self.period
+        self.samples = count
+        return PiecewisePolynomial.ZeroOrderHold(breaks, values)
+
+    def covered_until(self) -> float:
+        """The last update time ``t_k`` the drawn samples cover (s)."""
+        return (self.samples - 1) * self.period
+
+    def cover(self, t_end: float) -> None:
+        """Draw the samples of every update up to ``t_end`` if they are not drawn yet.
+
+        The stream is drawn again from its seed, longer: the samples already drawn keep
+        their values, so a context in use reads the same numbers.
+
+        Parameters
+        ----------
+        t_end : float
+            Last time a run reaches (s).
+        """
+        if not np.isfinite(t_end):
+            raise ConfigurationError(f"the noise can only be drawn up to a finite time, got {t_end}")
+        count = self._count(t_end)
+        if count > self.samples:
+            self.source.UpdateTrajectory(self._trajectory(count))
 
 
 class Quantizer(LeafSystem):
@@ -138,7 +246,8 @@ class EncoderSensor(Diagram):
     delay_steps : int
         Periods of delay (0 = none).
     seed : int
-        Seed of the noise stream (:meth:`seed_noise`).
+        Seed of the noise stream (:meth:`seed_noise`). With a delay the stream is drawn
+        here for this seed (:class:`NoiseSequence`).
     initial_positions : (N,) array_like, optional
         Value held in the delay line before the first samples when
         :meth:`set_initial_positions` is called without positions (default zeros).
@@ -161,7 +270,8 @@ class EncoderSensor(Diagram):
         self._delay = int(delay_steps)
         self._seed = int(seed)
         builder = DiagramBuilder()
-        self._noise = None
+        self._noise = None  # the RandomSource (no delay)
+        self.noise_sequence = None  # the NoiseSequence (with a delay)
         if np.all(step > 0):
             signal = self._fused_quantizer(builder, N, step)
         else:
@@ -173,10 +283,10 @@ class EncoderSensor(Diagram):
                 builder.Connect(signal, quant.get_input_port(0))
                 signal = quant.get_output_port(0)
             if self._noise_std > 0:
-                self._noise = builder.AddNamedSystem("noise", RandomSource(RandomDistribution.kGaussian, N, self._period))
+                noise = self._noise_source(builder, N)
                 gain = builder.AddNamedSystem("noise_std", Gain(self._noise_std, N))
                 add = builder.AddNamedSystem("add_noise", Adder(2, N))
-                builder.Connect(self._noise.get_output_port(), gain.get_input_port())
+                builder.Connect(noise, gain.get_input_port())
                 builder.Connect(signal, add.get_input_port(0))
                 builder.Connect(gain.get_output_port(), add.get_input_port(1))
                 signal = add.get_output_port()
@@ -219,17 +329,43 @@ class EncoderSensor(Diagram):
         builder.Connect(scale.get_output_port(), floor.get_input_port(0))
         builder.Connect(neg.get_output_port(), floor.get_input_port(1))
         if self._noise_std > 0:
-            self._noise = builder.AddNamedSystem("noise", RandomSource(RandomDistribution.kGaussian, N, self._period))
+            noise = self._noise_source(builder, N)
             stack = builder.AddNamedSystem("floor_and_noise", Multiplexer([N, N]))
             out = builder.AddNamedSystem("step_and_noise", MatrixGain(
                 np.hstack([np.diag(step), self._noise_std * np.eye(N)])))
             builder.Connect(floor.get_output_port(), stack.get_input_port(0))
-            builder.Connect(self._noise.get_output_port(), stack.get_input_port(1))
+            builder.Connect(noise, stack.get_input_port(1))
             builder.Connect(stack.get_output_port(0), out.get_input_port())
         else:
             out = builder.AddNamedSystem("step", Gain(step))
             builder.Connect(floor.get_output_port(), out.get_input_port())
         return out.get_output_port()
+
+    def _noise_source(self, builder, N):
+        """The output port of ``w_k``: a ``RandomSource``, or behind a delay its pre-drawn samples.
+
+        Only the delay line reads the noise when there is one (in its discrete update at
+        ``t_k``), and there :class:`NoiseSequence` gives the ``RandomSource``'s numbers
+        without its per-period unrestricted update. Without delay the loggers' publish
+        reads the noise too, through the estimator's feedthrough, and sees the sample
+        before the update (docs/simulation.md#sensors), so the ``RandomSource`` stays.
+        """
+        if self._delay >= 1:
+            self.noise_sequence = NoiseSequence(N, self._period, self._seed)
+            return builder.AddNamedSystem("noise", self.noise_sequence.source).get_output_port()
+        self._noise = builder.AddNamedSystem("noise", RandomSource(RandomDistribution.kGaussian, N, self._period))
+        return self._noise.get_output_port()
+
+    def cover_noise(self, t_end: float) -> None:
+        """Make the pre-drawn noise reach ``t_end`` (s); no effect without it.
+
+        Parameters
+        ----------
+        t_end : float
+            Last time a run of this sensor reaches.
+        """
+        if self.noise_sequence is not None:
+            self.noise_sequence.cover(t_end)
 
     def measure(self, q, w=None):
         """The measurement of positions ``q`` before the delay: ``δ round(q / δ) + σ w``.
@@ -258,8 +394,15 @@ class EncoderSensor(Diagram):
         context : Context
             This system's context.
         seed : int, optional
-            Seed (default: the one given at construction).
+            Seed (default: the one given at construction). The pre-drawn noise of a delayed
+            encoder is drawn for the construction seed: another seed is an error.
         """
+        if self.noise_sequence is not None:
+            if seed is not None and int(seed) != self.noise_sequence.seed:
+                raise ConfigurationError(
+                    f"this encoder's noise was drawn for seed {self.noise_sequence.seed}, not {int(seed)}: "
+                    "build the sensor (the loop) with the seed")
+            return
         if self._noise is not None:
             sub = self.GetMutableSubsystemContext(self._noise, context)
             self._noise.SetRandomContext(sub, RandomGenerator(self._seed if seed is None else int(seed)))

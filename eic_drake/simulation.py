@@ -194,6 +194,8 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
     # Lengths, finite values and ranges before anything reaches C++ (docs/errors.md#validation).
     q0, v0, bem_guess = check_simulate_inputs(loop, duration, q0, v0, bem_guess, wall_limit)
     wall_limit = float(wall_limit)
+    # A delayed encoder's noise is drawn before the run: up to its end (docs/simulation.md#sensors).
+    loop.sensor.cover_noise(duration)
     context = loop.create_context(q0, v0)
     controller = loop.controller
     if bem_guess is not None:
