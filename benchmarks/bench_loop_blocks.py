@@ -12,7 +12,8 @@ full loop's µs per period minus the variant's:
 - ``loggers``: the loop's ``VectorLogSink`` (s) publishing only at t = 0;
 - ``encoder``: an exact encoder (no quantiser, no noise: a ``Demultiplexer`` and a
   ``PassThrough``);
-- ``noise``: the encoder without its noise (``RandomSource``, ``Gain``, ``Adder``);
+- ``noise``: the encoder without its noise (the ``RandomSource``, or behind a delay the
+  pre-drawn ``NoiseSequence``, with the ``Multiplexer`` and ``MatrixGain`` → ``Gain``);
 - ``quantizer``: the encoder without quantisation;
 - ``reference``: a zero reference (a ``ConstantVectorSource``);
 - ``friction``: no Coulomb friction block;
@@ -21,7 +22,10 @@ full loop's µs per period minus the variant's:
   saturation, motor, the simulator's own bookkeeping).
 
     python benchmarks/bench_loop_blocks.py [EXPERIMENT] [--controller cpp|cpp_ff|python]
-        [--duration 10] [--repeats 3] [--json]
+        [--duration 10] [--repeats 3] [--set KEY=VALUE ...] [--json]
+
+``--set`` overrides scenario keys as in ``bench_floor.py`` (e.g. ``--set gap=hardware``:
+the encoder with one period of delay).
 
 ``--controller cpp`` (default) is ``bench_floor.CppZero``: a ``MatrixGain`` of zeros behind a
 ``ZeroOrderHold`` at the control period, so ``u`` is discrete state as a law's is; ``cpp_ff``
@@ -81,9 +85,11 @@ def _patched(variant):
             setattr(cl, k, v)
 
 
-def _build(name, variant, controller, duration):
+def _build(name, variant, controller, duration, overrides=None):
     with _patched(variant) as parts:
-        over = {"disturbance": None} if "push" in parts else {}
+        over = dict(overrides or {})
+        if "push" in parts:
+            over["disturbance"] = None
         scenario = make_scenario(name, over, duration=duration)
         model = get_experiment(name).build(scenario).loop.controller.model
         motor = DcMotorParameters(voltage_limit=scenario.input_limit) if getattr(scenario, "motor", False) else None
@@ -94,8 +100,8 @@ def _build(name, variant, controller, duration):
     return scenario, setup
 
 
-def _time(name, variant, controller, duration):
-    scenario, setup = _build(name, variant, controller, duration)
+def _time(name, variant, controller, duration, overrides=None):
+    scenario, setup = _build(name, variant, controller, duration, overrides)
     start = time.process_time()
     log = simulate(setup.loop, scenario.duration, setup.q0, setup.v0, unactuated_bound=math.inf,
                    simulator_config=scenario.simulator_config)
@@ -112,23 +118,27 @@ def main():
     parser.add_argument("--duration", type=float, default=10.0)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--variants", nargs="*", default=VARIANTS)
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
+    overrides = bench_floor._overrides(args.set)
     variants = args.variants if "full" in args.variants else ["full"] + args.variants
     load = os.getloadavg()[0]
     runs = {v: [] for v in variants}
     for _ in range(args.repeats):
         for v in variants:
-            runs[v].append(_time(args.experiment, v, args.controller, args.duration))
+            runs[v].append(_time(args.experiment, v, args.controller, args.duration, overrides))
     med = {v: statistics.median(r) for v, r in runs.items()}
     low = {v: min(r) for v, r in runs.items()}
     rows = [{"variant": v, "us_per_period": med[v], "block_cost_us": med["full"] - med[v],
              "min_us_per_period": low[v], "min_block_cost_us": low["full"] - low[v]} for v in variants]
     if args.json:
-        print(json.dumps({"experiment": args.experiment, "controller": args.controller, "load_before": load,
+        print(json.dumps({"experiment": args.experiment, "controller": args.controller, "overrides": overrides,
+                          "load_before": load,
                           "load_after": os.getloadavg()[0], "rows": rows}, indent=2))
         return
-    print(f"{args.experiment}, {args.controller} zero controller, {args.duration:g} s, medians of {args.repeats}; "
+    print(f"{args.experiment}{' ' + str(overrides) if overrides else ''}, {args.controller} zero controller, "
+          f"{args.duration:g} s, medians of {args.repeats}; "
           f"load {load:.2f} -> {os.getloadavg()[0]:.2f}")
     print(f"{'without':<12}{'us/period':>10}{'block us':>10}{'min us/T':>10}{'min block':>10}")
     for r in rows:
