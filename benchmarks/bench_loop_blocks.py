@@ -18,6 +18,9 @@ full loop's µs per period minus the variant's:
 - ``reference``: a zero reference (a ``ConstantVectorSource``);
 - ``friction``: no Coulomb friction block;
 - ``push``: no push block (the scenario's ``disturbance`` off);
+- ``random_source``: the encoder's noise from a ``RandomSource`` even behind a delay
+  (the former noise; a negative block cost is what the pre-drawn ``NoiseSequence``
+  saves; equal to ``full`` without delay). Not part of ``all``;
 - ``all``: all of the above at once (what is left: plant, estimator, controller,
   saturation, motor, the simulator's own bookkeeping).
 
@@ -55,7 +58,8 @@ from eic_drake.experiment import closed_loop_setup, get_experiment, make_scenari
 from eic_drake.motor import DcMotorParameters  # noqa: E402
 from eic_drake.simulation import simulate  # noqa: E402
 
-VARIANTS = ["full", "monitor", "loggers", "encoder", "noise", "quantizer", "reference", "friction", "push", "all"]
+VARIANTS = ["full", "monitor", "loggers", "encoder", "noise", "quantizer", "reference", "friction", "push",
+            "random_source", "all"]
 
 
 @contextlib.contextmanager
@@ -63,17 +67,18 @@ def _patched(variant):
     """Replace one block of :func:`eic_drake.closed_loop.build_closed_loop` by its stand-in."""
     saved = {k: getattr(cl, k) for k in ("RunMonitor", "VectorLogSink", "EncoderSensor", "SumOfSinusoids",
                                          "friction_system")}
-    parts = set(VARIANTS[1:-1]) if variant == "all" else {variant}
+    parts = set(VARIANTS[1:-1]) - {"random_source"} if variant == "all" else {variant}
     try:
         if "monitor" in parts:
             cl.RunMonitor = lambda n, period: saved["RunMonitor"](n, 1e9)
         if "loggers" in parts:
             cl.VectorLogSink = lambda size, period: saved["VectorLogSink"](size, 1e9)
-        if parts & {"encoder", "noise", "quantizer"}:
+        if parts & {"encoder", "noise", "quantizer", "random_source"}:
             def sensor(N, period, steps, noise, delay, seed):
                 steps = np.zeros_like(steps) if parts & {"encoder", "quantizer"} else steps
                 noise = 0.0 if parts & {"encoder", "noise"} else noise
-                return saved["EncoderSensor"](N, period, steps, noise, delay, seed)
+                return saved["EncoderSensor"](N, period, steps, noise, delay, seed,
+                                              predraw_noise="random_source" not in parts)
             cl.EncoderSensor = sensor
         if "reference" in parts:
             cl.SumOfSinusoids = lambda terms: saved["SumOfSinusoids"]([[] for _ in terms])

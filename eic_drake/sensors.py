@@ -6,7 +6,9 @@ every joint is quantised (every shipped robot)::
 
     plant_state ─► AffineSystem a = [diag(1/δ) 0] x + ½ ─┬─► WrapToSystem w ─► Gain(−1) ─┐
                                                           └──────────────────► Adder ◄────┘ ⌊a⌋
-    ⌊a⌋, RandomSource w_k ─► Multiplexer ─► MatrixGain [diag(δ) σI] ─► delay ─► measured_positions
+    ⌊a⌋, w_k ─► Multiplexer ─► MatrixGain [diag(δ) σI] ─► delay ─► measured_positions
+
+(``w_k``: a ``RandomSource``; behind a delay the ``TrajectorySource`` of a :class:`NoiseSequence`)
 
 (without noise the last gain is ``Gain(δ)``): ``y = δ floor(q / δ + ½)`` as in
 :class:`PrimitiveQuantizer`, with the noise added in the same rounding. Otherwise::
@@ -56,7 +58,9 @@ def gaussian_samples(num_samples: int, size: int, seed: int) -> np.ndarray:
     ``k``-th periodic update. Drake's source draws its outputs one after another from one
     generator and one ``std::normal_distribution`` kept in its state, so the first
     ``num_samples · size`` draws of one source of that many outputs, seeded the same way,
-    are these rows (docs/simulation.md#sensors).
+    are these rows (docs/simulation.md#sensors). Like any ``RandomSource``, the one built
+    here takes a number from Drake's counter of default seeds; that matters only for a
+    source never seeded by ``SetRandomContext``.
 
     Parameters
     ----------
@@ -251,10 +255,13 @@ class EncoderSensor(Diagram):
     initial_positions : (N,) array_like, optional
         Value held in the delay line before the first samples when
         :meth:`set_initial_positions` is called without positions (default zeros).
+    predraw_noise : bool
+        Behind a delay, play the noise from a :class:`NoiseSequence` (default; the same
+        numbers); ``False``: the ``RandomSource`` in every case.
     """
 
     def __init__(self, num_positions: int, period: float, quantization, noise_std: float = 0.0,
-                 delay_steps: int = 0, seed: int = 0, initial_positions=None):
+                 delay_steps: int = 0, seed: int = 0, initial_positions=None, predraw_noise: bool = True):
         super().__init__()
         N = int(num_positions)
         step = np.asarray(quantization, float).reshape(N)
@@ -269,6 +276,7 @@ class EncoderSensor(Diagram):
         self._noise_std = float(noise_std)
         self._delay = int(delay_steps)
         self._seed = int(seed)
+        self._predraw = bool(predraw_noise)
         builder = DiagramBuilder()
         self._noise = None  # the RandomSource (no delay)
         self.noise_sequence = None  # the NoiseSequence (with a delay)
@@ -350,7 +358,7 @@ class EncoderSensor(Diagram):
         reads the noise too, through the estimator's feedthrough, and sees the sample
         before the update (docs/simulation.md#sensors), so the ``RandomSource`` stays.
         """
-        if self._delay >= 1:
+        if self._delay >= 1 and self._predraw:
             self.noise_sequence = NoiseSequence(N, self._period, self._seed)
             return builder.AddNamedSystem("noise", self.noise_sequence.source).get_output_port()
         self._noise = builder.AddNamedSystem("noise", RandomSource(RandomDistribution.kGaussian, N, self._period))

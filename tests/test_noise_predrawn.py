@@ -6,6 +6,8 @@ numbers, no timing).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 from pydrake.common import RandomDistribution, RandomGenerator
@@ -13,7 +15,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import DiscreteTimeDelay, RandomSource, VectorLogSink, ZeroOrderHold
 
-from eic_drake import sensors
+from eic_drake import closed_loop, sensors
 from eic_drake.errors import ConfigurationError
 from eic_drake.sensors import EncoderSensor, NoiseSequence, gaussian_samples
 
@@ -107,12 +109,6 @@ def test_a_delayed_encoder_refuses_another_seed_than_the_one_its_noise_was_drawn
     assert EncoderSensor(2, T, [1e-3, 1e-3], noise_std=1e-3, delay_steps=0).noise_sequence is None
 
 
-def _random_source_noise(self, builder, N):
-    """The encoder's former noise block in every case: a RandomSource sampled every period."""
-    self._noise = builder.AddNamedSystem("noise", RandomSource(RandomDistribution.kGaussian, N, self._period))
-    return self._noise.get_output_port()
-
-
 def test_a_delayed_closed_loop_logs_the_same_arrays_with_the_random_source_and_the_predrawn_noise(monkeypatch):
     """furuta-eic under the hardware gap (delay 1), 1.5 s with 0.25 s drawn at build: simulate draws the rest."""
     from eic_drake.experiment import get_experiment, make_scenario
@@ -124,7 +120,7 @@ def test_a_delayed_closed_loop_logs_the_same_arrays_with_the_random_source_and_t
     for predrawn in (True, False):
         with monkeypatch.context() as m:
             if not predrawn:
-                m.setattr(EncoderSensor, "_noise_source", _random_source_noise)
+                m.setattr(closed_loop, "EncoderSensor", functools.partial(EncoderSensor, predraw_noise=False))
             setup = get_experiment("furuta-eic").build(scenario)
             assert (setup.loop.sensor.noise_sequence is not None) == predrawn
             logs.append(simulate(setup.loop, scenario.duration, setup.q0, setup.v0,
