@@ -77,8 +77,9 @@ def _patched(variant):
             def sensor(N, period, steps, noise, delay, seed):
                 steps = np.zeros_like(steps) if parts & {"encoder", "quantizer"} else steps
                 noise = 0.0 if parts & {"encoder", "noise"} else noise
-                return saved["EncoderSensor"](N, period, steps, noise, delay, seed,
-                                              predraw_noise="random_source" not in parts)
+                # (predraw_noise only when asked: the code before it can be timed too)
+                more = {"predraw_noise": False} if "random_source" in parts else {}
+                return saved["EncoderSensor"](N, period, steps, noise, delay, seed, **more)
             cl.EncoderSensor = sensor
         if "reference" in parts:
             cl.SumOfSinusoids = lambda terms: saved["SumOfSinusoids"]([[] for _ in terms])
