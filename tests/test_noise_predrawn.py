@@ -130,3 +130,29 @@ def test_a_delayed_closed_loop_logs_the_same_arrays_with_the_random_source_and_t
     assert new.t.size == 601
     for key in ("t", "state", "estimate", "u", "reference", "diagnostics"):
         assert np.array_equal(getattr(new, key), getattr(old, key)), key
+
+
+def test_a_publish_and_a_discrete_update_at_the_same_sample_time_read_different_random_source_samples():
+    """Why the RandomSource stays without delay: at t_k a publish reads w_k, a discrete update w_{k+1}.
+
+    A source of time or discrete state gives both readers one value at t_k, so only a
+    delay line (a discrete reader alone) lets the pre-drawn noise stand in.
+    """
+    size, seed = 2, 9
+    b = DiagramBuilder()
+    source = b.AddSystem(RandomSource(RandomDistribution.kGaussian, size, T))
+    hold = b.AddSystem(ZeroOrderHold(T, size))
+    b.Connect(source.get_output_port(), hold.get_input_port())
+    published, held = b.AddSystem(VectorLogSink(size, T)), b.AddSystem(VectorLogSink(size, T))
+    b.Connect(source.get_output_port(), published.get_input_port())
+    b.Connect(hold.get_output_port(), held.get_input_port())
+    diagram = b.Build()
+    ctx = diagram.CreateDefaultContext()
+    source.SetRandomContext(source.GetMyMutableContextFromRoot(ctx), RandomGenerator(seed))
+    Simulator(diagram, ctx).AdvanceTo(0.5)
+    rows = gaussian_samples(202, size, seed)
+    pub = published.FindLog(ctx).data().T      # publish at t_k
+    read = held.FindLog(ctx).data().T[1:]      # the hold's value at t_{k+1}: what its update at t_k read
+    assert np.array_equal(pub, rows[:201])
+    assert np.array_equal(read, rows[1:201])
+    assert not np.any(pub[:-1] == read)
