@@ -33,7 +33,8 @@ the encoder with one period of delay).
 ``--controller cpp`` (default) is ``bench_floor.CppZero``: a ``MatrixGain`` of zeros behind a
 ``ZeroOrderHold`` at the control period, so ``u`` is discrete state as a law's is; ``cpp_ff``
 is the same without the hold (direct feedthrough from the estimate), ``python`` the
-Python zero controller. Results are per-period figures (medians and minima over the rounds); the sum of the single-block costs
+Python zero controller, ``law`` the experiment's own controller (gravity on: the run
+balances, so every variant must keep it balanced). Results are per-period figures (medians and minima over the rounds); the sum of the single-block costs
 need not equal ``all`` (cache sharing between blocks).
 """
 
@@ -97,6 +98,8 @@ def _build(name, variant, controller, duration, overrides=None):
         if "push" in parts:
             over["disturbance"] = None
         scenario = make_scenario(name, over, duration=duration)
+        if controller == "law":
+            return scenario, get_experiment(name).build(scenario)
         model = get_experiment(name).build(scenario).loop.controller.model
         motor = DcMotorParameters(voltage_limit=scenario.input_limit) if getattr(scenario, "motor", False) else None
         cls = {"python": bench_floor.PythonZero, "cpp": bench_floor.CppZero,
@@ -109,8 +112,10 @@ def _build(name, variant, controller, duration, overrides=None):
 def _time(name, variant, controller, duration, overrides=None):
     scenario, setup = _build(name, variant, controller, duration, overrides)
     start = time.process_time()
-    log = simulate(setup.loop, scenario.duration, setup.q0, setup.v0, unactuated_bound=math.inf,
-                   simulator_config=scenario.simulator_config)
+    law = controller == "law"
+    log = simulate(setup.loop, scenario.duration, setup.q0, setup.v0,
+                   unactuated_bound=setup.unactuated_bound if law else math.inf,
+                   bem_guess=setup.bem_guess if law else None, simulator_config=scenario.simulator_config)
     cpu = time.process_time() - start
     assert log.status == "ok", log.reason
     return cpu / (scenario.duration / setup.loop.period) * 1e6
@@ -120,7 +125,7 @@ def main():
     """Command line (module docstring)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("experiment", nargs="?", default="furuta-eic")
-    parser.add_argument("--controller", choices=["cpp", "cpp_ff", "python"], default="cpp")
+    parser.add_argument("--controller", choices=["cpp", "cpp_ff", "python", "law"], default="cpp")
     parser.add_argument("--duration", type=float, default=10.0)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--variants", nargs="*", default=VARIANTS)
