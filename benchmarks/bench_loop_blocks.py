@@ -148,7 +148,8 @@ def main():
                           "load_before": load,
                           "load_after": os.getloadavg()[0], "rows": rows}, indent=2))
         return
-    print(f"{args.experiment}{' ' + str(overrides) if overrides else ''}, {args.controller} zero controller, "
+    who = "its law" if args.controller == "law" else f"{args.controller} zero controller"
+    print(f"{args.experiment}{' ' + str(overrides) if overrides else ''}, {who}, "
           f"{args.duration:g} s, medians of {args.repeats}; "
           f"load {load:.2f} -> {os.getloadavg()[0]:.2f}")
     print(f"{'without':<12}{'us/period':>10}{'block us':>10}{'min us/T':>10}{'min block':>10}")
