@@ -8,7 +8,7 @@ every joint is quantised (every shipped robot)::
                                                           └──────────────────► Adder ◄────┘ ⌊a⌋
     ⌊a⌋, w_k ─► Multiplexer ─► MatrixGain [diag(δ) σI] ─► delay ─► measured_positions
 
-(``w_k``: a ``RandomSource``; behind a delay the ``TrajectorySource`` of a :class:`NoiseSequence`)
+(``w_k``: the ``TrajectorySource`` of a :class:`NoiseSequence`, or a ``RandomSource``)
 
 (without noise the last gain is ``Gain(δ)``): ``y = δ floor(q / δ + ½)`` as in
 :class:`PrimitiveQuantizer`, with the noise added in the same rounding. Otherwise::
@@ -21,9 +21,10 @@ every joint is quantised (every shipped robot)::
   Python block used when some joints are passed through (``δ = 0``);
 - ``w_k`` comes from a ``RandomSource`` sampled every period; its stream is seeded by
   :meth:`EncoderSensor.seed_noise` (``SetRandomContext`` with a ``RandomGenerator(seed)``),
-  so a run is repeatable. With a delay, the same samples are drawn before the run
+  so a run is repeatable. By default the same samples are drawn before the run
   (:func:`gaussian_samples`) and played by a ``TrajectorySource`` (:class:`NoiseSequence`):
-  no per-period unrestricted update, the same numbers (docs/simulation.md#sensors);
+  no per-period unrestricted update, the same numbers for every discrete consumer
+  (docs/simulation.md#the-pre-drawn-noise);
 - the delay is a ``ZeroOrderHold`` (``d = 1``) or a ``DiscreteTimeDelay`` of ``d − 1``
   steps (a discrete consumer updating at ``t_k`` reads the held value, i.e. the sample
   of ``t_{k−d}``); without delay the output feeds through, so a controller updating at
@@ -93,10 +94,10 @@ class NoiseSequence:
     they read row ``k + 1`` of :func:`gaussian_samples`. The trajectory is a zero-order hold
     with that row on ``[t_k − T/2, t_k + T/2)``, and ``NaN`` after the drawn horizon.
 
-    What it does not reproduce: a publish at ``t_k`` (a logger) reads row ``k`` from the
-    ``RandomSource`` (it runs before the updates at ``t_k``) but row ``k + 1`` here. So it
-    stands in for the ``RandomSource`` only where no publish reads the noise, i.e. behind a
-    delay line (docs/simulation.md#sensors).
+    What differs: a publish at ``t_k`` (a logger) reads row ``k`` from the ``RandomSource``
+    (it runs before the updates at ``t_k``) but row ``k + 1`` here, the sample the discrete
+    consumers read. Without a delay line the logged estimate is therefore the one the law
+    read (docs/simulation.md#the-pre-drawn-noise).
 
     Parameters
     ----------
@@ -256,8 +257,8 @@ class EncoderSensor(Diagram):
         Value held in the delay line before the first samples when
         :meth:`set_initial_positions` is called without positions (default zeros).
     predraw_noise : bool
-        Behind a delay, play the noise from a :class:`NoiseSequence` (default; the same
-        numbers); ``False``: the ``RandomSource`` in every case.
+        Play the noise from a :class:`NoiseSequence` (default: the same numbers for every
+        discrete consumer, no per-period update); ``False``: the ``RandomSource``.
     """
 
     def __init__(self, num_positions: int, period: float, quantization, noise_std: float = 0.0,
@@ -279,7 +280,7 @@ class EncoderSensor(Diagram):
         self._predraw = bool(predraw_noise)
         builder = DiagramBuilder()
         self._noise = None  # the RandomSource (no delay)
-        self.noise_sequence = None  # the NoiseSequence (with a delay)
+        self.noise_sequence = None  # the NoiseSequence (when pre-drawn)
         if np.all(step > 0):
             signal = self._fused_quantizer(builder, N, step)
         else:
@@ -350,15 +351,15 @@ class EncoderSensor(Diagram):
         return out.get_output_port()
 
     def _noise_source(self, builder, N):
-        """The output port of ``w_k``: a ``RandomSource``, or behind a delay its pre-drawn samples.
+        """The output port of ``w_k``: the pre-drawn samples (:class:`NoiseSequence`), or a ``RandomSource``.
 
-        Only the delay line reads the noise when there is one (in its discrete update at
-        ``t_k``), and there :class:`NoiseSequence` gives the ``RandomSource``'s numbers
-        without its per-period unrestricted update. Without delay the loggers' publish
-        reads the noise too, through the estimator's feedthrough, and sees the sample
-        before the update (docs/simulation.md#sensors), so the ``RandomSource`` stays.
+        Every consumer at ``t_k`` then reads the same sample: the delay line's or the
+        estimator's discrete update and, without delay, the loggers' publish through the
+        estimator's feedthrough. (A ``RandomSource`` shows that publish the sample before its
+        update, so its logged estimate is not the one the law read: docs/simulation.md#the-pre-drawn-noise.)
+        ``predraw_noise=False`` keeps the ``RandomSource``.
         """
-        if self._delay >= 1 and self._predraw:
+        if self._predraw:
             self.noise_sequence = NoiseSequence(N, self._period, self._seed)
             return builder.AddNamedSystem("noise", self.noise_sequence.source).get_output_port()
         self._noise = builder.AddNamedSystem("noise", RandomSource(RandomDistribution.kGaussian, N, self._period))

@@ -257,7 +257,7 @@ def test_fused_encoder_equals_the_primitive_quantizer_and_noise_chain_bit_for_bi
 
     N, T = 4, 0.002
     step = np.array([2 * np.pi / 4096, 2 * np.pi / 4096, 1e-5, 2 * np.pi / 1000])
-    fused = EncoderSensor(N, T, step, noise_std, 0, seed=5)
+    fused = EncoderSensor(N, T, step, noise_std, 0, seed=5, predraw_noise=False)  # the RandomSource, seeded per context
     b = DiagramBuilder()
     split = b.AddSystem(Demultiplexer([N, N]))
     quant = b.AddSystem(PrimitiveQuantizer(step))

@@ -106,7 +106,8 @@ def test_a_delayed_encoder_refuses_another_seed_than_the_one_its_noise_was_drawn
     enc.seed_noise(ctx, 4)
     with pytest.raises(ConfigurationError, match="drawn for seed 4"):
         enc.seed_noise(ctx, 5)
-    assert EncoderSensor(2, T, [1e-3, 1e-3], noise_std=1e-3, delay_steps=0).noise_sequence is None
+    assert EncoderSensor(2, T, [1e-3, 1e-3], noise_std=1e-3, delay_steps=0).noise_sequence is not None
+    assert EncoderSensor(2, T, [1e-3, 1e-3], noise_std=1e-3, predraw_noise=False).noise_sequence is None
 
 
 def test_a_delayed_closed_loop_logs_the_same_arrays_with_the_random_source_and_the_predrawn_noise(monkeypatch):
@@ -133,10 +134,11 @@ def test_a_delayed_closed_loop_logs_the_same_arrays_with_the_random_source_and_t
 
 
 def test_a_publish_and_a_discrete_update_at_the_same_sample_time_read_different_random_source_samples():
-    """Why the RandomSource stays without delay: at t_k a publish reads w_k, a discrete update w_{k+1}.
+    """At t_k a RandomSource shows a publish w_k and a discrete update w_{k+1}.
 
-    A source of time or discrete state gives both readers one value at t_k, so only a
-    delay line (a discrete reader alone) lets the pre-drawn noise stand in.
+    A source of time or discrete state gives both readers one value at t_k (the one the
+    discrete updates read), which is why the pre-drawn noise logs, without a delay line,
+    the estimate the law read.
     """
     size, seed = 2, 9
     b = DiagramBuilder()
@@ -156,3 +158,27 @@ def test_a_publish_and_a_discrete_update_at_the_same_sample_time_read_different_
     assert np.array_equal(pub, rows[:201])
     assert np.array_equal(read, rows[1:201])
     assert not np.any(pub[:-1] == read)
+
+
+def test_without_delay_the_logged_estimate_is_the_one_the_law_read(monkeypatch):
+    """furuta-eic, mild gap (no delay), 1 s: the law's ``e_a`` (logged one period later) is the logged
+    estimate minus the reference, bit for bit, with the pre-drawn noise; with the ``RandomSource``
+    the logged estimate carries the previous sample and the equality fails."""
+    from eic_drake.experiment import get_experiment, make_scenario
+    from eic_drake.simulation import simulate
+
+    scenario = make_scenario("furuta-eic", None, duration=1.0, seed=3)
+    assert scenario.reality_gap().delay_steps == 0 and scenario.reality_gap().noise_std > 0
+    agree = {}
+    for predrawn in (True, False):
+        with monkeypatch.context() as m:
+            if not predrawn:
+                m.setattr(closed_loop, "EncoderSensor", functools.partial(EncoderSensor, predraw_noise=False))
+            setup = get_experiment("furuta-eic").build(scenario)
+            log = simulate(setup.loop, scenario.duration, setup.q0, setup.v0,
+                           simulator_config=scenario.simulator_config)
+        e_a = log.diagnostics[1:, setup.loop.controller.diagnostic("e_a[theta1]")]
+        read = log.estimate[:-1, 0] - log.reference[:-1, 0]  # the update at t_k is logged at t_(k+1)
+        agree[predrawn] = np.mean(e_a[1:] == read[1:])
+    assert agree[True] == 1.0
+    assert agree[False] < 0.05
