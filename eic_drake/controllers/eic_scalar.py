@@ -355,16 +355,41 @@ def scalar_step_one(ctrl, plan: ScalarPlan, context, x, ref, u, diagnostics, mem
     (d00, d01), (d10, d11) = plant.CalcMassMatrix(pc).tolist()
     h0, h1 = (plant.CalcBiasTerm(pc) - G(pc)).tolist()
     h0, h1 = h0 + b0 * v_a, h1 + b1 * v_u
-    (qdd,), sigma, damped = ctrl.choice.choose_row([d10], d11, h1, v_u_int, [v_ext], None,
-                                                  ctrl.singular_tolerance * abs(d11))
-    u_new = ((0 + d00 * qdd + d01 * v_u_int + h0) + plan.cv[0] * v_a) / plan.gain[0]
-    if math.isfinite(u_new):
-        u[0] = u_new
-    else:
-        converged = False
+    sigma, damped, finite = allocate_one(ctrl, plan, d00, d01, d10, d11, h0, h1, v_a, v_u_int, v_ext, u)
+    converged = converged and finite
     mem[0] = 2.0 if samples >= 1 else 1.0
     memory[:] = mem
     diagnostics[:] = (q_e, e_a, e_u, r.residual, converged, r.iterations, sigma, damped, kp1, kd1, kp2, kd2)
+
+
+def allocate_one(ctrl, plan, d00, d01, d10, d11, h0, h1, v_a, v_u_int, v_ext, u):
+    """The input of n = m = 1: ``q̈_a*`` from the choice, ``u = (D_aa q̈_a* + D_au v_u^int + H_a + c q̇_a) / g``.
+
+    Writes ``u[0]`` only when it is finite (else the last input is held).
+    Returns ``(σ_min, damped, finite)``.
+
+    Parameters
+    ----------
+    ctrl : EicFamilyController
+        The controller (choice, singular tolerance).
+    plan : object
+        ``cv`` and ``gain`` (the actuator's velocity coefficient and gain, lists).
+    d00, d01, d10, d11 : float
+        ``D`` in controller coordinates.
+    h0, h1 : float
+        ``H`` (damping included).
+    v_a, v_u_int, v_ext : float
+        Actuated velocity, intended unactuated acceleration, tracking acceleration.
+    u : ndarray
+        The input, written in place.
+    """
+    (qdd,), sigma, damped = ctrl.choice.choose_row([d10], d11, h1, v_u_int, [v_ext], None,
+                                                  ctrl.singular_tolerance * abs(d11))
+    u_new = ((0 + d00 * qdd + d01 * v_u_int + h0) + plan.cv[0] * v_a) / plan.gain[0]
+    finite = math.isfinite(u_new)
+    if finite:
+        u[0] = u_new
+    return sigma, damped, finite
 
 
 def scalar_step_two(ctrl, plan: ScalarPlan, context, x, ref, u, diagnostics, memory):

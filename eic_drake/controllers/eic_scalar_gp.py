@@ -36,7 +36,7 @@ import math
 import numpy as np
 
 from ..dynamics import DynamicsModel
-from .eic_scalar import _bem_and_intended
+from .eic_scalar import _bem_and_intended, allocate_one
 
 
 def gp_float_path_reason(ctrl):
@@ -190,17 +190,10 @@ def gp_scalar_step(ctrl, plan: GpScalarPlan, context, x, ref, var, u, diagnostic
         D, H = plan.model.plant_dynamics(x[:N], x[N:])
     else:
         D, H = plan.model.dynamics(c.to_model(x[:N]), c.to_model(x[N:]))
-    Dl, Hl = D.tolist(), H.tolist()
-    dua, duu, hu = Dl[1][:1], Dl[1][1], Hl[1]
-    stol = ctrl.singular_tolerance * abs(duu)
-    qdd, sigma, damped = ctrl.choice.choose_row(dua, duu, hu, v_u_int, [v_ext], None, stol)
-    D0 = Dl[0]
-    tau = (0 + D0[0] * qdd[0]) + D0[1] * v_u_int + Hl[0]
-    u_new = (tau + plan.cv[0] * v_a) / plan.gain[0]
-    if math.isfinite(u_new):
-        u[0] = u_new
-    else:
-        converged = False
+    (d00, d01), (d10, d11) = D.tolist()
+    h0, h1 = H.tolist()
+    sigma, damped, finite = allocate_one(ctrl, plan, d00, d01, d10, d11, h0, h1, v_a, v_u_int, v_ext, u)
+    converged = converged and finite
     mem[0] = 2.0 if samples >= 1 else 1.0
     memory[:] = mem
     diagnostics[:] = [q_e, e_a, e_u, r.residual, converged, r.iterations, sigma, damped, kp1, kd1, kp2, kd2]
