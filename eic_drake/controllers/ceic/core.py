@@ -8,6 +8,7 @@ import numpy as np
 
 from ...dynamics import DynamicsModel, MultibodyDynamics
 from ...errors import ConfigurationError
+from .signed import signed_maps
 from .structure import cascade_sizes, resolve_order
 
 #: Variants of the cascade: the published law and ours (docs/controllers.md#ceic).
@@ -87,6 +88,7 @@ class CascadeCore:
         # Fast path for a multibody model: evaluate Drake's plant directly in cascade order.
         self._fast = isinstance(model, MultibodyDynamics) and model.plain
         self._ctx = None
+        self._maps = None
         if self._fast:
             self._plant, self._ctx = model.plant, model.plant.CreateDefaultContext()
             self._Pc = model.coordinates.T_inv[:, self.perm]  # q_plant = Pc q_cascade
@@ -97,6 +99,7 @@ class CascadeCore:
             self._P2[N:, N:] = self._Pc
             self._damping = np.asarray(model.damping, float)
             self._has_damping = bool(np.any(self._damping != 0))
+            self._maps = signed_maps(self._Pc)
         # Memory: [samples, per BEM level (prev, prev2, jac), reference history (ẍ^d, x⃛^d)].
         self.mem = {}
         off = 1
@@ -157,6 +160,76 @@ class CascadeCore:
         if self._has_damping:
             Hp = Hp + self._damping * v_plant
         return self._PcT @ Dp @ self._Pc, Hp @ self._Pc
+
+    def dynamics_lists(self, qc, vc, acc=None, plant_context=None):
+        """``(D, H)`` of :meth:`dynamics` as Python lists (rows of ``D``), the same numbers.
+
+        With a multibody model whose coordinate change only adds or subtracts joint angles
+        (:func:`signed_maps`), the plant state and the change of coordinates of ``D`` and
+        ``H`` are formed in floats (each entry a sum of at most two ``±`` terms, so exactly
+        the value of the matrix products); otherwise :meth:`dynamics` converted.
+
+        Parameters
+        ----------
+        qc, vc : (N,) ndarray
+            Positions and velocities in cascade order.
+        acc : (N,) ndarray, optional
+            Accelerations in cascade order (learned models only).
+        plant_context : Context, optional
+            The plant context to evaluate in (default: this law's own).
+        """
+        maps = self._maps
+        if maps is None:
+            D, H = self.dynamics(qc, vc, acc, plant_context)
+            return D.tolist(), H.tolist()
+        ctx = self._ctx if plant_context is None else plant_context
+        plant = self._plant
+        x = np.array(maps.state(qc.tolist(), vc.tolist()))
+        plant.SetPositionsAndVelocities(ctx, x)
+        return self._block_lists(ctx, x[self.N:])
+
+    def positions_dynamics_lists(self, ctx, ql, v_plant):
+        """:meth:`positions_dynamics` as lists: set the positions ``ql`` (cascade order, a list), keep the velocities.
+
+        Parameters
+        ----------
+        ctx : Context
+            The plant context, its velocities already those of ``x``.
+        ql : list of float
+            Positions, cascade order.
+        v_plant : (N,) ndarray
+            The velocities in ``ctx`` (plant order, for the damping term).
+        """
+        self._plant.SetPositions(ctx, np.array(self._maps.positions(ql)))
+        return self._block_lists(ctx, v_plant)
+
+    def _block_lists(self, ctx, v_plant):
+        plant = self._plant
+        Dp = plant.CalcMassMatrix(ctx).tolist()
+        Hp = plant.CalcBiasTerm(ctx) - plant.CalcGravityGeneralizedForces(ctx)
+        if self._has_damping:
+            Hp = Hp + self._damping * v_plant
+        return self._maps.mass(Dp), self._maps.force(Hp.tolist())
+
+    def _eliminate_lists(self, D, H, upto):
+        """:meth:`_eliminate_n1` on lists ``D`` (rows, extended in place) and ``H``."""
+        N = self.N
+        Bc = self._Bcol_list
+        rows = D
+        for r in range(N):
+            row = rows[r]
+            row.append(H[r])
+            row.append(Bc[r])
+        for j in range(upto):
+            pj = rows[j]
+            inv = 1.0 / pj[j]
+            for r in range(j + 1, N):
+                row = rows[r]
+                f = row[j] * inv
+                if f != 0.0:
+                    for c in range(j + 1, N + 2):
+                        row[c] -= f * pj[c]
+        return rows
 
     def _eliminate_n1(self, D, H, upto):
         """Scalar elimination of ``[D | H | b]`` through levels ``0 … upto−1`` (rows as lists)."""

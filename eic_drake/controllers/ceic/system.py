@@ -79,6 +79,9 @@ class CeicController(ControllerBase):
             if (n == 1 and np.array_equal(self._input_order, np.eye(1))
                 and type(model).input_from_force is DynamicsModel.input_from_force) else None
         self._identity_orders = law._identity_perm and np.array_equal(self._bem_model_index, np.arange(model.m))
+        # The flat cascade's lean step: floats end to end, diagnostics written once (docs/controllers.md#lean-ceic).
+        self._lean_flat = variant == "flat" and self._identity_orders and self._scalar_input is not None
+        self._level_values = [0.0, 1.0, 0.0] * (law.L - 1)  # per BEM level: residual 0, converged, 0 iterations
 
     @property
     def bem_step_tolerance(self) -> float:
@@ -145,6 +148,9 @@ class CeicController(ControllerBase):
         u, diagnostics, memory : ndarray
             Written in place.
         """
+        if self._lean_flat:
+            self._step_flat(context, x, ref, acc, u, diagnostics, memory)
+            return
         n, N, law = self.n, self.N, self.law
         c = self._coords
         q = c.to_model(x[:N])
@@ -180,5 +186,38 @@ class CeicController(ControllerBase):
         values += (max((lev[0] for lev in out["levels"]), default=0.0), float(converged),
                    out["backward_residual"], float(out["damped"]))
         diagnostics[:] = values
+        if not math.isfinite(float(diagnostics @ diagnostics)):
+            diagnostics[~np.isfinite(diagnostics)] = 1e300
+
+    def _step_flat(self, context, x, ref, acc, u, diagnostics, memory):
+        """:meth:`step` of the flat cascade in floats: the same numbers, no intermediate arrays or dicts.
+
+        Parameters
+        ----------
+        context : Context
+            This system's context.
+        x, ref, acc : ndarray or None
+            The inputs (:meth:`ControllerBase.step`).
+        u, diagnostics, memory : ndarray
+            Written in place.
+        """
+        N, law = self.N, self.law
+        c = self._coords
+        q = c.to_model(x[:N])
+        v = c.to_model(x[N:])
+        if acc is not None:
+            acc = c.to_model(acc)
+        gains = context.get_numeric_parameter(self._gain_index).get_value()
+        samples = memory[0]
+        D, H = law.dynamics_lists(q, v, acc, self.plant_context(context) if self._fast_context else None)
+        tau, bem, e, edot, v_des, v_int, rows, damped, gB = law._flat_lists(q, v, ref, gains, memory, D, H)
+        memory[0] = 2.0 if samples >= 1 else 1.0
+        g, cv = self._scalar_input  # n = 1: u = (τ + c q̇_a) / g in floats (the input map's operations)
+        u0 = (tau + cv * float(v[0])) / g
+        converged = math.isfinite(u0)
+        if converged:
+            u[0] = u0
+        diagnostics[:] = (bem + e + edot + v_des + v_int + self._level_values + law.conditions(rows, gB)
+                          + [0.0, float(converged), 0.0, float(damped)])
         if not math.isfinite(float(diagnostics @ diagnostics)):
             diagnostics[~np.isfinite(diagnostics)] = 1e300
