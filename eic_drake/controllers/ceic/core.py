@@ -211,8 +211,12 @@ class CascadeCore:
             Hp = Hp + self._damping * v_plant
         return self._maps.mass(Dp), self._maps.force(Hp.tolist())
 
-    def _eliminate_lists(self, D, H, upto):
-        """:meth:`_eliminate_n1` on lists ``D`` (rows, extended in place) and ``H``."""
+    def _eliminate_n1(self, D, H, upto):
+        """Scalar elimination of ``[D | H | b]`` through levels ``0 … upto−1``.
+
+        ``D`` as rows (lists, extended in place by ``H`` and ``b``) and ``H`` a list
+        (:meth:`dynamics_lists`); returns the rows.
+        """
         N = self.N
         Bc = self._Bcol_list
         rows = D
@@ -220,24 +224,6 @@ class CascadeCore:
             row = rows[r]
             row.append(H[r])
             row.append(Bc[r])
-        for j in range(upto):
-            pj = rows[j]
-            inv = 1.0 / pj[j]
-            for r in range(j + 1, N):
-                row = rows[r]
-                f = row[j] * inv
-                if f != 0.0:
-                    for c in range(j + 1, N + 2):
-                        row[c] -= f * pj[c]
-        return rows
-
-    def _eliminate_n1(self, D, H, upto):
-        """Scalar elimination of ``[D | H | b]`` through levels ``0 … upto−1`` (rows as lists)."""
-        N = self.N
-        Bc = self._Bcol_list
-        Dl = D.tolist()
-        Hl = H.tolist()
-        rows = [Dl[r] + [Hl[r], Bc[r]] for r in range(N)]
         for j in range(upto):
             pj = rows[j]
             inv = 1.0 / pj[j]

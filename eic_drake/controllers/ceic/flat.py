@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-from operator import mul
-
 import numpy as np
 
 from ...errors import ConfigurationError, ModelError
 from ...numerics import damped_divide
 from .core import CascadeCore
+from .program import flat_program
 
 
 class FlatCascade(CascadeCore):
@@ -70,23 +69,20 @@ class FlatCascade(CascadeCore):
         self._C_col0 = C[:, 0].tolist()
         self._poly_cache = (None, None)
         self._ref_slots = (self.mem["ref_acc"].start, self.mem["ref_jerk"].start)
+        self._program = flat_program(m, C, self._Cu_inv, self._Bcol_list)
 
-    def _flat_lists(self, qc, vc, ref, gains, memory, D, H):
-        """The flat cascade's step (cascade order) on Python floats, docs/controllers.md#ceic-flat.
+    def _flat_values(self, qc, vc, ref, gains, memory, D, H):
+        """The flat cascade's step (cascade order), docs/controllers.md#ceic-flat: ``(tau, damped, values)``.
 
-        ``D`` (rows) and ``H`` are lists (:meth:`~.core.CascadeCore.dynamics_lists`; the rows
-        are extended in place by the elimination). Returns ``(tau, bem, e, edot, v_des,
-        v_int, rows, damped, |g_B|)``, ``tau`` a float and the vectors lists; ``memory``'s
-        reference history is updated.
+        Runs the law's straight-line program (:mod:`.program`) on the model ``D`` (rows),
+        ``H`` (lists, :meth:`~.core.CascadeCore.dynamics_lists`); ``values`` are the
+        controller's diagnostics in cascade order (:mod:`.program`). The reference history
+        in ``memory`` is updated here.
         """
-        m, N = self.m, self.N
-        gl = gains.tolist()
-        al, bl = gl[:N], gl[N:]
         T = self.period
         ia, ij = self._ref_slots
         samples = memory[0]
-        rl = ref.tolist()
-        qd, qd1, qd2 = rl[0], rl[1], rl[2]
+        qd, qd1, qd2 = ref.tolist()
         if samples >= 1:
             qd3 = (qd2 - float(memory[ia])) / T
             qd4 = (qd3 - float(memory[ij])) / T if samples >= 2 else 0.0
@@ -95,71 +91,9 @@ class FlatCascade(CascadeCore):
         memory[ia] = qd2
         memory[ij] = qd3
         t1 = self._t1
-        C = self.flat_C
-        psi = (C @ qc).tolist()
-        psid = (C @ vc).tolist()
-        # E = [e_0, ė_0, ë_0, …] of ψ_0 − ψ_0^d (ψ_0^(2k) = ψ_k; the reference's terms up to x⁗^d)
-        d = (qd - t1 * qd2, qd1 - t1 * qd3, qd2 - t1 * qd4, qd3, qd4)
-        E = [psi[0] - d[0], psid[0] - d[1], psi[1] - d[2], psid[1] - d[3], psi[2] - d[4]]
-        E.append(psid[2])
-        for k in range(3, m + 1):
-            E.append(psi[k])
-            E.append(psid[k])
-        E0 = E
-        e, edot, v_des, ref_psi = [], [], [], []
-        for j in range(m):
-            e.append(E[0])
-            edot.append(E[1])
-            ref_psi.append(psi[j] - E[0])
-            bj, aj = bl[j], al[j]   # e_{j+1} = ë_j + b_j ė_j + a_j e_j
-            E = [E[k + 2] + bj * E[k + 1] + aj * E[k] for k in range(len(E) - 2)]
-            v_des.append(psi[j + 1] - E[0])                # = ψ_{j+1}^e, the next level's BEM
-        e.append(E[0])
-        edot.append(E[1])
-        ref_psi.append(psi[m] - E[0])
-        # Deepest level: Π_j (D² + b_j D + a_j) e_0 = 0  ⇔  ψ̈_m = −Σ_r p_r e_0^(r).
-        v_des.append(-sum(map(mul, self._poly_tail(gl), E0)))
-        # D⁻¹ [b, H] by the same scalar elimination and back-substitution (one factorisation).
-        A = self._eliminate_lists(D, H, m)
-        xb = [0.0] * N
-        xh = [0.0] * N
-        for i in range(m, -1, -1):
-            r = A[i]
-            cb = ch = 0.0
-            for k in range(i + 1, N):
-                cb += r[k] * xb[k]
-                ch += r[k] * xh[k]
-            xb[i] = (r[N + 1] - cb) / r[i]
-            xh[i] = (r[N] - ch) / r[i]
-        cm = self._C_rows[m]
-        gB = gH = 0.0
-        for k in range(N):
-            gB += cm[k] * xb[k]
-            gH += cm[k] * xh[k]
-        tau0, _, damped = damped_divide(gB, v_des[m] + gH, self.singular_tolerance * abs(self.flat_gain0))
-        v_int = [xb[k] * tau0 - xh[k] for k in range(N)]
-        q0 = float(qc[0])
-        c0 = self._C_col0
-        bem = (self._Cu_inv @ np.array([ref_psi[k] - c0[k] * q0 for k in range(1, N)])).tolist()  # ψ_j(x, q_u^e) = ψ_j^e
-        return tau0, bem, e, edot, v_des, v_int, A, damped, abs(gB)
-
-    def conditions(self, rows, gB):
-        """Per level ``(rank D_aa, cond D_aa, rank B_a, σ_min B_a)`` flattened, from the elimination's rows.
-
-        Parameters
-        ----------
-        rows : list
-            The rows of :meth:`_flat_lists`.
-        gB : float
-            ``|c_m D⁻¹ b|``, the deepest level's input gain.
-        """
-        N = self.N
-        out = []
-        for i, r in enumerate(rows):
-            bi = r[N + 1]
-            out += (float(abs(r[i]) > 1e-12), 1.0, float(abs(bi) > 1e-12), abs(bi))
-        out[-1] = gB
-        return out
+        gl = gains.tolist()
+        return self._program(qc, vc, (qd - t1 * qd2, qd1 - t1 * qd3, qd2 - t1 * qd4, qd3, qd4), gl,
+                             self._poly_tail(gl), D, H, self.singular_tolerance * abs(self.flat_gain0))
 
     def _poly_tail(self, gains):
         """Coefficients ``p_r`` (r = 0 … 2m+1) of ``Π_j (s² + b_j s + a_j)`` below the leading one (memoised on the gains).
@@ -197,10 +131,12 @@ class FlatCascade(CascadeCore):
         acc_c = None if acc is None else acc[p]
         samples = memory[0]
         D, H = self.dynamics_lists(qc, vc, acc_c, plant_context)
-        tau, bem, e, edot, v_des, v_int, lv, damped, gB = self._flat_lists(qc, vc, ref, gains, memory, D, H)
+        tau, damped, values = self._flat_values(qc, vc, ref, gains, memory, D, H)
         memory[0] = 2.0 if samples >= 1 else 1.0
-        c = self.conditions(lv, gB)
-        conds = [tuple(c[k:k + 4]) for k in range(0, len(c), 4)]
-        return dict(tau=np.array([tau]), bem=np.array(bem), e=np.array(e), edot=np.array(edot),
-                    v_des=np.array(v_des), v_int=np.array(v_int), levels=[(0.0, True, 0)] * (self.L - 1),
-                    conds=conds, backward_residual=0.0, converged=True, damped=damped)
+        m, N, L = self.m, self.N, self.L
+        blocks = [np.array(values[s:s + N]) for s in range(m, m + 4 * N, N)]
+        c = values[m + 4 * N + 3 * (L - 1):m + 4 * N + 3 * (L - 1) + 4 * L]
+        return dict(tau=np.array([tau]), bem=np.array(values[:m]), e=blocks[0], edot=blocks[1], v_des=blocks[2],
+                    v_int=blocks[3], levels=[(0.0, True, 0)] * (L - 1),
+                    conds=[tuple(c[k:k + 4]) for k in range(0, 4 * L, 4)], backward_residual=0.0, converged=True,
+                    damped=damped)

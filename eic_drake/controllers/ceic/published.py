@@ -180,12 +180,10 @@ class PublishedCascade(CascadeCore):
                     converged=converged_all, damped=damped)
 
     def _gamma_n1(self, D, H, i, v_i, acc):
-        """Scalar ``Γ_{i+1}`` from the candidate state's ``D, H`` (rows i, i+1 of ``S^(i)``)."""
+        """Scalar ``Γ_{i+1}`` from the candidate state's ``D`` (rows) and ``H`` (lists; rows i, i+1 of ``S^(i)``)."""
         N = self.N
         Bc = self._Bcol_list
-        Dl = D.tolist()
-        Hl = H.tolist()
-        rows = [Dl[r] + [Hl[r], Bc[r]] for r in range(i + 2)]
+        rows = [D[r] + [H[r], Bc[r]] for r in range(i + 2)]
         for j in range(i):
             pj = rows[j]
             inv = 1.0 / pj[j]
@@ -231,8 +229,11 @@ class PublishedCascade(CascadeCore):
         gamma = self._gamma_n1
         fast = self._fast
         ctx = self._ctx if plant_context is None else plant_context
+        lists = self._maps is not None
         if fast:
-            Pc, dyn_v, dyn_q = self._Pc, self._plant.SetVelocities, self.positions_dynamics
+            Pc, dyn_v = self._Pc, self._plant.SetVelocities
+            dyn_q = self.positions_dynamics_lists if lists else self.positions_dynamics
+            qq = qc.tolist() if lists else qq
         designed = self.designed_acceleration
         for i in range(m):
             j = i + 1
@@ -257,12 +258,14 @@ class PublishedCascade(CascadeCore):
                 def G(p):
                     qq[j] = p
                     D, H = dyn_q(ctx, qq, v_plant)
+                    if not lists:
+                        D, H = D.tolist(), H.tolist()
                     return gamma(D, H, i, v_i, (-ka * (qm - p) - kb * vm) if designed else None)
             else:
                 def G(p):
                     qq[j] = p
                     D, H = dyn(qq, vv)
-                    return gamma(D, H, i, v_i, (-ka * (qm - p) - kb * vm) if designed else None)
+                    return gamma(D.tolist(), H.tolist(), i, v_i, (-ka * (qm - p) - kb * vm) if designed else None)
 
             x0 = x
             res = broyden_solve(G, x, slope, step_tolerance=tol)
@@ -288,7 +291,7 @@ class PublishedCascade(CascadeCore):
         memory[:] = mem
 
         # Deepest level at the measured state, then the backward pass (back-substitution).
-        D, H = dyn(qc, vc, acc_c, plant_context)
+        D, H = self.dynamics_lists(qc, vc, acc_c, plant_context)
         A = self._eliminate_n1(D, H, m)
         dm, hm, bm = A[m][m], A[m][N], A[m][N + 1]
         tau, _, damped = damped_divide(bm, dm * v_des[m] + hm, self.singular_tolerance * abs(dm))

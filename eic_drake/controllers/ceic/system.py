@@ -81,7 +81,7 @@ class CeicController(ControllerBase):
         self._identity_orders = law._identity_perm and np.array_equal(self._bem_model_index, np.arange(model.m))
         # The flat cascade's lean step: floats end to end, diagnostics written once (docs/controllers.md#lean-ceic).
         self._lean_flat = variant == "flat" and self._identity_orders and self._scalar_input is not None
-        self._level_values = [0.0, 1.0, 0.0] * (law.L - 1)  # per BEM level: residual 0, converged, 0 iterations
+        self._converged_index = layout.index("bem_converged")
 
     @property
     def bem_step_tolerance(self) -> float:
@@ -210,14 +210,14 @@ class CeicController(ControllerBase):
         gains = context.get_numeric_parameter(self._gain_index).get_value()
         samples = memory[0]
         D, H = law.dynamics_lists(q, v, acc, self.plant_context(context) if self._fast_context else None)
-        tau, bem, e, edot, v_des, v_int, rows, damped, gB = law._flat_lists(q, v, ref, gains, memory, D, H)
+        tau, damped, values = law._flat_values(q, v, ref, gains, memory, D, H)
         memory[0] = 2.0 if samples >= 1 else 1.0
         g, cv = self._scalar_input  # n = 1: u = (τ + c q̇_a) / g in floats (the input map's operations)
         u0 = (tau + cv * float(v[0])) / g
-        converged = math.isfinite(u0)
-        if converged:
+        if math.isfinite(u0):
             u[0] = u0
-        diagnostics[:] = (bem + e + edot + v_des + v_int + self._level_values + law.conditions(rows, gB)
-                          + [0.0, float(converged), 0.0, float(damped)])
+        else:
+            values[self._converged_index] = 0.0
+        diagnostics[:] = values
         if not math.isfinite(float(diagnostics @ diagnostics)):
             diagnostics[~np.isfinite(diagnostics)] = 1e300
