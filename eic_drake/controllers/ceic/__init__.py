@@ -102,8 +102,10 @@ built diagram); BEM warm starts, Jacobians and reference history are discrete st
 
 
 Modules: :mod:`.structure` (levels, elimination, gains), :mod:`.core` (the shared cascade
-core), :mod:`.published` (the paper's law), :mod:`.flat` (ours), :mod:`.system` (the
-``LeafSystem``).
+core), :mod:`.published` (the paper's law), :mod:`.flat` (ours), :mod:`.program` (the flat
+step as straight-line float code), :mod:`.signed` (exact float forms of the coordinate
+change), :mod:`.system` (the ``LeafSystem``). The lean paths are bit-identical to the loop
+forms (docs/controllers.md#lean-ceic).
 """
 
 from ...numerics import damped_solve

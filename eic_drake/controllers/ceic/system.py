@@ -192,6 +192,10 @@ class CeicController(ControllerBase):
     def _step_flat(self, context, x, ref, acc, u, diagnostics, memory):
         """:meth:`step` of the flat cascade in floats: the same numbers, no intermediate arrays or dicts.
 
+        One plant state and one ``D``, ``H`` per step (:meth:`~.core.CascadeCore.dynamics_lists`),
+        the law's straight-line program, one write of the diagnostics
+        (docs/controllers.md#lean-ceic).
+
         Parameters
         ----------
         context : Context
