@@ -70,14 +70,19 @@ class FlatCascade(CascadeCore):
         self._poly_cache = (None, None)
         self._ref_slots = (self.mem["ref_acc"].start, self.mem["ref_jerk"].start)
         self._program = flat_program(m, C, self._Cu_inv, self._Bcol_list)
+        # With a plain multibody model and a signed coordinate change the program also evaluates the plant.
+        self._plant_program = None if self._maps is None else flat_program(
+            m, C, self._Cu_inv, self._Bcol_list, self._plant, self._Pc,
+            self._damping.tolist() if self._has_damping else None)
 
-    def _flat_values(self, qc, vc, ref, gains, memory, D, H):
+    def _flat_values(self, qc, vc, ref, gains, memory, D=None, H=None, plant_context=None):
         """The flat cascade's step (cascade order), docs/controllers.md#ceic-flat: ``(tau, damped, values)``.
 
-        Runs the law's straight-line program (:mod:`.program`) on the model ``D`` (rows),
-        ``H`` (lists, :meth:`~.core.CascadeCore.dynamics_lists`); ``values`` are the
-        controller's diagnostics in cascade order (:mod:`.program`). The reference history
-        in ``memory`` is updated here.
+        Runs the law's straight-line program (:mod:`.program`): on the model ``D`` (rows),
+        ``H`` (lists, :meth:`~.core.CascadeCore.dynamics_lists`) when given, else the
+        program that evaluates the plant in ``plant_context`` itself (a plain multibody
+        model with a signed coordinate change). ``values`` are the controller's diagnostics
+        in cascade order (:mod:`.program`). The reference history in ``memory`` is updated.
         """
         T = self.period
         ia, ij = self._ref_slots
@@ -92,8 +97,12 @@ class FlatCascade(CascadeCore):
         memory[ij] = qd3
         t1 = self._t1
         gl = gains.tolist()
-        return self._program(qc, vc, (qd - t1 * qd2, qd1 - t1 * qd3, qd2 - t1 * qd4, qd3, qd4), gl,
-                             self._poly_tail(gl), D, H, self.singular_tolerance * abs(self.flat_gain0))
+        d = (qd - t1 * qd2, qd1 - t1 * qd3, qd2 - t1 * qd4, qd3, qd4)
+        tol = self.singular_tolerance * abs(self.flat_gain0)
+        if D is None:
+            return self._plant_program(qc, vc, self._ctx if plant_context is None else plant_context, d, gl,
+                                       self._poly_tail(gl), tol)
+        return self._program(qc, vc, d, gl, self._poly_tail(gl), D, H, tol)
 
     def _poly_tail(self, gains):
         """Coefficients ``p_r`` (r = 0 … 2m+1) of ``Π_j (s² + b_j s + a_j)`` below the leading one (memoised on the gains).
@@ -130,8 +139,11 @@ class FlatCascade(CascadeCore):
         qc, vc = (q, v) if self._identity_perm else (q[p], v[p])
         acc_c = None if acc is None else acc[p]
         samples = memory[0]
-        D, H = self.dynamics_lists(qc, vc, acc_c, plant_context)
-        tau, damped, values = self._flat_values(qc, vc, ref, gains, memory, D, H)
+        if self._plant_program is not None:
+            tau, damped, values = self._flat_values(qc, vc, ref, gains, memory, plant_context=plant_context)
+        else:
+            D, H = self.dynamics_lists(qc, vc, acc_c, plant_context)
+            tau, damped, values = self._flat_values(qc, vc, ref, gains, memory, D, H)
         memory[0] = 2.0 if samples >= 1 else 1.0
         m, N, L = self.m, self.N, self.L
         blocks = [np.array(values[s:s + N]) for s in range(m, m + 4 * N, N)]

@@ -21,9 +21,11 @@ The program is ``program(qc, vc, d, gains, poly, D, H, tol) -> (tau, damped, val
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from typing import Callable, Optional, Sequence
 
 import numpy as np
+
+from .signed import _combine, _terms
 
 
 def _lit(x: float) -> str:
@@ -31,7 +33,35 @@ def _lit(x: float) -> str:
     return repr(float(x))
 
 
-def flat_program_source(m: int, b_col: Sequence[float], c_col0: Sequence[float], c_last: Sequence[float]) -> str:
+def _plant_front(N: int, P: np.ndarray, damping) -> list:
+    """Source lines that evaluate the plant at the cascade state and form ``A = [D | H]`` in cascade order.
+
+    The signed-map forms of ``q_p = P q_c``, ``(Pᵀ D_p) P`` and ``Pᵀ H_p`` (:mod:`.signed`),
+    with ``H_p = (bias − gravity) [+ damping ∘ v_p]`` as :meth:`~.core.CascadeCore.dynamics` forms it.
+    """
+    rows, cols = _terms(P), _terms(P.T)
+    lines = [f"    {', '.join(f'q{k}' for k in range(N))}, = qc.tolist()",
+             f"    {', '.join(f'v{k}' for k in range(N))}, = vc.tolist()"]
+    for k in range(N):
+        lines.append(f"    x{k} = {_combine(rows[k], lambda j: f'q{j}')}")
+        lines.append(f"    x{N + k} = {_combine(rows[k], lambda j: f'v{j}')}")
+    lines.append(f"    plant.SetPositionsAndVelocities(ctx, array([{', '.join(f'x{k}' for k in range(2 * N))}]))")
+    lines.append(f"    {', '.join(f'M{k}_{l}' for k in range(N) for l in range(N))}, = "
+                 "plant.CalcMassMatrix(ctx).ravel().tolist()")
+    lines.append(f"    {', '.join(f'hb{k}' for k in range(N))}, = plant.CalcBiasTerm(ctx).tolist()")
+    lines.append(f"    {', '.join(f'hg{k}' for k in range(N))}, = plant.CalcGravityGeneralizedForces(ctx).tolist()")
+    for k in range(N):
+        lines.append(f"    h{k} = hb{k} - hg{k}" + ("" if damping is None else f" + {_lit(damping[k])} * x{N + k}"))
+    for i in range(N):
+        for j in range(N):
+            lines.append(f"    A{i}_{j} = " + _combine(cols[j], lambda l, i=i: _combine(cols[i], lambda k, l=l: f"M{k}_{l}")))
+    for r in range(N):
+        lines.append(f"    A{r}_{N} = {_combine(cols[r], lambda k: f'h{k}')}")
+    return lines
+
+
+def flat_program_source(m: int, b_col: Sequence[float], c_col0: Sequence[float], c_last: Sequence[float],
+                        plant_map: Optional[np.ndarray] = None, damping=None) -> str:
     """Source of the flat cascade's step for ``m`` unactuated levels (module docstring).
 
     Parameters
@@ -44,18 +74,30 @@ def flat_program_source(m: int, b_col: Sequence[float], c_col0: Sequence[float],
         ``C[:, 0]`` (the actuated coordinate's weight in each ``ψ_j``).
     c_last : sequence of float
         ``C[m]``, the row of ``ψ_m``.
+    plant_map : (N, N) ndarray, optional
+        ``P`` in ``q_plant = P q_cascade`` with a signed-map form (:func:`~.signed.signed_maps`):
+        the program then evaluates the ``MultibodyPlant`` itself (``program(qc, vc, ctx, d,
+        gains, poly, tol)``) instead of taking ``D, H``.
+    damping : sequence of float, optional
+        Viscous coefficients (plant order) of the model, with ``plant_map``; None if all zero.
     """
     N, R = m + 1, 2 * m + 2
     L = []
     put = L.append
-    put("def program(qc, vc, d, gains, poly, D, H, tol):")
+    if plant_map is None:
+        put("def program(qc, vc, d, gains, poly, D, H, tol):")
+    else:
+        put("def program(qc, vc, ctx, d, gains, poly, tol):")
     put(f"    {', '.join(f'psi{k}' for k in range(N))}, = (C @ qc).tolist()")
     put(f"    {', '.join(f'w{k}' for k in range(N))}, = (C @ vc).tolist()")
     put("    d0, d1, d2, d3, d4 = d")
     put(f"    {', '.join(f'a{k}' for k in range(N))}, {', '.join(f'b{k}' for k in range(N))} = gains")
-    for r in range(N):
-        put(f"    {', '.join(f'A{r}_{c}' for c in range(N))}, = D[{r}]")
-    put(f"    {', '.join(f'A{r}_{N}' for r in range(N))}, = H")
+    if plant_map is None:
+        for r in range(N):
+            put(f"    {', '.join(f'A{r}_{c}' for c in range(N))}, = D[{r}]")
+        put(f"    {', '.join(f'A{r}_{N}' for r in range(N))}, = H")
+    else:
+        L.extend(_plant_front(N, np.asarray(plant_map, float), damping))
     for r in range(N):
         put(f"    A{r}_{N + 1} = {_lit(b_col[r])}")
     # E = [e_0, ė_0, ë_0, …]: ψ_0^(2k) = ψ_k minus the reference's terms (zero beyond x⁗^d).
@@ -115,7 +157,8 @@ def flat_program_source(m: int, b_col: Sequence[float], c_col0: Sequence[float],
     return "\n".join(L) + "\n"
 
 
-def flat_program(m: int, C: np.ndarray, Cu_inv: np.ndarray, b_col: Sequence[float]) -> Callable:
+def flat_program(m: int, C: np.ndarray, Cu_inv: np.ndarray, b_col: Sequence[float], plant=None,
+                 plant_map: Optional[np.ndarray] = None, damping=None) -> Callable:
     """The compiled :func:`flat_program_source` of a flat cascade.
 
     Parameters
@@ -128,8 +171,15 @@ def flat_program(m: int, C: np.ndarray, Cu_inv: np.ndarray, b_col: Sequence[floa
         ``C[1:, 1:]⁻¹`` (the joint-space BEM).
     b_col : sequence of float
         The input column in cascade order.
+    plant : MultibodyPlant, optional
+        The model's plant, with ``plant_map``: the program evaluates it.
+    plant_map : (N, N) ndarray, optional
+        ``q_plant = P q_cascade`` (a signed-map form).
+    damping : sequence of float, optional
+        The model's viscous coefficients (plant order), None if all zero.
     """
-    source = flat_program_source(m, b_col, C[:, 0].tolist(), C[m].tolist())
-    scope = {"C": C, "Cu_inv": Cu_inv, "np": np, "sum": sum, "abs": abs, "float": float}
+    source = flat_program_source(m, b_col, C[:, 0].tolist(), C[m].tolist(), plant_map, damping)
+    scope = {"C": C, "Cu_inv": Cu_inv, "np": np, "array": np.array, "plant": plant, "sum": sum, "abs": abs,
+             "float": float}
     exec(compile(source, f"<flat CEIC program, m = {m}>", "exec"), scope)  # noqa: S102 (source built above)
     return scope["program"]

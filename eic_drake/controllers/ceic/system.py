@@ -213,8 +213,11 @@ class CeicController(ControllerBase):
             acc = c.to_model(acc)
         gains = context.get_numeric_parameter(self._gain_index).get_value()
         samples = memory[0]
-        D, H = law.dynamics_lists(q, v, acc, self.plant_context(context) if self._fast_context else None)
-        tau, damped, values = law._flat_values(q, v, ref, gains, memory, D, H)
+        if law._plant_program is not None:
+            tau, damped, values = law._flat_values(q, v, ref, gains, memory, plant_context=self.plant_context(context))
+        else:
+            D, H = law.dynamics_lists(q, v, acc, self.plant_context(context) if self._fast_context else None)
+            tau, damped, values = law._flat_values(q, v, ref, gains, memory, D, H)
         memory[0] = 2.0 if samples >= 1 else 1.0
         g, cv = self._scalar_input  # n = 1: u = (τ + c q̇_a) / g in floats (the input map's operations)
         u0 = (tau + cv * float(v[0])) / g
