@@ -148,17 +148,21 @@ def _controllers(model, scenario):
     return out
 
 
-@pytest.mark.parametrize("case", ["urdf", "damped-model"])
+@pytest.mark.parametrize("case", ["urdf", "damped-model", "urdf-lists"])
 def test_lean_flat_controller_is_bit_identical_to_f7be8a3_over_wide_steps_and_gain_changes(case):
     """u, diagnostics and memory equal the f7be8a3 controller's after every step of a wide random walk
-    (falling-robot angles, fast velocities), with the gains changed on both contexts twice."""
+    (falling-robot angles, fast velocities), with the gains changed on both contexts twice: the program
+    that evaluates the plant (URDF, a model with viscous damping) and the one given ``D, H`` as lists
+    (``urdf-lists``, the path of learned models)."""
     scenario = make_scenario("cart3-ceic-tuned")
     model = cart_model(scenario)
     if case == "damped-model":
         model = MultibodyDynamics(model.plant, coordinate_change=np.linalg.inv(model.coordinates.T),
                                   coordinate_names=model.coordinate_names, extra_damping=[0.3, 0.01, 0.02, 0.005])
     old, new = _controllers(model, scenario)
-    assert new._lean_flat and new.law._maps is not None and (case == "urdf") != new.law._has_damping
+    assert new._lean_flat and new.law._plant_program is not None and (case == "damped-model") == new.law._has_damping
+    if case == "urdf-lists":
+        new.law._plant_program = None
     c_old, c_new = old.CreateDefaultContext(), new.CreateDefaultContext()
     rng = np.random.default_rng(5)
     N = 4
