@@ -12,7 +12,8 @@ moved along a seeded random walk, CPU time per step and the controller's own ste
 medians of the repeats) for the lean laws and for a reference kept in ``tests/reference/``,
 interleaved, and prints both and their ratio: the implementation of commit 43c1173
 (default), or ``f7be8a3``, the float paths before the bit-identical second pass
-(docs/simulation.md#lean-laws; EIC m = 1 and CEIC blocks only).
+(docs/simulation.md#lean-laws; EIC m = 1 and CEIC blocks only), which is also the
+reference of the CEIC third pass (docs/controllers.md#lean-ceic).
 
 Targets (issue 3, 2-core machine): model-based step ≤ 50 µs median; each 30 s experiment
 ≥ 30× faster than real time. Run it on an otherwise idle machine.

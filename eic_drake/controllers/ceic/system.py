@@ -148,9 +148,6 @@ class CeicController(ControllerBase):
         u, diagnostics, memory : ndarray
             Written in place.
         """
-        if self._lean_flat:
-            self._step_flat(context, x, ref, acc, u, diagnostics, memory)
-            return
         n, N, law = self.n, self.N, self.law
         c = self._coords
         q = c.to_model(x[:N])
@@ -158,6 +155,9 @@ class CeicController(ControllerBase):
         if acc is not None:
             acc = c.to_model(acc)
         gains = context.get_numeric_parameter(self._gain_index).get_value()
+        if self._lean_flat:
+            self._step_flat(context, q, v, ref, acc, gains, u, diagnostics, memory)
+            return
         out = law.step(q, v, ref, gains, memory, acc, self.plant_context(context) if self._fast_context else None)
         converged = out["converged"]
         if self._scalar_input:  # n = 1: u = (τ + c q̇_a) / g in floats (the input map's operations)
@@ -189,7 +189,7 @@ class CeicController(ControllerBase):
         if not math.isfinite(float(diagnostics @ diagnostics)):
             diagnostics[~np.isfinite(diagnostics)] = 1e300
 
-    def _step_flat(self, context, x, ref, acc, u, diagnostics, memory):
+    def _step_flat(self, context, q, v, ref, acc, gains, u, diagnostics, memory):
         """:meth:`step` of the flat cascade in floats: the same numbers, no intermediate arrays or dicts.
 
         One plant state and one ``D``, ``H`` per step (:meth:`~.core.CascadeCore.dynamics_lists`),
@@ -200,18 +200,16 @@ class CeicController(ControllerBase):
         ----------
         context : Context
             This system's context.
-        x, ref, acc : ndarray or None
-            The inputs (:meth:`ControllerBase.step`).
+        q, v : (N,) ndarray
+            Positions and velocities, controller coordinates.
+        ref, acc : ndarray or None
+            The reference and the accelerations (controller coordinates) or None.
+        gains : (2N,) ndarray
+            The context's gains.
         u, diagnostics, memory : ndarray
             Written in place.
         """
-        N, law = self.N, self.law
-        c = self._coords
-        q = c.to_model(x[:N])
-        v = c.to_model(x[N:])
-        if acc is not None:
-            acc = c.to_model(acc)
-        gains = context.get_numeric_parameter(self._gain_index).get_value()
+        law = self.law
         samples = memory[0]
         if law._plant_program is not None:
             tau, damped, values = law._flat_values(q, v, ref, gains, memory, plant_context=self.plant_context(context))
