@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from eic_drake.controllers.ceic import CascadeGains, CeicController, FlatCascade
+from eic_drake.controllers.ceic import CascadeGains, FlatCascade
 from eic_drake.controllers.ceic.program import flat_program
 from eic_drake.controllers.ceic.signed import signed_maps
 from eic_drake.diagrams.cart3 import cart_model

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 
 from ...errors import ConfigurationError, ModelError
-from ...numerics import damped_divide
 from .core import CascadeCore
 from .program import flat_program
 
