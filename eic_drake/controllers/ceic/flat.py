@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from ...errors import ConfigurationError, ModelError
-from ...numerics import damped_divide
 from .core import CascadeCore
+from .program import flat_program
 
 
 class FlatCascade(CascadeCore):
@@ -67,89 +67,63 @@ class FlatCascade(CascadeCore):
         self._C_rows = C.tolist()
         self._C_col0 = C[:, 0].tolist()
         self._poly_cache = (None, None)
+        self._ref_slots = (self.mem["ref_acc"].start, self.mem["ref_jerk"].start)
+        self._program = flat_program(m, C, self._Cu_inv, self._Bcol_list)
+        # With a plain multibody model and a signed coordinate change the program also evaluates the plant.
+        self._plant_program = None if self._maps is None else flat_program(
+            m, C, self._Cu_inv, self._Bcol_list, self._plant, self._Pc,
+            self._damping.tolist() if self._has_damping else None)
 
-    def _flat_step(self, qc, vc, ref_c, gains, memory, D, H):
-        """The flat cascade's step (cascade order), docs/controllers.md#ceic-flat."""
-        m, N = self.m, self.N
-        a, b = gains[:N], gains[N:]
-        C = self.flat_C
+    def _flat_values(self, qc, vc, ref, gains, memory, D=None, H=None, plant_context=None):
+        """The flat cascade's step (cascade order), docs/controllers.md#ceic-flat: ``(tau, damped, values)``.
+
+        Runs the law's straight-line program (:mod:`.program`): on the model ``D`` (rows),
+        ``H`` (lists, :meth:`~.core.CascadeCore.dynamics_lists`) when given, else the
+        program that evaluates the plant in ``plant_context`` itself (a plain multibody
+        model with a signed coordinate change). ``values`` are the controller's diagnostics
+        in cascade order (:mod:`.program`). The reference history in ``memory`` is updated.
+        """
         T = self.period
+        ia, ij = self._ref_slots
         samples = memory[0]
-        qd, qd1, qd2 = float(ref_c[0]), float(ref_c[1]), float(ref_c[2])
+        qd, qd1, qd2 = ref.tolist()
         if samples >= 1:
-            qd3 = (qd2 - float(memory[self.mem["ref_acc"]][0])) / T
-            qd4 = (qd3 - float(memory[self.mem["ref_jerk"]][0])) / T if samples >= 2 else 0.0
+            qd3 = (qd2 - float(memory[ia])) / T
+            qd4 = (qd3 - float(memory[ij])) / T if samples >= 2 else 0.0
         else:
             qd3 = qd4 = 0.0
-        memory[self.mem["ref_acc"]] = qd2
-        memory[self.mem["ref_jerk"]] = qd3
+        memory[ia] = qd2
+        memory[ij] = qd3
         t1 = self._t1
-        psi = (C @ qc).tolist()
-        psid = (C @ vc).tolist()
-        al, bl = a.tolist(), b.tolist()
-        R = 2 * m + 2
-        d = [0.0] * R
-        d[:5] = (qd - t1 * qd2, qd1 - t1 * qd3, qd2 - t1 * qd4, qd3, qd4)
-        E = [0.0] * R
-        E[0::2] = [psi[k] - d[2 * k] for k in range(m + 1)]
-        E[1::2] = [psid[k] - d[2 * k + 1] for k in range(m + 1)]
-        E0 = list(E)
-        e = [0.0] * N
-        edot = [0.0] * N
-        v_des = [0.0] * N
-        ref_psi = [0.0] * N
-        for j in range(m + 1):
-            e[j], edot[j] = E[0], E[1]
-            ref_psi[j] = psi[j] - E[0]
-            if j < m:
-                bj, aj = bl[j], al[j]   # e_{j+1} = ë_j + b_j ė_j + a_j e_j
-                E = [E[k + 2] + bj * E[k + 1] + aj * E[k] for k in range(len(E) - 2)]
-                v_des[j] = psi[j + 1] - E[0]                # = ψ_{j+1}^e, the next level's BEM
-        # Deepest level: Π_j (D² + b_j D + a_j) e_0 = 0  ⇔  ψ̈_m = −Σ_r p_r e_0^(r).
-        p = self._poly_tail(al, bl)
-        v_des[m] = -sum(p[r] * E0[r] for r in range(R))
-        # D⁻¹ [b, H] by the same scalar elimination and back-substitution (one factorisation).
-        A = self._eliminate_n1(D, H, m)
-        xb = [0.0] * N
-        xh = [0.0] * N
-        for i in range(m, -1, -1):
-            r = A[i]
-            cb = ch = 0.0
-            for k in range(i + 1, N):
-                cb += r[k] * xb[k]
-                ch += r[k] * xh[k]
-            xb[i] = (r[N + 1] - cb) / r[i]
-            xh[i] = (r[N] - ch) / r[i]
-        cm = self._C_rows[m]
-        gB = gH = 0.0
-        for k in range(N):
-            gB += cm[k] * xb[k]
-            gH += cm[k] * xh[k]
-        lv = A
+        gl = gains.tolist()
+        d = (qd - t1 * qd2, qd1 - t1 * qd3, qd2 - t1 * qd4, qd3, qd4)
         tol = self.singular_tolerance * abs(self.flat_gain0)
-        tau0, _, damped = damped_divide(gB, v_des[m] + gH, tol)
-        tau = np.array([tau0])
-        v_int = np.array([xb[k] * tau0 - xh[k] for k in range(N)])
-        q0 = float(qc[0])
-        c0 = self._C_col0
-        bem = self._Cu_inv @ np.array([ref_psi[k] - c0[k] * q0 for k in range(1, N)])  # ψ_j(x, q_u^e) = ψ_j^e
-        return tau, bem, np.array(e), np.array(edot), np.array(v_des), v_int, lv, damped, abs(gB)
+        if D is None:
+            return self._plant_program(qc, vc, self._ctx if plant_context is None else plant_context, d, gl,
+                                       self._poly_tail(gl), tol)
+        return self._program(qc, vc, d, gl, self._poly_tail(gl), D, H, tol)
 
-    def _poly_tail(self, a, b):
-        """Coefficients ``p_r`` (r = 0 … 2m+1) of ``Π_j (s² + b_j s + a_j)`` below the leading one (memoised on the gains)."""
-        key = (tuple(a[:self.m + 1]), tuple(b[:self.m + 1]))
-        if self._poly_cache[0] == key:
+    def _poly_tail(self, gains):
+        """Coefficients ``p_r`` (r = 0 … 2m+1) of ``Π_j (s² + b_j s + a_j)`` below the leading one (memoised on the gains).
+
+        Parameters
+        ----------
+        gains : list of float
+            ``[a; b]``, one per level (N each).
+        """
+        if self._poly_cache[0] == gains:
             return self._poly_cache[1]
+        N = self.N
         p = [1.0]  # ascending powers
         for j in range(self.m + 1):
-            aj, bj = float(a[j]), float(b[j])
+            aj, bj = float(gains[j]), float(gains[N + j])
             q = [0.0] * (len(p) + 2)
             for r, c in enumerate(p):
                 q[r] += aj * c
                 q[r + 1] += bj * c
                 q[r + 2] += c
             p = q
-        self._poly_cache = (key, p[:-1])
+        self._poly_cache = (list(gains), p[:-1])
         return p[:-1]
 
     def step(self, q, v, ref, gains: np.ndarray, memory: np.ndarray, acc=None, plant_context=None) -> dict:
@@ -164,12 +138,16 @@ class FlatCascade(CascadeCore):
         qc, vc = (q, v) if self._identity_perm else (q[p], v[p])
         acc_c = None if acc is None else acc[p]
         samples = memory[0]
-        D, H = self.dynamics(qc, vc, acc_c, plant_context)
-        tau, bem, e, edot, v_des, v_int, lv, damped, gB = self._flat_step(qc, vc, ref, gains, memory, D, H)
+        if self._plant_program is not None:
+            tau, damped, values = self._flat_values(qc, vc, ref, gains, memory, plant_context=plant_context)
+        else:
+            D, H = self.dynamics_lists(qc, vc, acc_c, plant_context)
+            tau, damped, values = self._flat_values(qc, vc, ref, gains, memory, D, H)
         memory[0] = 2.0 if samples >= 1 else 1.0
-        conds = [(float(abs(r[i]) > 1e-12), 1.0, float(abs(r[self.N + 1]) > 1e-12), abs(r[self.N + 1]))
-                 for i, r in enumerate(lv)]
-        conds[-1] = conds[-1][:3] + (gB,)
-        return dict(tau=tau, bem=bem, e=e, edot=edot, v_des=v_des, v_int=v_int,
-                    levels=[(0.0, True, 0)] * (self.L - 1), conds=conds, backward_residual=0.0,
-                    converged=True, damped=damped)
+        m, N, L = self.m, self.N, self.L
+        blocks = [np.array(values[s:s + N]) for s in range(m, m + 4 * N, N)]
+        c = values[m + 4 * N + 3 * (L - 1):m + 4 * N + 3 * (L - 1) + 4 * L]
+        return dict(tau=np.array([tau]), bem=np.array(values[:m]), e=blocks[0], edot=blocks[1], v_des=blocks[2],
+                    v_int=blocks[3], levels=[(0.0, True, 0)] * (L - 1),
+                    conds=[tuple(c[k:k + 4]) for k in range(0, 4 * L, 4)], backward_residual=0.0, converged=True,
+                    damped=damped)

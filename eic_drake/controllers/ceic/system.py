@@ -79,6 +79,9 @@ class CeicController(ControllerBase):
             if (n == 1 and np.array_equal(self._input_order, np.eye(1))
                 and type(model).input_from_force is DynamicsModel.input_from_force) else None
         self._identity_orders = law._identity_perm and np.array_equal(self._bem_model_index, np.arange(model.m))
+        # The flat cascade's lean step: floats end to end, diagnostics written once (docs/controllers.md#lean-ceic).
+        self._lean_flat = variant == "flat" and self._identity_orders and self._scalar_input is not None
+        self._converged_index = layout.index("bem_converged")
 
     @property
     def bem_step_tolerance(self) -> float:
@@ -152,6 +155,9 @@ class CeicController(ControllerBase):
         if acc is not None:
             acc = c.to_model(acc)
         gains = context.get_numeric_parameter(self._gain_index).get_value()
+        if self._lean_flat:
+            self._step_flat(context, q, v, ref, acc, gains, u, diagnostics, memory)
+            return
         out = law.step(q, v, ref, gains, memory, acc, self.plant_context(context) if self._fast_context else None)
         converged = out["converged"]
         if self._scalar_input:  # n = 1: u = (τ + c q̇_a) / g in floats (the input map's operations)
@@ -179,6 +185,44 @@ class CeicController(ControllerBase):
             values += cond
         values += (max((lev[0] for lev in out["levels"]), default=0.0), float(converged),
                    out["backward_residual"], float(out["damped"]))
+        diagnostics[:] = values
+        if not math.isfinite(float(diagnostics @ diagnostics)):
+            diagnostics[~np.isfinite(diagnostics)] = 1e300
+
+    def _step_flat(self, context, q, v, ref, acc, gains, u, diagnostics, memory):
+        """:meth:`step` of the flat cascade in floats: the same numbers, no intermediate arrays or dicts.
+
+        One plant state and one ``D``, ``H`` per step (:meth:`~.core.CascadeCore.dynamics_lists`),
+        the law's straight-line program, one write of the diagnostics
+        (docs/controllers.md#lean-ceic).
+
+        Parameters
+        ----------
+        context : Context
+            This system's context.
+        q, v : (N,) ndarray
+            Positions and velocities, controller coordinates.
+        ref, acc : ndarray or None
+            The reference and the accelerations (controller coordinates) or None.
+        gains : (2N,) ndarray
+            The context's gains.
+        u, diagnostics, memory : ndarray
+            Written in place.
+        """
+        law = self.law
+        samples = memory[0]
+        if law._plant_program is not None:
+            tau, damped, values = law._flat_values(q, v, ref, gains, memory, plant_context=self.plant_context(context))
+        else:
+            D, H = law.dynamics_lists(q, v, acc, self.plant_context(context) if self._fast_context else None)
+            tau, damped, values = law._flat_values(q, v, ref, gains, memory, D, H)
+        memory[0] = 2.0 if samples >= 1 else 1.0
+        g, cv = self._scalar_input  # n = 1: u = (τ + c q̇_a) / g in floats (the input map's operations)
+        u0 = (tau + cv * float(v[0])) / g
+        if math.isfinite(u0):
+            u[0] = u0
+        else:
+            values[self._converged_index] = 0.0
         diagnostics[:] = values
         if not math.isfinite(float(diagnostics @ diagnostics)):
             diagnostics[~np.isfinite(diagnostics)] = 1e300
