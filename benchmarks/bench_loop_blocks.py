@@ -12,15 +12,14 @@ full loop's µs per period minus the variant's:
 - ``loggers``: the loop's ``VectorLogSink`` (s) publishing only at t = 0;
 - ``encoder``: an exact encoder (no quantiser, no noise: a ``Demultiplexer`` and a
   ``PassThrough``);
-- ``noise``: the encoder without its noise (the ``RandomSource``, or behind a delay the
-  pre-drawn ``NoiseSequence``, with the ``Multiplexer`` and ``MatrixGain`` → ``Gain``);
+- ``noise``: the encoder without its noise (the pre-drawn ``NoiseSequence``, with the
+  ``Multiplexer`` and ``MatrixGain`` → ``Gain``);
 - ``quantizer``: the encoder without quantisation;
 - ``reference``: a zero reference (a ``ConstantVectorSource``);
 - ``friction``: no Coulomb friction block;
 - ``push``: no push block (the scenario's ``disturbance`` off);
-- ``random_source``: the encoder's noise from a ``RandomSource`` even behind a delay
-  (the former noise; a negative block cost is what the pre-drawn ``NoiseSequence``
-  saves; equal to ``full`` without delay). Not part of ``all``;
+- ``random_source``: the encoder's noise from a ``RandomSource`` (the former noise; a
+  negative block cost is what the pre-drawn ``NoiseSequence`` saves). Not part of ``all``;
 - ``all``: all of the above at once (what is left: plant, estimator, controller,
   saturation, motor, the simulator's own bookkeeping).
 
