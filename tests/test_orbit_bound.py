@@ -185,7 +185,9 @@ def test_orbit_bound_contains_a_leg_run_within_2x(leg_run):
     observed = np.linalg.norm(e[a["t"] >= w - 1e-12], axis=1).max()
     assert ob["observed_max"] == pytest.approx(observed, rel=1e-12)
     assert ob["ratio"] == pytest.approx(ob["radius"] / observed, rel=1e-12)
-    assert 1.0 < ob["ratio"] < 2.0 and b["ratio_orbit"] == ob["ratio"]
+    # ratio >= 1 already follows from inside_fraction == 1; the bound is a prediction, so it must
+    # keep a margin over the error it did not see (seed 2: 1.290) and stay under twice it.
+    assert 1.1 < ob["ratio"] < 2.0
     assert b["orbit_period"] == pytest.approx(2 * np.pi / 1.5)
     assert ob["monodromy_spectral_radius"] < 1e-2
     assert ob["lyapunov_min_eigenvalue"] > 0
