@@ -31,14 +31,13 @@ import numpy as np
 from scipy.linalg import solve_triangular
 
 from ..errors import ConfigurationError, ModelError
+from .memo import MEMO_QUERIES, QueryMemo  # noqa: F401  (MEMO_QUERIES: the documented name)
 from .structured import COVERAGE_LENGTH, COVERAGE_NOISE_RATIO
 
 #: Eigenvalues of the noise-free kernel matrix kept: ``s_i > KEEP × σ²``.
 KEEP = 1e-4
 #: Relative error bound of the variance above which a query uses the exact solve.
 RTOL = 1e-7
-#: Queries whose ``(A, b)`` :class:`FastStructuredGp` remembers (a control period makes about four).
-MEMO_QUERIES = 8
 
 
 class StructuredBasis:
@@ -317,8 +316,7 @@ class FastStructuredGp:
         self.approximation = "exact"
         self._cov_buffers = None
         self._pruned_terms = None
-        self._memo = {}
-        self._memo_part = gp.parametric
+        self._memo = QueryMemo()  # (A, b) of the last queries, under the wrapped model's parametric part
 
     def __getattr__(self, name):
         if name == "gp":
@@ -334,8 +332,8 @@ class FastStructuredGp:
             Plant positions and velocities.
         """
         q, v = np.asarray(q, float), np.asarray(v, float)
-        key = q.tobytes() + v.tobytes()
-        hit = self._memo.get(key) if self._memo_part is self.gp.parametric else None
+        key = QueryMemo.key(q, v)
+        hit = self._memo.get(key, self.gp.parametric)
         if hit is None:
             E = self.basis.exp_terms(q, v) if self._remainder else None
             hit = self._raw_terms(key, E, q, v)
@@ -344,7 +342,7 @@ class FastStructuredGp:
         return A * mask[:, None], b * mask
 
     def _terms_from(self, E, q, v):
-        A, b = self._raw_terms(q.tobytes() + v.tobytes(), E, q, v)
+        A, b = self._raw_terms(QueryMemo.key(q, v), E, q, v)
         mask = self.gp._mask
         return A * mask[:, None], b * mask
 
@@ -369,11 +367,7 @@ class FastStructuredGp:
         if self.gp.parametric is not None:  # structured-iv: A_iv and the URDF basis (docs/gp.md#formulations)
             A_p, h_p = self.gp.parametric.terms(q, v)
             A, b = A + A_p, b + h_p
-        memo = self._memo
-        if len(memo) >= MEMO_QUERIES or self._memo_part is not self.gp.parametric:
-            memo.clear()  # full, or the model's parametric part was replaced (e.g. analysis.linearize)
-            self._memo_part = self.gp.parametric
-        memo[key] = (A, b)
+        self._memo.put(key, (A, b), self.gp.parametric)  # a replaced part (e.g. analysis.linearize) forgets
         return A, b
 
     def mean(self, x) -> np.ndarray:

@@ -32,7 +32,8 @@ import numpy as np
 from pydrake.multibody.tree import BodyIndex, RotationalInertia, SpatialInertia
 
 from ..errors import ModelError
-from .instrumental import COULOMB_VELOCITY, MEMO_QUERIES, instruments
+from .instrumental import COULOMB_VELOCITY, instruments
+from .memo import QueryMemo
 
 #: Prior standard deviation of every body factor ``β`` (relative error of the URDF's mass,
 #: inertia and centre-of-mass offset).
@@ -164,12 +165,12 @@ class InertialPart:
         self._ctx0 = self.plant.CreateDefaultContext()
         self._ctx = self.plant.CreateDefaultContext()
         set_body_factors(self.plant, self._ctx, self.bodies, 1.0 + self.beta)
-        self._memo = {}
+        self._memo = QueryMemo()
 
     def terms(self, q, v):
         """``(A(q), h(q, q̇))`` (N × N, N): the corrections of ``D`` and ``H``.
 
-        The last :data:`~eic_drake.gp.instrumental.MEMO_QUERIES` queries are remembered (a
+        The last :data:`~eic_drake.gp.memo.MEMO_QUERIES` queries are remembered (a
         pure function of ``(q, q̇)``).
 
         Parameters
@@ -179,7 +180,7 @@ class InertialPart:
         """
         q = np.asarray(q, float)
         v = np.asarray(v, float)
-        key = q.tobytes() + v.tobytes()
+        key = QueryMemo.key(q, v)
         hit = self._memo.get(key)
         if hit is not None:
             return hit[0].copy(), hit[1].copy()
@@ -191,9 +192,7 @@ class InertialPart:
             out.append((p.CalcMassMatrix(ctx), p.CalcBiasTerm(ctx) - p.CalcGravityGeneralizedForces(ctx)))
         A = out[0][0] - out[1][0]
         h = out[0][1] - out[1][1] + self.w[:, 0] * v + self.w[:, 1] * np.tanh(v / COULOMB_VELOCITY) + self.w[:, 2]
-        if len(self._memo) >= MEMO_QUERIES:
-            self._memo.clear()
-        self._memo[key] = (A, h)
+        self._memo.put(key, (A, h))
         return A.copy(), h.copy()
 
     def predict(self, Q, V, Aq) -> np.ndarray:

@@ -35,9 +35,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ConfigurationError, ModelError
-
-#: Queries :meth:`ParametricPart.terms` remembers (a control period makes about four).
-MEMO_QUERIES = 8
+from .memo import MEMO_QUERIES, QueryMemo  # noqa: F401  (MEMO_QUERIES: the documented name)
 
 #: Velocity scale of the smooth Coulomb feature ``tanh(q̇ / v_s)`` (rad/s).
 COULOMB_VELOCITY = 0.05
@@ -259,6 +257,11 @@ class ParametricPart:
                 raise ModelError(f"parametric part: channel {c} needs {k + 4} finite coefficients, got {b.shape}")
             self.A[c, basis.columns[c]] = b[:k]
             self.w[c] = b[k:]
+        self._memo = QueryMemo()
+        # the feature matrix of :meth:`terms`, its constant column set once (einsum reads it only)
+        self._rest = np.empty((N, len(PhysicalBasis.FEATURES)))
+        self._rest[:, 3] = 1.0
+        self._actuated = basis.actuated.tolist()
 
     def terms(self, q, v):
         """``(A_iv, h(q, q̇))``, ``h_c = Σ_f w_cf Φ_rest,cf`` (:meth:`PhysicalBasis.rest`; docs/gp-speed.md#parametric-part).
@@ -277,33 +280,23 @@ class ParametricPart:
         """
         q = np.asarray(q, float)
         v = np.asarray(v, float)
-        key = q.tobytes() + v.tobytes()
-        memo = self.__dict__.setdefault("_memo", {})
-        w = self.w.tobytes()
-        if memo.get("w") != w:  # coefficients changed in place: forget
-            memo.clear()
-            memo["w"] = w
-        elif key in memo:
-            return self.A, memo[key].copy()
+        key = QueryMemo.key(q, v)
+        token = self.w.tobytes()  # coefficients changed in place: the answers are forgotten
+        hit = self._memo.get(key, token)
+        if hit is not None:
+            return self.A, hit.copy()
         basis = self.basis
         plant, ctx = basis._plant, basis._context
         plant.SetPositions(ctx, q)
         plant.SetVelocities(ctx, v)
         g = plant.CalcGravityGeneralizedForces(ctx).tolist()
         bias = plant.CalcBiasTerm(ctx).tolist()
-        rest = self.__dict__.get("_rest")
-        if rest is None:  # the feature matrix, its constant column set once (einsum reads it only)
-            rest = self._rest = np.empty((basis.N, len(PhysicalBasis.FEATURES)))
-            rest[:, 3] = 1.0
-            self._actuated = basis.actuated.tolist()
+        rest = self._rest
         rest[:, 0] = [-gc if act else bc - gc for act, gc, bc in zip(self._actuated, g, bias)]
         rest[:, 1] = v
         rest[:, 2] = np.tanh(v / COULOMB_VELOCITY)
         h = np.einsum("cf,cf->c", rest, self.w)
-        if len(memo) > MEMO_QUERIES:
-            memo.clear()
-            memo["w"] = w
-        memo[key] = h
+        self._memo.put(key, h, token)
         return self.A, h.copy()
 
     def to_json(self) -> dict:
