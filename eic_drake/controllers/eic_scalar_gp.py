@@ -108,8 +108,6 @@ class GpScalarPlan:
         Ti = c.T_inv
         #: ``T⁻¹[:, n]`` at the actuated and unactuated plant entries (0 and 1 for a permutation).
         self.t_a, self.t_u = float(Ti[self.ka, 1]), float(Ti[self.ku, 1])
-        self.q_buf = np.zeros(N)
-        self.v_buf = np.zeros(N)
         (kp1,), (kd1,), (kp2,), (kd2,) = (k.tolist() for k in (ctrl.kp1, ctrl.kd1, ctrl.kp2, ctrl.kd2))
         self.k = (kp1, kd1, kp2, kd2)
         g = ctrl.variance_gains
@@ -161,14 +159,13 @@ def gp_scalar_step(ctrl, plan: GpScalarPlan, context, x, ref, var, u, diagnostic
 
     # BEM: Γ0(p) = D̂_ua(q_p) v_ext + Ĥ_u(q_p, [v_bem; 0]) (module docstring)
     v_bem = rl[1] if ctrl.bem_use_reference else v_a
-    q_buf, v_buf = plan.q_buf, plan.v_buf
-    q_buf[ku] = 0.0
-    v_buf[ka], v_buf[ku] = v_bem, 0.0  # v_p = T⁻¹[v_bem; 0]
+    q_buf, v_buf = np.zeros(N), np.zeros(N)  # the candidates' plant state (n = m = 1: N = 2), made per step
+    v_buf[ka] = v_bem  # v_p = T⁻¹[v_bem; 0]
     base_dyn = plan.base.plant_dynamics
     t_a, t_u = plan.t_a, plan.t_u
     part = plan.gp.parametric if plan.lean else None
     if plan.lean and (part is None or type(part) is plan.part_type):
-        gamma = _lean_gamma(plan, part, q_a, v_ext, t_a, t_u)
+        gamma = _lean_gamma(plan, part, q_a, v_ext, t_a, t_u, q_buf, v_buf)
     else:
         terms = plan.fast.terms
 
@@ -199,11 +196,10 @@ def gp_scalar_step(ctrl, plan: GpScalarPlan, context, x, ref, var, u, diagnostic
     diagnostics[:] = [q_e, e_a, e_u, r.residual, converged, r.iterations, sigma, damped, kp1, kd1, kp2, kd2]
 
 
-def _lean_gamma(plan, part, q_a, v_ext, t_a, t_u):
-    """``Γ0(p)`` from the fast exact GP's parts (module docstring); velocities already in ``plan.v_buf``."""
+def _lean_gamma(plan, part, q_a, v_ext, t_a, t_u, q_buf, v_buf):
+    """``Γ0(p)`` from the fast exact GP's parts (module docstring); the velocities already in ``v_buf``."""
     ka, ku, N = plan.ka, plan.ku, plan.N
     gp, fast = plan.gp, plan.fast
-    q_buf, v_buf = plan.q_buf, plan.v_buf
     m_u = gp._mask.tolist()[ku]
     C = gp.C
     y_u = gp._y_mean.tolist()[ku]
