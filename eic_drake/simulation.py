@@ -194,7 +194,7 @@ def simulate(loop: ClosedLoop, duration: float, q0, v0, *, impact: Optional[Impa
     # Lengths, finite values and ranges before anything reaches C++ (docs/errors.md#validation).
     q0, v0, bem_guess = check_simulate_inputs(loop, duration, q0, v0, bem_guess, wall_limit)
     wall_limit = float(wall_limit)
-    # A delayed encoder's noise is drawn before the run: up to its end (docs/simulation.md#sensors).
+    # The encoder's noise is drawn before the run: up to its end (docs/simulation.md#the-pre-drawn-noise).
     loop.sensor.cover_noise(duration)
     context = loop.create_context(q0, v0)
     controller = loop.controller

@@ -333,7 +333,8 @@ class EicFamilyController(ControllerBase):
     def _step_scalar(self, context, x, ref, u, diagnostics, memory):
         """:meth:`step` for m = 1 in floats: ``plan.step`` (docs/controllers.md#lean-control-laws).
 
-        :func:`~.eic_scalar.scalar_step`, or :func:`~.eic_scalar.scalar_step_one` for the Furuta shape.
+        :func:`~.eic_scalar.scalar_step`, or the unrolled :func:`~.eic_scalar.scalar_step_one` (the Furuta
+        shape) or :func:`~.eic_scalar.scalar_step_two` (the 3-link shape).
 
         Parameters
         ----------

@@ -404,7 +404,6 @@ class FastStructuredGp:
             var = _normalised_variance(self.basis, self.inverses, self._hyper, gp.scaling, E, x, N, include_noise)
         return mu, var * gp._mask
 
-
     def _coverage_kernel(self, x):
         """:meth:`StructuredGp.coverage_kernel` with its arrays kept: the same operations in place.
 

@@ -160,12 +160,8 @@ class CeicController(ControllerBase):
             return
         out = law.step(q, v, ref, gains, memory, acc, self.plant_context(context) if self._fast_context else None)
         converged = out["converged"]
-        if self._scalar_input:  # n = 1: u = (τ + c q̇_a) / g in floats (the input map's operations)
-            g, cv = self._scalar_input
-            u0 = (float(out["tau"][0]) + cv * float(v[0])) / g
-            if math.isfinite(u0):
-                u[0] = u0
-            else:
+        if self._scalar_input:
+            if not self._scalar_u(float(out["tau"][0]), float(v[0]), u):
                 converged = False
         else:
             u_new = self.model.input_from_force(out["tau"], v[:n])
@@ -185,9 +181,16 @@ class CeicController(ControllerBase):
             values += cond
         values += (max((lev[0] for lev in out["levels"]), default=0.0), float(converged),
                    out["backward_residual"], float(out["damped"]))
-        diagnostics[:] = values
-        if not math.isfinite(float(diagnostics @ diagnostics)):
-            diagnostics[~np.isfinite(diagnostics)] = 1e300
+        _write_diagnostics(diagnostics, values)
+
+    def _scalar_u(self, tau: float, v_a: float, u) -> bool:
+        """n = 1: ``u = (τ + c q̇_a) / g`` in floats (the input map's operations); ``False`` (``u`` held) if not finite."""
+        g, cv = self._scalar_input
+        u0 = (tau + cv * v_a) / g
+        if math.isfinite(u0):
+            u[0] = u0
+            return True
+        return False
 
     def _step_flat(self, context, q, v, ref, acc, gains, u, diagnostics, memory):
         """:meth:`step` of the flat cascade in floats: the same numbers, no intermediate arrays or dicts.
@@ -217,12 +220,13 @@ class CeicController(ControllerBase):
             D, H = law.dynamics_lists(q, v, acc, self.plant_context(context) if self._fast_context else None)
             tau, damped, values = law._flat_values(q, v, ref, gains, memory, D, H)
         memory[0] = 2.0 if samples >= 1 else 1.0
-        g, cv = self._scalar_input  # n = 1: u = (τ + c q̇_a) / g in floats (the input map's operations)
-        u0 = (tau + cv * float(v[0])) / g
-        if math.isfinite(u0):
-            u[0] = u0
-        else:
+        if not self._scalar_u(tau, float(v[0]), u):
             values[self._converged_index] = 0.0
-        diagnostics[:] = values
-        if not math.isfinite(float(diagnostics @ diagnostics)):
-            diagnostics[~np.isfinite(diagnostics)] = 1e300
+        _write_diagnostics(diagnostics, values)
+
+
+def _write_diagnostics(diagnostics, values):
+    """Write the diagnostics; a non-finite entry is logged as 1e300 (never NaN in the state)."""
+    diagnostics[:] = values
+    if not math.isfinite(float(diagnostics @ diagnostics)):
+        diagnostics[~np.isfinite(diagnostics)] = 1e300
