@@ -13,7 +13,7 @@ every joint is quantised (every shipped robot)::
 (without noise the last gain is ``Gain(δ)``): ``y = δ floor(q / δ + ½)`` as in
 :class:`PrimitiveQuantizer`, with the noise added in the same rounding. Otherwise::
 
-    plant_state ─► Demultiplexer ─q─► Quantizer (Python, some δ = 0) ─► Adder ◄─ Gain σ ◄─ RandomSource
+    plant_state ─► Demultiplexer ─q─► Quantizer (Python, some δ = 0) ─► Adder ◄─ Gain σ ◄─ w_k
                                                                           └─► delay ─► measured_positions
 
 - the quantiser ``y = δ floor(q / δ + ½)``: Drake has no quantiser block;
@@ -46,7 +46,7 @@ from pydrake.trajectories import PiecewisePolynomial
 from .errors import ConfigurationError
 
 
-#: Seconds of noise a delayed encoder draws when it is built; runs ask for more
+#: Seconds of noise a noisy encoder draws when it is built; runs ask for more
 #: (:meth:`EncoderSensor.cover_noise`, called by :func:`~eic_drake.simulation.simulate`).
 NOISE_HORIZON = 30.0
 
@@ -251,8 +251,8 @@ class EncoderSensor(Diagram):
     delay_steps : int
         Periods of delay (0 = none).
     seed : int
-        Seed of the noise stream (:meth:`seed_noise`). With a delay the stream is drawn
-        here for this seed (:class:`NoiseSequence`).
+        Seed of the noise stream (:meth:`seed_noise`). The pre-drawn stream is drawn here for
+        this seed (:class:`NoiseSequence`).
     initial_positions : (N,) array_like, optional
         Value held in the delay line before the first samples when
         :meth:`set_initial_positions` is called without positions (default zeros).
@@ -279,7 +279,7 @@ class EncoderSensor(Diagram):
         self._seed = int(seed)
         self._predraw = bool(predraw_noise)
         builder = DiagramBuilder()
-        self._noise = None  # the RandomSource (no delay)
+        self._noise = None  # the RandomSource (predraw_noise=False)
         self.noise_sequence = None  # the NoiseSequence (when pre-drawn)
         if np.all(step > 0):
             signal = self._fused_quantizer(builder, N, step)
@@ -396,15 +396,15 @@ class EncoderSensor(Diagram):
         return y
 
     def seed_noise(self, context, seed=None):
-        """Seed the noise stream: ``SetRandomContext`` of the ``RandomSource`` (no effect without noise).
+        """Seed the noise stream: check the pre-drawn noise's seed, or ``SetRandomContext`` of the ``RandomSource``.
 
         Parameters
         ----------
         context : Context
             This system's context.
         seed : int, optional
-            Seed (default: the one given at construction). The pre-drawn noise of a delayed
-            encoder is drawn for the construction seed: another seed is an error.
+            Seed (default: the one given at construction). The pre-drawn noise is drawn for
+            the construction seed: another seed is an error. No effect without noise.
         """
         if self.noise_sequence is not None:
             if seed is not None and int(seed) != self.noise_sequence.seed:

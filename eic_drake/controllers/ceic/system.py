@@ -184,7 +184,10 @@ class CeicController(ControllerBase):
         _write_diagnostics(diagnostics, values)
 
     def _scalar_u(self, tau: float, v_a: float, u) -> bool:
-        """n = 1: ``u = (τ + c q̇_a) / g`` in floats (the input map's operations); ``False`` (``u`` held) if not finite."""
+        """n = 1: ``u = (τ + c q̇_a) / g`` in floats (the input map's operations).
+
+        Returns ``False`` (``u`` held) when the input is not finite.
+        """
         g, cv = self._scalar_input
         u0 = (tau + cv * v_a) / g
         if math.isfinite(u0):
