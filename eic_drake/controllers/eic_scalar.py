@@ -7,11 +7,14 @@ step of :class:`~eic_drake.controllers.eic.EicFamilyController` runs on Python f
   float sums (:class:`SparseMap`), used when every row of the map has at most two nonzero
   entries of ±1. A product by ±1 is exact and a sum of two terms is commutative, so these
   sums equal numpy's matrix products bit for bit; any other map keeps numpy. The
-  congruence ``D = T⁻ᵀ D_p T⁻¹`` stays a numpy product (faster than float loops at N = 3);
+  congruence ``D = T⁻ᵀ D_p T⁻¹`` is two such stages (:meth:`SparseMap.congruence`);
 - the BEM ``Γ0(p) = T⁻¹[:, n]ᵀ (ID(q_p(p), v_p, v̇_p) − τ_g(q_p) + b v_p)`` with the
   velocities set once per step, a candidate setting only the positions, and only the
   entries that ``p`` moves and that the row reads touched (docs/controllers.md#the-bem);
-- one read of the memory, one write of the memory and one of the diagnostics.
+- one read of the memory, one write of the memory and one of the diagnostics;
+- the two shipped shapes unrolled: :func:`scalar_step_one` (n = 1, identity coordinates)
+  and :func:`scalar_step_two` (n = 2, N = 3); every other model takes :func:`scalar_step`
+  (docs/simulation.md#third-pass-the-two-shapes-unrolled).
 
 Every floating-point operation is the one of the array form, in the same order, so ``u``,
 the diagnostics and the memory equal the previous float path bit for bit (tested against
@@ -41,7 +44,6 @@ class SparseMap:
         self.rows = [[(j, float(a)) for j, a in enumerate(row) if a != 0.0] for row in A]
         #: Whether the float sums equal numpy's products bit for bit (≤ 2 terms of ±1 a row).
         self.exact = all(len(r) <= 2 and all(abs(a) == 1.0 for _, a in r) for r in self.rows)
-        self.identity = A.shape[0] == A.shape[1] and bool(np.array_equal(A, np.eye(A.shape[0])))
 
     def apply(self, x):
         """``A x`` (list of float).
@@ -108,13 +110,11 @@ class ScalarPlan:
         #: Whether the coordinate maps run as float sums (else numpy, the array form).
         self.sparse = to_model.exact and to_plant_a.exact and force.exact
         self.to_model, self.to_plant_a, self.force = to_model, to_plant_a, force
-        self.TiT = np.ascontiguousarray(Ti.T)
-        self.Ti = np.ascontiguousarray(Ti)
         self.Ti_a = Ti[:, :n].copy()
-        # Γ0 reads the unactuated row of T⁻ᵀ (·): its nonzero entries, in order.
-        row = Ti[:, n].tolist()
-        self.row = [(k, r) for k, r in enumerate(row) if r != 0.0]
-        self.moved = [(k, cf) for k, cf in enumerate(row) if cf != 0.0]  # q_p = q_p0 + T⁻¹[:, n] p
+        # Γ0 reads the unactuated row of T⁻ᵀ (·): its nonzero entries, in order. They are those of
+        # T⁻¹'s column n, the plant entries p moves (q_p = q_p0 + T⁻¹[:, n] p): one list, two names.
+        self.row = [(k, r) for k, r in enumerate(Ti[:, n].tolist()) if r != 0.0]
+        self.moved = self.row
         self.damping = np.asarray(model.damping, float).tolist()
         self.damping_np = np.asarray(model.damping, float)
         self.gain, self.cv = (model.actuator.gain.tolist(), model.actuator.velocity_coefficient.tolist())
@@ -123,11 +123,10 @@ class ScalarPlan:
         self.plant = model.plant
         #: The Furuta shape (n = 1, identity coordinates, Γ0 reads and p moves one entry): its
         #: step is :func:`scalar_step_one`, the same operations without lists and loops.
-        self.one = self.identity and n == 1 and len(self.row) == 1 and len(self.moved) == 1
+        self.one = self.identity and n == 1 and len(self.row) == 1
         #: The 3-link shape (n = 2, N = 3, a sparse ±1 coordinate map, Γ0 reads and p moves one
         #: entry): :func:`scalar_step_two`.
-        self.two = (not self.identity and self.sparse and n == 2 and N == 3 and len(self.row) == 1
-                    and len(self.moved) == 1)
+        self.two = not self.identity and self.sparse and n == 2 and N == 3 and len(self.row) == 1
         self.step = scalar_step_one if self.one else (scalar_step_two if self.two else scalar_step)
 
 
